@@ -1,0 +1,193 @@
+"""Key schema: every Zenoh key expression the swarm uses, in one place.
+
+All keys live under ``flexform/<swarm>/`` so that several swarms can share
+one router (DESIGN.md, "Planes and keys"):
+
+=========  ====================================  ==========================
+plane      key (below ``flexform/<swarm>/``)      method
+=========  ====================================  ==========================
+data       ``robot/<id>/state``                   :meth:`Keys.state`
+data       ``formation/reference``                :meth:`Keys.reference`
+sensor     ``robot/<id>/odom``                    :meth:`Keys.odom`
+actuation  ``robot/<id>/cmd``                     :meth:`Keys.cmd`
+query      ``robot/<id>/status``                  :meth:`Keys.status`
+control    ``ctl/plan``, ``ctl/faults``,          :meth:`Keys.plan`, ...
+           ``ctl/clock``
+liveness   ``alive/<role>/<id>``                  :meth:`Keys.alive`
+=========  ====================================  ==========================
+
+Robot ids are short strings of ``[A-Za-z0-9_-]`` ("1", "r2"). The id
+``"ref"`` is reserved for the formation reference (the virtual leader): it
+is a valid *sender* of state messages but never a robot in a key.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+PREFIX = "flexform"
+"""First chunk of every key."""
+
+REF_ID = "ref"
+"""Reserved sender id of the formation reference (virtual leader)."""
+
+MAX_ID_LEN = 64
+"""Longest robot, process or swarm id, in characters."""
+
+ROLES = ("agent", "world", "supervisor", "router")
+"""Process roles that hold a liveliness token."""
+
+ROBOT_PLANES = ("state", "odom", "cmd", "status")
+"""Last chunk of the per-robot keys ``robot/<id>/<plane>``."""
+
+_ID_RE = re.compile(rf"[A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}")
+
+
+def is_valid_id(value: object) -> bool:
+    """True if ``value`` is a str of 1..MAX_ID_LEN characters of [A-Za-z0-9_-]."""
+    return isinstance(value, str) and _ID_RE.fullmatch(value) is not None
+
+
+def is_robot_id(value: object) -> bool:
+    """True if ``value`` is a valid id other than the reserved :data:`REF_ID`."""
+    return is_valid_id(value) and value != REF_ID
+
+
+def check_id(value: object, what: str = "id") -> str:
+    """Return ``value`` if it is a valid id, else raise ValueError."""
+    if not is_valid_id(value):
+        raise ValueError(
+            f"{what} must be 1-{MAX_ID_LEN} characters of [A-Za-z0-9_-], got {value!r}"
+        )
+    return value  # type: ignore[return-value]
+
+
+def check_robot_id(value: object) -> str:
+    """Return ``value`` if it is a valid robot id (not "ref"), else raise ValueError."""
+    check_id(value, "robot id")
+    if value == REF_ID:
+        raise ValueError(f"robot id {REF_ID!r} is reserved for the formation reference")
+    return value  # type: ignore[return-value]
+
+
+def check_role(role: object) -> str:
+    """Return ``role`` if it is one of :data:`ROLES`, else raise ValueError."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    return role  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one swarm.
+
+    Parameters
+    ----------
+    swarm : str
+        Name of the swarm, one key chunk of ``[A-Za-z0-9_-]``.
+
+    Examples
+    --------
+    >>> Keys("s1").state("2")
+    'flexform/s1/robot/2/state'
+    """
+
+    swarm: str = "default"
+
+    def __post_init__(self) -> None:
+        check_id(self.swarm, "swarm")
+
+    @property
+    def root(self) -> str:
+        """``flexform/<swarm>``, the prefix of every key of this swarm."""
+        return f"{PREFIX}/{self.swarm}"
+
+    def _robot(self, robot_id: str, plane: str) -> str:
+        return f"{self.root}/robot/{check_robot_id(robot_id)}/{plane}"
+
+    def state(self, robot_id: str) -> str:
+        """Data plane: the state a robot's agent publishes."""
+        return self._robot(robot_id, "state")
+
+    def odom(self, robot_id: str) -> str:
+        """Sensor plane: the pose the world measures for a robot."""
+        return self._robot(robot_id, "odom")
+
+    def cmd(self, robot_id: str) -> str:
+        """Actuation plane: the (v, omega) command an agent sends the world."""
+        return self._robot(robot_id, "cmd")
+
+    def status(self, robot_id: str) -> str:
+        """Queryable key on which an agent answers with its status."""
+        return self._robot(robot_id, "status")
+
+    def reference(self) -> str:
+        """Data plane: the formation reference (virtual leader)."""
+        return f"{self.root}/formation/reference"
+
+    def plan(self) -> str:
+        """Control plane: supervisor commands (start, stop, phase, ...)."""
+        return f"{self.root}/ctl/plan"
+
+    def faults(self) -> str:
+        """Control plane: the current link fault specification."""
+        return f"{self.root}/ctl/faults"
+
+    def clock(self) -> str:
+        """Control plane: the world's tick clock."""
+        return f"{self.root}/ctl/clock"
+
+    def alive(self, role: str, process_id: str) -> str:
+        """Liveliness token of one process."""
+        return f"{self.root}/alive/{check_role(role)}/{check_id(process_id, 'process id')}"
+
+    def all_states(self) -> str:
+        """Wildcard over every robot's state key."""
+        return f"{self.root}/robot/*/state"
+
+    def all_odoms(self) -> str:
+        """Wildcard over every robot's odometry key."""
+        return f"{self.root}/robot/*/odom"
+
+    def all_cmds(self) -> str:
+        """Wildcard over every robot's command key."""
+        return f"{self.root}/robot/*/cmd"
+
+    def all_alive(self, role: str | None = None) -> str:
+        """Wildcard over liveliness tokens, of one role or of every role."""
+        if role is None:
+            return f"{self.root}/alive/*/*"
+        return f"{self.root}/alive/{check_role(role)}/*"
+
+    def parse_robot_key(self, key: object) -> tuple[str, str] | None:
+        """Parse a per-robot key of this swarm; see :func:`parse_robot_key`."""
+        return parse_robot_key(key, swarm=self.swarm)
+
+
+def parse_robot_key(key: object, swarm: str | None = None) -> tuple[str, str] | None:
+    """Split ``flexform/<swarm>/robot/<id>/<plane>`` into ``(id, plane)``.
+
+    Parameters
+    ----------
+    key : str or zenoh.KeyExpr
+        The key (anything whose ``str()`` is the key).
+    swarm : str, optional
+        Accept only this swarm; any swarm when None.
+
+    Returns
+    -------
+    tuple of (str, str) or None
+        ``(robot_id, plane)`` with plane in :data:`ROBOT_PLANES`, or None when
+        the key is not a concrete per-robot key (wildcards, the reserved id
+        "ref", other planes, other swarms).
+    """
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[0] != PREFIX or parts[2] != "robot":
+        return None
+    _, key_swarm, _, robot_id, plane = parts
+    if swarm is not None and key_swarm != swarm:
+        return None
+    if not is_valid_id(key_swarm) or not is_robot_id(robot_id) or plane not in ROBOT_PLANES:
+        return None
+    return robot_id, plane

@@ -1,0 +1,325 @@
+"""Zenoh session factory shared by every process.
+
+Every program takes the same ``--mode --connect --listen --config --swarm``
+flags (:func:`add_bus_arguments`), turns them into a :class:`BusConfig`
+(:func:`bus_config_from_args`) and opens its session with
+:func:`session_scope`, which retries while the router is not up yet and
+always closes.
+
+Precedence, lowest first: built-in defaults, the ``FLEXFORM_*``
+environment variables (read when the parser is built), command-line flags.
+A zenoh config file (``--config``) is the base of the zenoh configuration;
+the BusConfig's mode and endpoints are written over it, and multicast
+scouting is always switched off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import signal
+import socket
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from bus.keys import Keys
+
+MODES = ("peer", "client", "router")
+"""Zenoh session modes."""
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Where clients and peers connect, and routers listen, unless told otherwise."""
+
+PEER_LISTEN = "tcp/127.0.0.1:0"
+"""A peer's listener when none is given (zenoh's own default is every interface)."""
+
+ENV_MODE = "FLEXFORM_ZENOH_MODE"
+ENV_CONNECT = "FLEXFORM_ZENOH_CONNECT"
+ENV_LISTEN = "FLEXFORM_ZENOH_LISTEN"
+ENV_CONFIG = "FLEXFORM_ZENOH_CONFIG"
+ENV_SWARM = "FLEXFORM_SWARM"
+
+OPEN_TIMEOUT = 10.0
+"""Default deadline of :func:`open_session`, s."""
+
+_ENDPOINT_RE = re.compile(
+    r"(?P<proto>tcp|udp)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>[0-9]{1,5})"
+)
+
+
+class BusError(RuntimeError):
+    """The bus could not be reached or configured."""
+
+
+def validate_endpoint(endpoint: str, *, listen: bool = False) -> str:
+    """Return ``endpoint`` if it looks like ``tcp/HOST:PORT`` or ``udp/HOST:PORT``.
+
+    Port 0 (any free port) is accepted for listen endpoints only.
+
+    Raises
+    ------
+    ValueError
+        With the offending endpoint and the expected form.
+    """
+    match = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
+    if match is None:
+        expected = "expected tcp/HOST:PORT or udp/HOST:PORT"
+        raise ValueError(f"bad zenoh endpoint {endpoint!r}: {expected}")
+    port = int(match["port"])
+    if port > 65535 or (port == 0 and not listen):
+        raise ValueError(f"bad zenoh endpoint {endpoint!r}: port {port} out of range")
+    return endpoint
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the bus.
+
+    Parameters
+    ----------
+    mode : {"client", "peer", "router"}
+    connect : tuple of str, optional
+        Endpoints to connect to. Default ``(DEFAULT_ENDPOINT,)`` for clients
+        and peers, ``()`` for routers.
+    listen : tuple of str, optional
+        Endpoints to listen on. Default ``(DEFAULT_ENDPOINT,)`` for routers,
+        ``()`` otherwise (a peer then listens on ``PEER_LISTEN``).
+    config_file : str, optional
+        A zenoh JSON5 config file to start from.
+    swarm : str
+        Swarm name, the second chunk of every key (see :class:`bus.keys.Keys`).
+    """
+
+    mode: str = "client"
+    connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
+    config_file: str | None = None
+    swarm: str = "default"
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        router = self.mode == "router"
+        connect = _endpoints(self.connect, () if router else (DEFAULT_ENDPOINT,), listen=False)
+        listen = _endpoints(self.listen, (DEFAULT_ENDPOINT,) if router else (), listen=True)
+        if self.mode == "client" and not connect:
+            raise ValueError("a client needs at least one connect endpoint")
+        object.__setattr__(self, "connect", connect)
+        object.__setattr__(self, "listen", listen)
+        Keys(self.swarm)  # validates the swarm name
+
+    @property
+    def keys(self) -> Keys:
+        """The key schema of this swarm."""
+        return Keys(self.swarm)
+
+
+def _endpoints(
+    value: Iterable[str] | str | None, default: tuple[str, ...], *, listen: bool
+) -> tuple[str, ...]:
+    """Normalise an endpoint list (None means the default), validating each."""
+    if value is None:
+        return default
+    items = _split([value] if isinstance(value, str) else value)
+    return tuple(validate_endpoint(item, listen=listen) for item in items)
+
+
+def _split(values: Iterable[str]) -> tuple[str, ...]:
+    """Split comma-separated items and drop blanks."""
+    return tuple(part.strip() for value in values for part in value.split(",") if part.strip())
+
+
+# --- command line ------------------------------------------------------------------
+
+
+class _EndpointList(argparse.Action):
+    """Repeatable, comma-separated endpoint option; the first use replaces the default."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        current = getattr(namespace, self.dest, None)
+        if current is None or current is self.default:
+            current = ()
+        setattr(namespace, self.dest, (*current, *_split([str(values)])))
+
+
+def _env_list(name: str) -> tuple[str, ...] | None:
+    value = os.environ.get(name)
+    return None if value is None else _split([value])
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add ``--mode --connect --listen --config --swarm`` to ``parser``.
+
+    Defaults come from FLEXFORM_ZENOH_MODE, FLEXFORM_ZENOH_CONNECT,
+    FLEXFORM_ZENOH_LISTEN (comma separated), FLEXFORM_ZENOH_CONFIG and
+    FLEXFORM_SWARM, read now. Returns the parser.
+    """
+    group = parser.add_argument_group("bus")
+    group.add_argument(
+        "--mode", choices=MODES, default=os.environ.get(ENV_MODE, "client"),
+        help=f"zenoh session mode (env {ENV_MODE}; default client)",
+    )  # fmt: skip
+    group.add_argument(
+        "--connect", action=_EndpointList, default=_env_list(ENV_CONNECT), metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable or comma separated (env {ENV_CONNECT}; "
+        f"default {DEFAULT_ENDPOINT} unless router)",
+    )  # fmt: skip
+    group.add_argument(
+        "--listen", action=_EndpointList, default=_env_list(ENV_LISTEN), metavar="ENDPOINT",
+        help=f"endpoint to listen on, repeatable or comma separated (env {ENV_LISTEN}; "
+        f"default {DEFAULT_ENDPOINT} for a router, {PEER_LISTEN} for a peer)",
+    )  # fmt: skip
+    group.add_argument(
+        "--config", default=os.environ.get(ENV_CONFIG), metavar="FILE",
+        help=f"zenoh JSON5 config file to start from (env {ENV_CONFIG})",
+    )  # fmt: skip
+    group.add_argument(
+        "--swarm", default=os.environ.get(ENV_SWARM, "default"),
+        help=f"swarm name, the key prefix flexform/<swarm>/ (env {ENV_SWARM})",
+    )  # fmt: skip
+    return parser
+
+
+def bus_config_from_args(ns: argparse.Namespace) -> BusConfig:
+    """Build a BusConfig from the namespace :func:`add_bus_arguments` fills."""
+    return BusConfig(
+        mode=ns.mode, connect=ns.connect, listen=ns.listen, config_file=ns.config,
+        swarm=ns.swarm,
+    )  # fmt: skip
+
+
+# --- zenoh ----------------------------------------------------------------------------
+
+
+def _insert(conf: zenoh.Config, path: str, value: Any) -> None:
+    """Set one config entry (zenoh takes JSON5 text, not Python values)."""
+    try:
+        conf.insert_json5(path, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise ValueError(f"zenoh rejected {path}={value!r}: {exc}") from exc
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """The zenoh configuration for ``cfg``.
+
+    Multicast scouting is always off (endpoints are explicit). Gossip is off
+    for clients, which only talk to their router; peers and routers keep it,
+    because in zenoh 1.10 a router does not forward between two peers: peers
+    must mesh directly, and learn each other's (loopback) listeners by gossip.
+    """
+    if cfg.config_file is not None:
+        try:
+            conf = zenoh.Config.from_file(cfg.config_file)
+        except zenoh.ZError as exc:
+            raise ValueError(f"bad zenoh config file {cfg.config_file!r}: {exc}") from exc
+    else:
+        conf = zenoh.Config()
+    listen = cfg.listen or ((PEER_LISTEN,) if cfg.mode == "peer" else ())
+    _insert(conf, "mode", cfg.mode)
+    _insert(conf, "connect/endpoints", list(cfg.connect or ()))
+    _insert(conf, "listen/endpoints", list(listen))
+    _insert(conf, "scouting/multicast/enabled", False)
+    if cfg.mode == "client":
+        _insert(conf, "scouting/gossip/enabled", False)
+    return conf
+
+
+def open_session(
+    cfg: BusConfig,
+    *,
+    retries: int | None = None,
+    backoff: float = 0.05,
+    max_backoff: float = 1.0,
+    timeout: float = OPEN_TIMEOUT,
+) -> zenoh.Session:
+    """Open a zenoh session, retrying with jittered exponential backoff.
+
+    A client whose router is not up fails in ``zenoh.open`` at once; this
+    retries until it succeeds, ``retries`` further attempts were made (no
+    limit if None) or ``timeout`` seconds passed.
+
+    Raises
+    ------
+    BusError
+        When the deadline or the retries run out, naming mode, endpoints and
+        the last zenoh error.
+    """
+    last_error: Exception | None = None
+    deadline = time.monotonic() + timeout
+    jitter = random.Random()
+    attempt = 0
+    while True:
+        try:
+            return zenoh.open(zenoh_config(cfg))
+        except zenoh.ZError as exc:
+            last_error = exc
+        attempt += 1
+        remaining = deadline - time.monotonic()
+        if remaining <= 0 or (retries is not None and attempt > retries):
+            break
+        delay = min(backoff * 2 ** (attempt - 1), max_backoff) * jitter.uniform(0.5, 1.0)
+        time.sleep(min(delay, remaining))
+    raise BusError(
+        f"could not open a zenoh {cfg.mode} session (connect={list(cfg.connect or ())}, "
+        f"listen={list(cfg.listen or ())}) after {attempt} attempts in {timeout:g} s: {last_error}"
+    )
+
+
+@contextmanager
+def session_scope(cfg: BusConfig, **open_kwargs: Any) -> Iterator[zenoh.Session]:
+    """Open a session with :func:`open_session` and always close it."""
+    session = open_session(cfg, **open_kwargs)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+# --- process helpers -----------------------------------------------------------------
+
+Handler = Callable[[int, FrameType | None], Any] | int | None
+
+
+def _exit_on_signal(signum: int, frame: FrameType | None) -> None:
+    """Raise SystemExit(128 + signum) so ``with`` and ``finally`` blocks run."""
+    raise SystemExit(128 + signum)
+
+
+def install_signal_handlers() -> dict[int, Handler]:
+    """Turn SIGTERM into SystemExit and SIGINT into KeyboardInterrupt.
+
+    Call from the main thread (Python delivers signals there). Without this,
+    SIGTERM kills the process without running cleanup, and a process with a
+    callback subscriber never exits until ``session.close()``.
+
+    Returns
+    -------
+    dict
+        The previous handlers by signal number, for ``signal.signal`` to restore.
+    """
+    return {
+        signal.SIGTERM: signal.signal(signal.SIGTERM, _exit_on_signal),
+        signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+    }
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free on ``host`` a moment ago (for tests)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]

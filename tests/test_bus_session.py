@@ -1,0 +1,264 @@
+"""Session factory: config, flags, a real router with two clients, retries, signals."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from bus.codec import StateMsg, decode, encode
+from bus.keys import Keys
+from bus.session import (
+    DEFAULT_ENDPOINT,
+    PEER_LISTEN,
+    BusConfig,
+    BusError,
+    add_bus_arguments,
+    bus_config_from_args,
+    free_tcp_port,
+    open_session,
+    session_scope,
+    validate_endpoint,
+    zenoh_config,
+)
+
+ENV_NAMES = (
+    "FLEXFORM_ZENOH_MODE", "FLEXFORM_ZENOH_CONNECT", "FLEXFORM_ZENOH_LISTEN",
+    "FLEXFORM_ZENOH_CONFIG", "FLEXFORM_SWARM",
+)  # fmt: skip
+
+
+@pytest.fixture
+def clean_env(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
+    for name in ENV_NAMES:
+        monkeypatch.delenv(name, raising=False)
+    return monkeypatch
+
+
+def wait_for(condition: Callable[[], Any], timeout: float = 5.0, step: float = 0.01) -> Any:
+    """Poll ``condition`` until it returns something truthy or the deadline passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        result = condition()
+        if result:
+            return result
+        time.sleep(step)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
+def as_json(cfg: BusConfig) -> dict[str, Any]:
+    return json.loads(str(zenoh_config(cfg)))
+
+
+# --- BusConfig and zenoh config -------------------------------------------------------
+
+
+def test_defaults_by_mode() -> None:
+    client = BusConfig()
+    assert client.mode == "client" and client.connect == (DEFAULT_ENDPOINT,)
+    assert client.listen == () and client.swarm == "default"
+    router = BusConfig(mode="router")
+    assert router.connect == () and router.listen == (DEFAULT_ENDPOINT,)
+    assert BusConfig(mode="peer").connect == (DEFAULT_ENDPOINT,)
+    assert BusConfig(swarm="s1").keys == Keys("s1")
+
+
+def test_endpoints_normalised() -> None:
+    cfg = BusConfig(connect=["tcp/127.0.0.1:1,tcp/127.0.0.1:2", " udp/10.0.0.1:7447 "])
+    assert cfg.connect == ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "udp/10.0.0.1:7447")
+    assert BusConfig(connect="tcp/localhost:7000").connect == ("tcp/localhost:7000",)
+
+
+@pytest.mark.parametrize(
+    "endpoint",
+    ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "http/x:1", "tcp/:1",
+     "tcp/127.0.0.1:0", "tcp/a b:1", ""],
+)  # fmt: skip
+def test_bad_endpoints_rejected(endpoint: str) -> None:
+    with pytest.raises(ValueError, match="endpoint"):
+        BusConfig(connect=(endpoint,))
+
+
+def test_endpoint_forms() -> None:
+    assert validate_endpoint("tcp/[::1]:7447") == "tcp/[::1]:7447"
+    assert validate_endpoint("tcp/127.0.0.1:0", listen=True) == "tcp/127.0.0.1:0"
+
+
+def test_bad_config_rejected() -> None:
+    with pytest.raises(ValueError, match="mode"):
+        BusConfig(mode="broker")
+    with pytest.raises(ValueError, match="client"):
+        BusConfig(connect=())
+    with pytest.raises(ValueError, match="swarm"):
+        BusConfig(swarm="a/b")
+
+
+def test_zenoh_config_client() -> None:
+    conf = as_json(BusConfig(connect=("tcp/127.0.0.1:7000",)))
+    assert conf["mode"] == "client"
+    assert conf["connect"]["endpoints"] == ["tcp/127.0.0.1:7000"]
+    assert conf["scouting"]["multicast"]["enabled"] is False
+    assert conf["scouting"]["gossip"]["enabled"] is False
+
+
+def test_zenoh_config_peer_listens_on_loopback_only() -> None:
+    conf = as_json(BusConfig(mode="peer"))
+    assert conf["listen"]["endpoints"] == [PEER_LISTEN]
+    assert conf["scouting"]["multicast"]["enabled"] is False
+
+
+def test_zenoh_config_router() -> None:
+    conf = as_json(BusConfig(mode="router", listen=("tcp/127.0.0.1:7001",)))
+    assert conf["mode"] == "router" and conf["connect"]["endpoints"] == []
+    assert conf["listen"]["endpoints"] == ["tcp/127.0.0.1:7001"]
+
+
+def test_config_file_is_base_but_multicast_stays_off(tmp_path: Path) -> None:
+    path = tmp_path / "z.json5"
+    path.write_text('{ scouting: { multicast: { enabled: true } }, queries_default_timeout: 1234 }')
+    conf = as_json(BusConfig(config_file=str(path)))
+    assert conf["scouting"]["multicast"]["enabled"] is False
+    assert conf["queries_default_timeout"] == 1234
+    with pytest.raises(ValueError, match="config file"):
+        zenoh_config(BusConfig(config_file=str(tmp_path / "missing.json5")))
+
+
+# --- command line -----------------------------------------------------------------------
+
+
+def parse(argv: list[str]) -> BusConfig:
+    return bus_config_from_args(add_bus_arguments(argparse.ArgumentParser()).parse_args(argv))
+
+
+def test_flags_defaults(clean_env: pytest.MonkeyPatch) -> None:
+    assert parse([]) == BusConfig()
+
+
+def test_flags_repeatable_and_comma_separated(clean_env: pytest.MonkeyPatch) -> None:
+    cfg = parse(["--mode", "peer", "--connect", "tcp/127.0.0.1:1,tcp/127.0.0.1:2",
+                 "--connect", "tcp/127.0.0.1:3", "--listen", "tcp/127.0.0.1:0",
+                 "--swarm", "s9"])  # fmt: skip
+    assert cfg.mode == "peer" and cfg.swarm == "s9"
+    assert cfg.connect == ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2", "tcp/127.0.0.1:3")
+    assert cfg.listen == ("tcp/127.0.0.1:0",)
+
+
+def test_flags_env_defaults_and_override(clean_env: pytest.MonkeyPatch) -> None:
+    clean_env.setenv("FLEXFORM_ZENOH_MODE", "router")
+    clean_env.setenv("FLEXFORM_ZENOH_LISTEN", "tcp/127.0.0.1:8001,tcp/127.0.0.1:8002")
+    clean_env.setenv("FLEXFORM_ZENOH_CONFIG", "/etc/z.json5")
+    clean_env.setenv("FLEXFORM_SWARM", "envswarm")
+    cfg = parse([])
+    assert cfg.mode == "router" and cfg.swarm == "envswarm"
+    assert cfg.listen == ("tcp/127.0.0.1:8001", "tcp/127.0.0.1:8002")
+    assert cfg.config_file == "/etc/z.json5"
+    cfg = parse(["--listen", "tcp/127.0.0.1:9000", "--mode", "client"])
+    assert cfg.listen == ("tcp/127.0.0.1:9000",)  # replaces the env default, not appended
+    assert cfg.mode == "client" and cfg.connect == (DEFAULT_ENDPOINT,)
+
+
+# --- real zenoh -------------------------------------------------------------------------
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with session_scope(BusConfig(mode="router", listen=(endpoint,)), timeout=5.0):
+        yield endpoint
+
+
+def test_state_through_router_between_two_clients(router: str) -> None:
+    keys = Keys("t1")
+    cfg = BusConfig(connect=(router,), swarm="t1")
+    msg = StateMsg.reference(seq=1, t=0.1, stamp=time.time(), x=1.0, y=2.0, theta=0.5,
+                             ref_v=0.3, ref_omega=0.1)  # fmt: skip
+    with session_scope(cfg, timeout=5.0) as sender, session_scope(cfg, timeout=5.0) as receiver:
+        assert list(sender.info.routers_zid()) and not list(sender.info.peers_zid())
+        sub = receiver.declare_subscriber(keys.reference())
+        pub = sender.declare_publisher(keys.reference(), express=True)
+
+        def received() -> zenoh.Sample | None:
+            pub.put(encode(msg))
+            return sub.try_recv()
+
+        sample = wait_for(received)
+        assert str(sample.key_expr) == keys.reference()
+        assert decode(sample.payload.to_bytes(), "state", "ref") == msg
+
+
+def test_open_session_dead_port_raises_within_deadline() -> None:
+    cfg = BusConfig(connect=(f"tcp/127.0.0.1:{free_tcp_port()}",))
+    start = time.monotonic()
+    with pytest.raises(BusError, match="client session") as info:
+        open_session(cfg, timeout=0.5, backoff=0.02)
+    elapsed = time.monotonic() - start
+    assert 0.4 < elapsed < 2.0, elapsed
+    assert "attempts" in str(info.value)
+
+
+def test_open_session_retries_limit() -> None:
+    cfg = BusConfig(connect=(f"tcp/127.0.0.1:{free_tcp_port()}",))
+    with pytest.raises(BusError, match="after 3 attempts"):
+        open_session(cfg, retries=2, backoff=0.01, timeout=5.0)
+
+
+def test_open_session_waits_for_late_router() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    done = threading.Event()
+
+    def late_router() -> None:
+        time.sleep(0.3)
+        with session_scope(BusConfig(mode="router", listen=(endpoint,)), timeout=5.0):
+            done.wait(10.0)
+
+    thread = threading.Thread(target=late_router)
+    thread.start()
+    try:
+        with session_scope(BusConfig(connect=(endpoint,)), timeout=5.0, backoff=0.02) as s:
+            assert list(s.info.routers_zid())
+    finally:
+        done.set()
+        thread.join(10.0)
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys, threading
+    from bus.session import BusConfig, install_signal_handlers, session_scope
+    install_signal_handlers()
+    try:
+        with session_scope(BusConfig(mode="peer", connect=())) as s:
+            s.declare_subscriber("flexform/t/x", lambda sample: None)
+            print("ready", flush=True)
+            threading.Event().wait(30)
+    finally:
+        print("cleaned", flush=True)
+    """
+)
+
+
+def test_sigterm_runs_cleanup_and_exits() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "ready"
+        proc.terminate()
+        out, err = proc.communicate(timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "cleaned" in out, err
+    assert proc.returncode == 128 + 15, err
