@@ -1,0 +1,33 @@
+"""One control step of a robot, shared by the agent process and the engine.
+
+From the upstream message a robot holds (a reference state and its age) to
+a velocity command: move the state forward over its age (optional delay
+compensation), walk the hops to the target point (22)-(24), track it with
+(13)-(14). Vectorized: the engine calls it for (trials, robots) at once,
+an agent process for its one robot. No I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.formation import RefState, apply_hops, predict
+from agent.law import Tracking, track
+from agent.params import Gains
+
+
+def target_point(held: RefState, age, kinds: np.ndarray, params: np.ndarray,
+                 compensate: bool) -> RefState:
+    """The robot's target from the upstream state it holds, ``age`` seconds old."""
+    source = predict(held, age) if compensate else held
+    return apply_hops(source, kinds, params)
+
+
+def control_step(x, y, theta, target: RefState, has_target, gains: Gains) -> Tracking:
+    """Command for robots at (x, y, θ). Without a target yet (``has_target``
+    false: nothing heard since start) a robot stands still, errors 0."""
+    result = track(x, y, theta, *target, gains)
+    if np.all(has_target):
+        return result
+    zero = np.zeros_like(result.v)
+    return Tracking(*(np.where(has_target, r, zero) for r in result))

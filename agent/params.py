@@ -1,0 +1,67 @@
+"""Gains and numerical constants of the control law, named once, with units.
+
+Every other module imports these; a scenario file may override the gains
+(``[gains]`` table), never the numerical guards.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+# Numerical guards (not tuning knobs).
+#: |ω_t| below this is replaced by ±OMEGA_MIN in (2) (Remark 1) [rad/s].
+OMEGA_MIN = 1e-3
+#: a target with |v_t| and |ω_t| below these is "at rest" (no route) [m/s], [rad/s].
+REST_V = 1e-4
+REST_OMEGA = 1e-4
+#: below this distance the line of sight is undefined; take λ = θ_c [m].
+LOS_MIN = 1e-9
+#: radius guard for 1/r_c in (14), robot at the centre of rotation [m].
+RADIUS_MIN = 1e-6
+#: |cos q_c| below this: v_c := 0 (ρ -> 0 faster than cos q_c) [-].
+COS_MIN = 1e-12
+#: at-rest rule: within this distance of the point, turn to the target heading [m].
+REST_HOLD_RADIUS = 0.02
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains of the tracking law (13)-(15) and the field (6).
+
+    Attributes
+    ----------
+    k_d : float
+        Convergence rate of the extended vector field (6) [1/m].
+    k_l : float
+        Distance-error gain of (13) [1/s].
+    k_theta : float
+        Heading-error gain of (14) [1/s].
+    sigma : float
+        Width of ρ in (15) [rad]; smaller is tighter (Theorem 1).
+    eps : float
+        Smoothing of sgn(ω_t) by tanh(ω_t/eps) in (14) only [rad/s].
+    omega_min : float
+        Remark 1's small-ω replacement in (2) [rad/s].
+
+    Defaults are those of the closed-loop check in EQUATIONS.md
+    (k_d = 1, k_l = 1, k_θ = 2, σ = 0.3, ε = 0.05).
+    """
+
+    k_d: float = 1.0
+    k_l: float = 1.0
+    k_theta: float = 2.0
+    sigma: float = 0.3
+    eps: float = 0.05
+    omega_min: float = OMEGA_MIN
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise TypeError(f"gain {f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value <= 0:
+                raise ValueError(f"gain {f.name} must be finite and > 0, got {value!r}")
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)

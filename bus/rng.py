@@ -1,0 +1,44 @@
+"""Counter-based random numbers: u = U(seed, key_1, ..., key_n) in [0, 1).
+
+Every random decision of a run (a message's fate on a link, measurement
+noise) is a pure function of the run's seed and what the decision is about
+(link, sequence number, channel), not of a stream's position. So a robot
+process and the in-process engine draw the same numbers for the same
+message whatever order things happen in, and a batch of trials can draw
+them all at once with numpy. The mixer is SplitMix64's finaliser.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+def stable_id(name: str) -> int:
+    """A stable 32-bit number for a name (robot id, channel); not Python's
+    salted ``hash``, so every process agrees."""
+    return zlib.crc32(name.encode("utf-8"))
+
+
+def uniform(seed, *keys) -> np.ndarray:
+    """Uniform numbers in [0, 1), one per broadcast element of the inputs.
+
+    ``seed`` and ``keys`` are non-negative integers or integer arrays.
+    """
+    with np.errstate(over="ignore"):
+        h = _mix(np.asarray(seed, dtype=np.uint64) + _GOLDEN)
+        for key in keys:
+            h = _mix(h ^ (np.asarray(key, dtype=np.uint64) + _GOLDEN))
+    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)

@@ -1,0 +1,239 @@
+"""The in-process engine: a whole scenario in one process, batched over trials.
+
+It runs exactly what the distributed swarm runs, with the same information
+rule: at tick k a robot uses the newest upstream message due by k (sent at
+k - 1 or earlier, see bus/links.py), passes downstream its measured pose and
+the reference velocity of the point it tracks (EQUATIONS.md, finding 1),
+and tracks its point with the law (agent/controller.py). Link faults and
+measurement noise come from bus/links.py with counter-based random numbers
+keyed by (seed, link, seq), so a lockstep run of the real processes with the
+same seed draws the same numbers. Arrays are (trials, robots); trials share
+the scenario and differ by seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.controller import control_step, target_point
+from agent.formation import RefState
+from agent.hierarchy import hop_arrays, max_depth, roles_without
+from bus.links import REFERENCE, DeliveryBuffer, LinkModel, decide, link_keys
+from supervisor.faults import process_schedule
+from supervisor.reference import build_reference
+from supervisor.scenario import Scenario
+from world.kinematics import clip_command, unicycle_step
+
+#: the world stops a robot whose agent has been silent this long [s]
+SILENCE_TIMEOUT = 0.1
+#: a control tick computed on upstream data older than this counts as stale [s]
+STALE_AFTER = 0.1
+
+TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
+                     "e_l", "e_theta", "e_r")
+ERROR_FIELDS = ("e_l", "e_theta")
+COUNTER_FIELDS = ("received", "dropped", "late", "stale", "duplicated")
+
+
+@dataclass
+class EngineResult:
+    """Samples at ticks 0..K-1: ``data[field]`` has shape (trials, K, robots)."""
+
+    scenario: Scenario
+    seeds: np.ndarray
+    t: np.ndarray
+    data: dict[str, np.ndarray]
+    counters: dict[str, np.ndarray]  #: (trials, robots)
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return self.scenario.robot_ids
+
+    def trial(self, b: int) -> EngineResult:
+        """One trial as a batch of one."""
+        return EngineResult(self.scenario, self.seeds[b:b + 1], self.t,
+                            {k: v[b:b + 1] for k, v in self.data.items()},
+                            {k: v[b:b + 1] for k, v in self.counters.items()}, self.events)
+
+
+@dataclass
+class _Links:
+    """The data-plane links of one (phase, lost-robots) configuration."""
+
+    upstream: np.ndarray  #: index of each robot's upstream, N for the reference
+    names: list[tuple[str, str]]
+    kinds: np.ndarray
+    params: np.ndarray
+    src_key: np.ndarray
+    dst_key: np.ndarray
+    noisy: np.ndarray  #: bool: robot-to-robot links carry measurement noise
+
+
+def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int) -> _Links:
+    ids = scenario.robot_ids
+    roles = roles_without(scenario.phases[phase], lost)
+    index = {rid: i for i, rid in enumerate(ids)} | {REFERENCE: len(ids)}
+    upstream = np.array([index[roles[r].upstream] for r in ids])
+    names = [(roles[r].upstream, r) for r in ids]
+    kinds, params = hop_arrays(roles, ids, depth)
+    src_key, dst_key = link_keys([s for s, _ in names], [d for _, d in names])
+    noisy = np.array([s != REFERENCE for s, _ in names])
+    return _Links(upstream, names, kinds, params, src_key, dst_key, noisy)
+
+
+def simulate(scenario: Scenario, seeds: Sequence[int] | np.ndarray | None = None, *,
+             fields: Sequence[str] = TRAJECTORY_FIELDS, dtype: type = np.float64,
+             link_model: LinkModel | None = None) -> EngineResult:
+    """Run ``scenario`` once per seed (default: the scenario's seed), all at once."""
+    seeds = np.atleast_1d(np.asarray([scenario.seed] if seeds is None else seeds, dtype=np.int64))
+    model = link_model if link_model is not None else LinkModel(scenario.link_faults)
+    return _Engine(scenario, seeds, model, tuple(fields), dtype).run()
+
+
+class _Engine:
+    def __init__(self, scenario: Scenario, seeds: np.ndarray, model: LinkModel,
+                 fields: tuple[str, ...], dtype: type) -> None:
+        self.sc, self.model, self.fields = scenario, model, fields
+        self.B, self.N, self.K = len(seeds), len(scenario.robots), scenario.ticks
+        self.seed_col = seeds.astype(np.uint64)[:, None]
+        self.ref = build_reference(scenario)
+        self.procs = process_schedule(scenario)
+        self.depth = max_depth(scenario.phases)
+        self.horizon = int(np.ceil(model.max_delay / scenario.dt)) + 3
+        self.data = {f: np.zeros((self.B, self.K, self.N), dtype=dtype) for f in fields}
+        self.counters = {c: np.zeros((self.B, self.N), dtype=np.int64) for c in COUNTER_FIELDS}
+        self.events: list[tuple[float, str, str]] = []
+        self._link_cache: dict[tuple[int, frozenset[str]], _Links] = {}
+        self._init_state(seeds)
+
+    def _init_state(self, seeds: np.ndarray) -> None:
+        B, N, H = self.B, self.N, self.horizon
+        start = np.array([r.start for r in self.sc.robots])
+        self.x, self.y, self.theta = (np.tile(start[:, i], (B, 1)) for i in range(3))
+        self.buffer = DeliveryBuffer((B, N), H)
+        self.burst_bad = np.zeros((B, N), dtype=bool)
+        self.held = np.zeros((5, B, N))  # upstream state held: x, y, θ, v, ω
+        self.held_tick = np.zeros((B, N), dtype=np.int64)
+        self.held_seq = np.full((B, N), -1, dtype=np.int64)
+        self.has_target = np.zeros((B, N), dtype=bool)
+        self.held_kinds = np.zeros((B, N, self.depth), dtype=np.int8)
+        self.held_params = np.zeros((B, N, self.depth))
+        self.outbox = np.zeros((H, 5, B, N + 1))  # what each sender published, by tick
+        self.sent = np.zeros((H, N + 1), dtype=bool)
+        self.cmd = np.zeros((2, B, N))
+        self.silent_ticks = np.zeros(N, dtype=np.int64)
+        self.links: _Links | None = None
+
+    def links_at(self, k: int) -> _Links:
+        key = (self.sc.phase_at(k * self.sc.dt), self.procs.lost_at(k, self.sc.robot_ids))
+        if key not in self._link_cache:
+            self._link_cache[key] = _links_for(self.sc, key[0], key[1], self.depth)
+        return self._link_cache[key]
+
+    def run(self) -> EngineResult:
+        for k in range(self.K):
+            self.step(k)
+        t = np.arange(self.K) * self.sc.dt
+        return EngineResult(self.sc, self.seed_col[:, 0].astype(np.int64), t, self.data,
+                            self.counters, self.events)
+
+    def step(self, k: int) -> None:
+        links = self.links_at(k)
+        self._switch_links(k, links)
+        self._restart_fresh(k)
+        self._deliver(k, links)
+        running = self.procs.running[k]
+        age = (k - self.held_tick) * self.sc.dt
+        target = target_point(RefState(*self.held), age, self.held_kinds, self.held_params,
+                              self.sc.control.predict)
+        tracking = control_step(self.x, self.y, self.theta, target, self.has_target,
+                                self.sc.gains)
+        self.counters["stale"] += running & self.has_target & (age > STALE_AFTER + 1e-9)
+        self._command(tracking, running)
+        self._record(k, target, tracking)
+        self._publish(k, target, running)
+        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, self.cmd[0],
+                                                   self.cmd[1], self.sc.dt)
+
+    def _switch_links(self, k: int, links: _Links) -> None:
+        if self.links is not None and links is not self.links:
+            changed = links.upstream != self.links.upstream
+            if np.any(changed):
+                # a new upstream: its earlier messages never reach us; keep what we
+                # hold (and its hops) until its first message arrives
+                self.buffer.reset(np.broadcast_to(changed, (self.B, self.N)))
+                self.held_seq[:, changed] = -1
+                self.burst_bad[:, changed] = False
+                names = [f"{links.names[i][1]}<-{links.names[i][0]}"
+                         for i in np.flatnonzero(changed)]
+                self.events.append((k * self.sc.dt, "relink", ", ".join(names)))
+        self.links = links
+
+    def _restart_fresh(self, k: int) -> None:
+        fresh = self.procs.fresh[k]
+        if np.any(fresh):
+            self.buffer.reset(np.broadcast_to(fresh, (self.B, self.N)))
+            self.held_seq[:, fresh] = -1
+            self.has_target[:, fresh] = False
+            self.burst_bad[:, fresh] = False
+
+    def _deliver(self, k: int, links: _Links) -> None:
+        if k == 0:
+            return
+        j = k - 1
+        sent = self.sent[j % self.horizon][links.upstream] & self.procs.running[k]
+        params = self.model.params(links.names, j * self.sc.dt)
+        fate = decide(params, self.seed_col, links.src_key, links.dst_key, j, self.burst_bad)
+        self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
+        self.buffer.record(j, fate, self.sc.dt, sent)
+        self.counters["dropped"] += sent & ~fate.delivered
+        self.counters["duplicated"] += sent & fate.duplicated
+        running = self.procs.running[k]
+        arrivals = self.buffer.arrivals(k, self.held_seq)
+        self.counters["received"] += np.where(running, arrivals.arrived + 0, 0)
+        self.counters["late"] += np.where(running, arrivals.late, 0)
+        new = (arrivals.newest >= 0) & running
+        if not np.any(new):
+            return
+        seq = np.where(new, arrivals.newest, 0)
+        msg = self.outbox[seq % self.horizon, :, np.arange(self.B)[:, None], links.upstream]
+        msg = np.moveaxis(msg, -1, 0)  # (5, B, N)
+        noise = self.sc.noise.sample(self.seed_col, links.src_key, links.dst_key, seq)
+        msg = msg + np.where(links.noisy, np.stack(noise), 0.0)
+        self.held = np.where(new, msg, self.held)
+        self.held_tick = np.where(new, seq, self.held_tick)
+        self.held_seq = np.where(new, seq, self.held_seq)
+        self.has_target |= new
+        self.held_kinds = np.where(new[..., None], links.kinds, self.held_kinds)
+        self.held_params = np.where(new[..., None], links.params, self.held_params)
+
+    def _record(self, k: int, target: RefState, tracking) -> None:
+        values = {"x": self.x, "y": self.y, "theta": self.theta, "v": self.cmd[0],
+                  "omega": self.cmd[1], "target_x": target.x, "target_y": target.y,
+                  "target_theta": target.theta, "e_l": tracking.e_l,
+                  "e_theta": tracking.e_theta, "e_r": tracking.e_r}
+        for name in self.fields:
+            self.data[name][:, k, :] = values[name]
+
+    def _publish(self, k: int, target: RefState, running: np.ndarray) -> None:
+        slot = k % self.horizon
+        self.outbox[slot, :, :, :self.N] = (self.x, self.y, self.theta, target.v, target.omega)
+        r = self.ref
+        self.outbox[slot, :, :, self.N] = np.array([r.x[k], r.y[k], r.theta[k], r.v[k],
+                                                    r.omega[k]])[:, None]
+        self.sent[slot, :self.N] = running
+        self.sent[slot, self.N] = True
+
+    def _command(self, tracking, running: np.ndarray) -> None:
+        """The velocity the world applies: the agent's, limited, or a safe stop."""
+        limits = self.sc.limits
+        v, omega = clip_command(tracking.v, tracking.omega, limits.v_max, limits.omega_max)
+        self.silent_ticks = np.where(running, 0, self.silent_ticks + 1)
+        # a silent agent's last command stands until the world's safe stop
+        hold = self.silent_ticks * self.sc.dt <= SILENCE_TIMEOUT + 1e-9
+        self.cmd[0] = np.where(running, v, np.where(hold, self.cmd[0], 0.0))
+        self.cmd[1] = np.where(running, omega, np.where(hold, self.cmd[1], 0.0))
