@@ -18,24 +18,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.controller import control_step, target_point
+from agent.controller import control_step
 from agent.formation import RefState
 from agent.hierarchy import hop_arrays, max_depth, roles_without
-from bus.links import REFERENCE, DeliveryBuffer, LinkModel, decide, link_keys
+from agent.uplink import COUNTERS, Uplink
+from bus.links import REFERENCE, LinkModel, link_keys
 from supervisor.faults import process_schedule
 from supervisor.reference import build_reference
 from supervisor.scenario import Scenario
-from world.kinematics import clip_command, unicycle_step
-
-#: the world stops a robot whose agent has been silent this long [s]
-SILENCE_TIMEOUT = 0.1
-#: a control tick computed on upstream data older than this counts as stale [s]
-STALE_AFTER = 0.1
+from world.actuation import applied_command
+from world.kinematics import unicycle_step
 
 TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
                      "e_l", "e_theta", "e_r")
 ERROR_FIELDS = ("e_l", "e_theta")
-COUNTER_FIELDS = ("received", "dropped", "late", "stale", "duplicated")
+COUNTER_FIELDS = COUNTERS
 
 
 @dataclass
@@ -105,7 +102,6 @@ class _Engine:
         self.depth = max_depth(scenario.phases)
         self.horizon = int(np.ceil(model.max_delay / scenario.dt)) + 3
         self.data = {f: np.zeros((self.B, self.K, self.N), dtype=dtype) for f in fields}
-        self.counters = {c: np.zeros((self.B, self.N), dtype=np.int64) for c in COUNTER_FIELDS}
         self.events: list[tuple[float, str, str]] = []
         self._link_cache: dict[tuple[int, frozenset[str]], _Links] = {}
         self._init_state(seeds)
@@ -114,14 +110,9 @@ class _Engine:
         B, N, H = self.B, self.N, self.horizon
         start = np.array([r.start for r in self.sc.robots])
         self.x, self.y, self.theta = (np.tile(start[:, i], (B, 1)) for i in range(3))
-        self.buffer = DeliveryBuffer((B, N), H)
-        self.burst_bad = np.zeros((B, N), dtype=bool)
-        self.held = np.zeros((5, B, N))  # upstream state held: x, y, θ, v, ω
-        self.held_tick = np.zeros((B, N), dtype=np.int64)
-        self.held_seq = np.full((B, N), -1, dtype=np.int64)
-        self.has_target = np.zeros((B, N), dtype=bool)
-        self.held_kinds = np.zeros((B, N, self.depth), dtype=np.int8)
-        self.held_params = np.zeros((B, N, self.depth))
+        self.uplink = Uplink((B, N), self.depth, self.model, self.sc.noise, self.seed_col,
+                             self.sc.dt)
+        self.counters = self.uplink.counters
         self.outbox = np.zeros((H, 5, B, N + 1))  # what each sender published, by tick
         self.sent = np.zeros((H, N + 1), dtype=bool)
         self.cmd = np.zeros((2, B, N))
@@ -144,15 +135,14 @@ class _Engine:
     def step(self, k: int) -> None:
         links = self.links_at(k)
         self._switch_links(k, links)
-        self._restart_fresh(k)
-        self._deliver(k, links)
+        fresh = self.procs.fresh[k]
+        if np.any(fresh):
+            self.uplink.relink(np.broadcast_to(fresh, (self.B, self.N)), k, forget=True)
         running = self.procs.running[k]
-        age = (k - self.held_tick) * self.sc.dt
-        target = target_point(RefState(*self.held), age, self.held_kinds, self.held_params,
-                              self.sc.control.predict)
-        tracking = control_step(self.x, self.y, self.theta, target, self.has_target,
+        self._deliver(k, links, running)
+        target, _ = self.uplink.target(k, self.sc.control.predict, running)
+        tracking = control_step(self.x, self.y, self.theta, target, self.uplink.has_target,
                                 self.sc.gains)
-        self.counters["stale"] += running & self.has_target & (age > STALE_AFTER + 1e-9)
         self._command(tracking, running)
         self._record(k, target, tracking)
         self._publish(k, target, running)
@@ -163,53 +153,25 @@ class _Engine:
         if self.links is not None and links is not self.links:
             changed = links.upstream != self.links.upstream
             if np.any(changed):
-                # a new upstream: its earlier messages never reach us; keep what we
-                # hold (and its hops) until its first message arrives
-                self.buffer.reset(np.broadcast_to(changed, (self.B, self.N)))
-                self.held_seq[:, changed] = -1
-                self.burst_bad[:, changed] = False
+                self.uplink.relink(np.broadcast_to(changed, (self.B, self.N)), k)
                 names = [f"{links.names[i][1]}<-{links.names[i][0]}"
                          for i in np.flatnonzero(changed)]
                 self.events.append((k * self.sc.dt, "relink", ", ".join(names)))
         self.links = links
 
-    def _restart_fresh(self, k: int) -> None:
-        fresh = self.procs.fresh[k]
-        if np.any(fresh):
-            self.buffer.reset(np.broadcast_to(fresh, (self.B, self.N)))
-            self.held_seq[:, fresh] = -1
-            self.has_target[:, fresh] = False
-            self.burst_bad[:, fresh] = False
-
-    def _deliver(self, k: int, links: _Links) -> None:
-        if k == 0:
-            return
-        j = k - 1
-        sent = self.sent[j % self.horizon][links.upstream] & self.procs.running[k]
-        params = self.model.params(links.names, j * self.sc.dt)
-        fate = decide(params, self.seed_col, links.src_key, links.dst_key, j, self.burst_bad)
-        self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
-        self.buffer.record(j, fate, self.sc.dt, sent)
-        self.counters["dropped"] += sent & ~fate.delivered
-        self.counters["duplicated"] += sent & fate.duplicated
-        running = self.procs.running[k]
-        arrivals = self.buffer.arrivals(k, self.held_seq)
-        self.counters["received"] += np.where(running, arrivals.arrived + 0, 0)
-        self.counters["late"] += np.where(running, arrivals.late, 0)
-        new = (arrivals.newest >= 0) & running
+    def _deliver(self, k: int, links: _Links, running: np.ndarray) -> None:
+        if k > 0:
+            j = k - 1
+            sent = self.sent[j % self.horizon][links.upstream] & running
+            self.uplink.sent(j, links.names, links.src_key, links.dst_key, sent)
+        arrivals = self.uplink.due(k, running)
+        new = arrivals.newest >= 0
         if not np.any(new):
             return
         seq = np.where(new, arrivals.newest, 0)
         msg = self.outbox[seq % self.horizon, :, np.arange(self.B)[:, None], links.upstream]
-        msg = np.moveaxis(msg, -1, 0)  # (5, B, N)
-        noise = self.sc.noise.sample(self.seed_col, links.src_key, links.dst_key, seq)
-        msg = msg + np.where(links.noisy, np.stack(noise), 0.0)
-        self.held = np.where(new, msg, self.held)
-        self.held_tick = np.where(new, seq, self.held_tick)
-        self.held_seq = np.where(new, seq, self.held_seq)
-        self.has_target |= new
-        self.held_kinds = np.where(new[..., None], links.kinds, self.held_kinds)
-        self.held_params = np.where(new[..., None], links.params, self.held_params)
+        self.uplink.accept(new, np.moveaxis(msg, -1, 0), seq, links.noisy, links.src_key,
+                           links.dst_key, links.kinds, links.params)
 
     def _record(self, k: int, target: RefState, tracking) -> None:
         values = {"x": self.x, "y": self.y, "theta": self.theta, "v": self.cmd[0],
@@ -230,10 +192,7 @@ class _Engine:
 
     def _command(self, tracking, running: np.ndarray) -> None:
         """The velocity the world applies: the agent's, limited, or a safe stop."""
-        limits = self.sc.limits
-        v, omega = clip_command(tracking.v, tracking.omega, limits.v_max, limits.omega_max)
         self.silent_ticks = np.where(running, 0, self.silent_ticks + 1)
-        # a silent agent's last command stands until the world's safe stop
-        hold = self.silent_ticks * self.sc.dt <= SILENCE_TIMEOUT + 1e-9
-        self.cmd[0] = np.where(running, v, np.where(hold, self.cmd[0], 0.0))
-        self.cmd[1] = np.where(running, omega, np.where(hold, self.cmd[1], 0.0))
+        self.cmd = np.stack(applied_command(
+            running, tracking.v, tracking.omega, self.cmd[0], self.cmd[1],
+            self.silent_ticks * self.sc.dt, self.sc.limits.v_max, self.sc.limits.omega_max))

@@ -1,0 +1,98 @@
+"""The receiving end of a robot's one data link, vectorized over robots/trials.
+
+Holds what a robot knows of its upstream and applies the link model
+(bus/links.py) and measurement noise to it. The in-process engine keeps one
+``Uplink`` of shape (trials, robots); a lockstep agent process keeps one of
+shape () and, at every tick, waits for exactly the message
+:meth:`Uplink.due` names. Both then call :meth:`Uplink.accept` and
+:meth:`Uplink.target`, so the information rule, the faults and the noise
+are one implementation.
+
+Rule of the link change (new phase, lost or returning upstream, restart) at
+tick k: messages the new upstream sent before k + 1 are never received
+(a process subscribes at k and only k + 1 is certain to find the
+subscription in place). Until its first message arrives the robot keeps
+tracking what it held, with the hops it held it with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.controller import target_point
+from agent.formation import RefState
+from bus.links import Arrivals, DeliveryBuffer, LinkModel, MeasurementNoise, decide
+
+#: a control tick computed on upstream data older than this counts as stale [s]
+STALE_AFTER = 0.1
+COUNTERS = ("received", "dropped", "late", "stale", "duplicated")
+
+
+class Uplink:
+    def __init__(self, shape: tuple[int, ...], depth: int, model: LinkModel,
+                 noise: MeasurementNoise, seed: np.ndarray | int, dt: float) -> None:
+        self.shape, self.model, self.noise, self.dt = shape, model, noise, dt
+        self.seed = np.asarray(seed, dtype=np.uint64)
+        self.buffer = DeliveryBuffer(shape, int(np.ceil(model.max_delay / dt)) + 3)
+        self.burst_bad = np.zeros(shape, dtype=bool)
+        self.listen_from = np.zeros(shape, dtype=np.int64)
+        self.held = np.zeros((5, *shape))  # x, y, θ, v, ω of the upstream's last message
+        self.held_tick = np.zeros(shape, dtype=np.int64)
+        self.held_seq = np.full(shape, -1, dtype=np.int64)
+        self.has_target = np.zeros(shape, dtype=bool)
+        self.kinds = np.zeros((*shape, depth), dtype=np.int8)
+        self.params = np.zeros((*shape, depth))
+        self.counters = {c: np.zeros(shape, dtype=np.int64) for c in COUNTERS}
+
+    def relink(self, mask: np.ndarray | bool, tick: int, *, forget: bool = False) -> None:
+        """The robots in ``mask`` listen to a new upstream from ``tick`` on;
+        ``forget``: they also lost their memory (a restarted process)."""
+        mask = np.broadcast_to(np.asarray(mask, dtype=bool), self.shape)
+        self.buffer.reset(mask)
+        self.held_seq = np.where(mask, -1, self.held_seq)
+        self.burst_bad = np.where(mask, False, self.burst_bad)
+        self.listen_from = np.where(mask, tick + 1, self.listen_from)
+        if forget:
+            self.has_target = np.where(mask, False, self.has_target)
+
+    def sent(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
+             upstream_sent: np.ndarray | bool) -> None:
+        """The upstream sent message ``seq``: decide its fate on each link."""
+        sent = np.asarray(upstream_sent, dtype=bool) & (seq >= self.listen_from)
+        params = self.model.params(links, seq * self.dt)
+        if len(links) == 1 and self.shape == ():
+            params = type(params)(*(p[0] for p in params))
+        fate = decide(params, self.seed, src_key, dst_key, seq, self.burst_bad)
+        self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
+        self.buffer.record(seq, fate, self.dt, sent)
+        self.counters["dropped"] += sent & ~fate.delivered
+        self.counters["duplicated"] += sent & fate.duplicated
+
+    def due(self, tick: int, running: np.ndarray | bool = True) -> Arrivals:
+        """Which message each robot uses at ``tick`` (newest due; -1: none new)."""
+        arrivals = self.buffer.arrivals(tick, self.held_seq)
+        running = np.asarray(running, dtype=bool)
+        self.counters["received"] += np.where(running, arrivals.arrived, 0)
+        self.counters["late"] += np.where(running, arrivals.late, 0)
+        newest = np.where(running, arrivals.newest, -1)
+        return Arrivals(newest, arrivals.arrived, arrivals.late)
+
+    def accept(self, new: np.ndarray, msg: np.ndarray, seq: np.ndarray, noisy: np.ndarray,
+               src_key, dst_key, kinds: np.ndarray, params: np.ndarray) -> None:
+        """Take the upstream state ``msg`` (5, *shape) sent at ``seq`` where ``new``."""
+        noise = np.stack(self.noise.sample(self.seed, src_key, dst_key, seq))
+        msg = msg + np.where(noisy, noise, 0.0)
+        self.held = np.where(new, msg, self.held)
+        self.held_tick = np.where(new, seq, self.held_tick)
+        self.held_seq = np.where(new, seq, self.held_seq)
+        self.has_target = self.has_target | new
+        self.kinds = np.where(new[..., None], kinds, self.kinds)
+        self.params = np.where(new[..., None], params, self.params)
+
+    def target(self, tick: int, compensate: bool, running: np.ndarray | bool = True
+               ) -> tuple[RefState, np.ndarray]:
+        """Each robot's target point at ``tick`` and the age of its data [s]."""
+        age = (tick - self.held_tick) * self.dt
+        stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
+        self.counters["stale"] += stale
+        return target_point(RefState(*self.held), age, self.kinds, self.params, compensate), age
