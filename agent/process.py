@@ -1,0 +1,331 @@
+"""``flexform agent``: one robot as its own OS process.
+
+On the data plane it subscribes to exactly one key, its upstream's state
+(or the formation reference), and it publishes its own state and command.
+It also hears its odometry, the control plane and the agents' liveliness
+tokens (to skip over lost robots). Modes:
+
+- lockstep: at tick k it waits for exactly the upstream message the link
+  model says is due by k (agent/uplink.py), then computes;
+- realtime: it acts on the newest message whose (wall-clock) delay is over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.controller import control_step
+from agent.hierarchy import Role, hop_arrays, max_depth, roles_without
+from agent.uplink import Uplink
+from bus.codec import (
+    CmdMsg,
+    Counters,
+    FaultsMsg,
+    OdomMsg,
+    PlanMsg,
+    StateMsg,
+    StatusMsg,
+    try_decode,
+)
+from bus.keys import parse_robot_key
+from bus.links import REFERENCE, LinkFault, LinkModel, link_keys
+from bus.node import DELETE, Inbound, Node
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from supervisor.scenario import Scenario, load_scenario
+
+#: how long a lockstep agent waits for a message the link model says is due [s]
+LOCKSTEP_WAIT = 2.0
+#: delays the agent can honour from faults set at run time [s]
+RUNTIME_MAX_DELAY = 2.0
+MODES = ("lockstep", "realtime")
+
+
+@dataclass
+class _Pose:
+    tick: int = -1
+    t: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+
+
+class Agent:
+    def __init__(self, scenario: Scenario, robot: str, node: Node, mode: str,
+                 seed: int | None = None) -> None:
+        if robot not in scenario.robot_ids:
+            raise ValueError(f"robot {robot!r} is not in scenario {scenario.name}")
+        self.sc, self.robot, self.node, self.mode = scenario, robot, node, mode
+        self.keys = node.keys
+        self.seed = scenario.seed if seed is None else seed
+        self.depth = max_depth(scenario.phases)
+        self.uplink = Uplink((), self.depth, LinkModel(scenario.link_faults), scenario.noise,
+                             self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY)
+        self.bus_counters = Counters()
+        self.alive: set[str] = set()
+        self.seen: set[str] = set()  # robots whose token we have seen at some point
+        self.role: Role | None = None
+        self.phase = 0
+        self.pending: dict[int, StateMsg] = {}  # lockstep: upstream messages by seq
+        self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
+        self.pose = _Pose()
+        self.missing = 0
+        self.running = True
+
+    # ------------------------------------------------------------ set-up
+    def start(self) -> None:
+        k = self.keys
+        self.node.subscribe("odom", k.odom(self.robot))
+        self.node.subscribe("plan", k.plan())
+        self.node.subscribe("faults", k.faults())
+        self.node.watch_liveliness("alive", k.all_alive("agent"))
+        self.node.serve(k.status(self.robot), self.status)
+        # every robot is there at the start (the world waits for all tokens), so
+        # the first link is the natural one and listens from message 0
+        self._set_role(self._role_for(0.0), tick=-1)
+        self.node.declare_token(k.alive("agent", self.robot))
+
+    def data_keys(self) -> tuple[str, ...]:
+        subs = self.node.subscriptions()
+        return (subs["data"],) if "data" in subs else ()
+
+    def status(self) -> StatusMsg:
+        counters = {k: int(v) for k, v in self.uplink.counters.items()}
+        counters.update({"payloads": self.bus_counters.received, "missing": self.missing,
+                         "tick": max(self.pose.tick, 0)})
+        counters.update({k: v for k, v in self.bus_counters.as_dict().items()
+                         if k.startswith("rejected")})
+        role = self.role
+        return StatusMsg(robot=self.robot, role="agent", data_keys=self.data_keys(),
+                         counters=counters, phase=self.phase,
+                         upstream=role.upstream if role else "")
+
+    def _role_for(self, t: float) -> Role:
+        self.phase = self.sc.phase_at(t)
+        # lost: seen, then gone. A robot never seen yet counts as there, so that
+        # the order tokens arrive in at start-up cannot change the first links.
+        lost = self.seen - self.alive - {self.robot}
+        return roles_without(self.sc.phases[self.phase], lost)[self.robot]
+
+    def _set_role(self, role: Role, tick: int) -> None:
+        if self.role is not None and role.upstream == self.role.upstream:
+            self.role = role
+            return
+        self.role = role
+        if role.upstream == REFERENCE:
+            self.node.subscribe("data", self.keys.reference())
+        else:
+            self.node.subscribe("data", self.keys.state(role.upstream))
+        self.uplink.relink(True, tick)
+        self.pending.clear()
+        self.in_flight.clear()
+        self.src_key, self.dst_key = link_keys(role.upstream, self.robot)
+        kinds, params = hop_arrays({self.robot: role}, [self.robot], self.depth)
+        self.kinds, self.params = kinds[0], params[0]
+
+    # ------------------------------------------------------------ inbox
+    def handle(self, item: Inbound) -> None:
+        if item.tag == "data":
+            self._on_data(item)
+        elif item.tag == "odom":
+            msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
+            if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
+                self.pose = _Pose(msg.tick, msg.t, msg.x, msg.y, msg.theta)
+                self.on_tick()
+        elif item.tag == "alive":
+            self._on_alive(item)
+        elif item.tag == "plan":
+            msg = try_decode(item.payload, self.bus_counters, "plan")
+            if isinstance(msg, PlanMsg):
+                self._on_plan(msg)
+        elif item.tag == "faults":
+            msg = try_decode(item.payload, self.bus_counters, "faults")
+            if isinstance(msg, FaultsMsg):
+                self._on_faults(msg)
+
+    def _on_alive(self, item: Inbound) -> None:
+        parsed = item.key.rsplit("/", 1)[-1]
+        if item.kind == DELETE:
+            self.alive.discard(parsed)
+        else:
+            self.alive.add(parsed)
+            self.seen.add(parsed)
+
+    def _on_data(self, item: Inbound) -> None:
+        assert self.role is not None
+        parsed = parse_robot_key(item.key, self.keys.swarm)
+        sender = REFERENCE if parsed is None else parsed[0]
+        if sender != self.role.upstream:
+            return  # a sample from the previous subscription, still in the inbox
+        msg = try_decode(item.payload, self.bus_counters, "state", sender)
+        if not isinstance(msg, StateMsg):
+            return
+        if self.mode == "lockstep":
+            if msg.seq > self.uplink.held_seq:
+                self.pending[msg.seq] = msg
+            return
+        fate = self.uplink.fate(msg.seq, [(sender, self.robot)], self.src_key, self.dst_key)
+        if bool(fate.delivered):
+            due = item.arrived + float(fate.delay)
+            heapq.heappush(self.in_flight, (due, msg.seq, msg))
+
+    def _on_plan(self, msg: PlanMsg) -> None:
+        target = msg.args.get("robot")
+        if msg.command == "stop":
+            self.running = False
+        elif msg.command == "kill" and target == self.robot:
+            os._exit(137)  # a crash: no clean-up, the token goes when the socket closes
+        elif msg.command == "pause" and target == self.robot:
+            time.sleep(float(msg.args.get("duration", 1.0)))  # frozen, like SIGSTOP
+            self._drop_backlog()
+
+    def _drop_backlog(self) -> None:
+        """After a freeze: forget the odometry that piled up, keep the rest."""
+        items = []
+        while (item := self.node.next(timeout=0)) is not None:
+            items.append(item)
+        odoms = [i for i in items if i.tag == "odom"]
+        for item in [i for i in items if i.tag != "odom"] + odoms[-1:]:
+            self.node.inbox.put(item)
+
+    def _on_faults(self, msg: FaultsMsg) -> None:
+        try:
+            extra = [LinkFault.from_dict(spec) for spec in msg.links]
+        except (ValueError, TypeError):
+            self.bus_counters.reject("faults")
+            return
+        self.uplink.model = LinkModel(self.sc.link_faults + tuple(extra))
+
+    # ------------------------------------------------------------ control
+    def on_tick(self) -> None:
+        k = self.pose.tick
+        self._set_role(self._role_for(self.pose.t), tick=k)
+        assert self.role is not None
+        up = self.role.upstream
+        upstream_alive = up == REFERENCE or up not in self.seen or up in self.alive
+        if self.mode == "lockstep":
+            if k > 0 and upstream_alive:
+                self.uplink.sent(k - 1, [(self.role.upstream, self.robot)], self.src_key,
+                                 self.dst_key, True)
+            msg = self._wait_for(int(self.uplink.due(k).newest))
+        else:
+            msg = self._newest_arrived()
+        if msg is not None:
+            self._accept(msg)
+        self._act(k)
+
+    def _wait_for(self, seq: int) -> StateMsg | None:
+        """Lockstep: block (handling other traffic) until message ``seq`` is here."""
+        if seq < 0:
+            return None
+        deadline = time.monotonic() + LOCKSTEP_WAIT
+        deferred: list[Inbound] = []
+        upstream = self.role.upstream if self.role else REFERENCE
+        while seq not in self.pending:
+            if upstream != REFERENCE and upstream in self.seen and upstream not in self.alive:
+                break
+            item = self.node.next(timeout=max(deadline - time.monotonic(), 0.0))
+            if item is None:
+                break
+            if item.tag == "odom":
+                deferred.append(item)  # a later tick's odometry (the world gave up on us)
+                continue
+            self.handle(item)
+        for item in deferred:
+            self.node.inbox.put(item)
+        msg = self.pending.get(seq)
+        if msg is None:
+            self.missing += 1
+        for old in [s for s in self.pending if s <= seq]:
+            del self.pending[old]
+        return msg
+
+    def _newest_arrived(self) -> StateMsg | None:
+        now, newest = time.monotonic(), None
+        while self.in_flight and self.in_flight[0][0] <= now:
+            _, seq, msg = heapq.heappop(self.in_flight)
+            self.uplink.counters["received"] += 1
+            if seq <= self.uplink.held_seq or (newest is not None and seq <= newest.seq):
+                self.uplink.counters["late"] += 1
+                continue
+            if newest is not None:
+                self.uplink.counters["late"] += 1
+            newest = msg
+        return newest
+
+    def _accept(self, msg: StateMsg) -> None:
+        vector = np.array([msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega])
+        noisy = np.asarray(self.role is not None and self.role.upstream != REFERENCE)
+        self.uplink.accept(np.asarray(True), vector, np.asarray(msg.seq), noisy, self.src_key,
+                           self.dst_key, self.kinds, self.params)
+
+    def _act(self, k: int) -> None:
+        p = self.pose
+        target, _ = self.uplink.target(k, self.sc.control.predict)
+        tr = control_step(p.x, p.y, p.theta, target, self.uplink.has_target, self.sc.gains)
+        now = time.time()
+        v, omega = (float(np.clip(a, -100.0, 100.0)) for a in (tr.v, tr.omega))
+        state = StateMsg(robot=self.robot, seq=k, t=p.t, stamp=now, x=p.x, y=p.y, theta=p.theta,
+                         ref_v=_finite(target.v), ref_omega=_finite(target.omega),
+                         target_x=_finite(target.x), target_y=_finite(target.y),
+                         target_theta=_finite(target.theta), e_l=_finite(tr.e_l),
+                         e_theta=_finite(tr.e_theta), e_r=_finite(tr.e_r),
+                         upstream=self.role.upstream if self.role else "")
+        self.node.publish(self.keys.state(self.robot), state)
+        self.node.publish(self.keys.cmd(self.robot),
+                          CmdMsg(robot=self.robot, tick=k, stamp=now, v=v, omega=omega))
+
+    def loop(self) -> None:
+        while self.running:
+            item = self.node.next(timeout=0.5)
+            if item is not None:
+                self.handle(item)
+
+
+def _finite(value: object, bound: float = 1e5) -> float:
+    """A float the codec accepts: NaN -> 0, clipped to ±bound (never crash on maths)."""
+    v = float(np.asarray(value))
+    return float(np.clip(v, -bound, bound)) if np.isfinite(v) else 0.0
+
+
+def main(scenario: Scenario, robot: str, cfg: BusConfig, mode: str, seed: int | None) -> int:
+    node = Node(cfg)
+    try:
+        agent = Agent(scenario, robot, node, mode, seed)
+        agent.start()
+        agent.loop()
+    finally:
+        node.close()
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("agent", help="run one robot's agent process",
+                       description="One robot's agent: hears only its upstream over Zenoh, "
+                                   "tracks its formation point with the vector-field law.")
+    p.add_argument("--robot", required=True, help="robot id (from the scenario)")
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--time-mode", choices=MODES, default="lockstep", dest="time_mode",
+                   help="lockstep (deterministic, default) or realtime")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    install_signal_handlers()
+    scenario = load_scenario(args.scenario)
+    if args.robot not in scenario.robot_ids:
+        print(f"flexform agent: error: robot {args.robot!r} is not in {args.scenario} "
+              f"(robots: {', '.join(scenario.robot_ids)})", file=sys.stderr)
+        return 2
+    try:
+        return main(scenario, args.robot, bus_config_from_args(args), args.time_mode, args.seed)
+    except (SystemExit, KeyboardInterrupt):
+        return 0

@@ -1,0 +1,277 @@
+"""``flexform supervisor``: the virtual leader, the fault schedule, the recorder.
+
+It publishes the formation reference at every tick of the world's clock,
+carries out the scenario's process faults at their ticks (through a
+:class:`ProcessControl`: signals to local child processes, or plan messages
+to processes it does not own), observes every robot's state and command
+(as an observer, not part of the control graph) and records the run into
+the same outputs as ``flexform sim``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from bus.codec import (
+    ClockMsg,
+    CmdMsg,
+    Counters,
+    FaultsMsg,
+    PlanMsg,
+    StateMsg,
+    StatusMsg,
+    decode,
+    try_decode,
+)
+from bus.keys import parse_robot_key
+from bus.node import DELETE, Inbound, Node
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
+from supervisor.reference import build_reference
+from supervisor.scenario import ProcessFault, Scenario, load_scenario
+
+#: how long to wait for a restarted agent's token, and for a kill to show [s]
+PROCESS_WAIT = 20.0
+
+
+class ProcessControl(Protocol):
+    """Carries out process faults on agents (and the world)."""
+
+    def kill(self, target: str) -> None: ...
+    def restart(self, target: str) -> None: ...
+    def pause(self, target: str, duration: float) -> None: ...
+    def resume(self, target: str) -> None: ...
+
+
+class BusProcessControl:
+    """For processes the supervisor does not own (containers): plan messages.
+    A killed agent exits; its container's restart policy brings it back."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+
+    def _plan(self, command: str, **args: object) -> None:
+        self.node.publish(self.node.keys.plan(), PlanMsg(command=command, args=dict(args)))
+
+    def kill(self, target: str) -> None:
+        self._plan("kill", robot=target)
+
+    def restart(self, target: str) -> None:
+        pass  # the container restarts by policy
+
+    def pause(self, target: str, duration: float) -> None:
+        self._plan("pause", robot=target, duration=duration)
+
+    def resume(self, target: str) -> None:
+        pass  # a bus pause carries its own duration
+
+
+class Supervisor:
+    def __init__(self, scenario: Scenario, node: Node, procs: ProcessControl | None = None,
+                 progress: Callable[[Supervisor], None] | None = None) -> None:
+        self.sc, self.node = scenario, node
+        self.procs = procs or BusProcessControl(node)
+        self.progress = progress
+        self.ids = scenario.robot_ids
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        self.ref = build_reference(scenario)
+        K, N = scenario.ticks, len(self.ids)
+        self.data = {f: np.full((1, K, N), np.nan) for f in TRAJECTORY_FIELDS}
+        self.counters = Counters()
+        self.alive: set[str] = set()
+        self.tick = -1
+        self.done = False
+        self.events: list[tuple[float, str, str]] = []
+        self.worst_e_l = np.zeros(N)
+        self._schedule = self._process_schedule()
+        self._resume_at: dict[int, list[str]] = {}
+
+    def _process_schedule(self) -> dict[int, list[ProcessFault]]:
+        by_tick: dict[int, list[ProcessFault]] = {}
+        for f in self.sc.process_faults:
+            if f.target == "world":
+                continue
+            by_tick.setdefault(round(f.at / self.sc.dt), []).append(f)
+            if f.duration is not None:
+                end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
+                                   f.at + f.duration)
+                by_tick.setdefault(round(end.at / self.sc.dt), []).append(end)
+        return by_tick
+
+    def start(self) -> None:
+        k = self.node.keys
+        self.node.subscribe("clock", k.clock())
+        self.node.subscribe("state", k.all_states())
+        self.node.subscribe("cmd", k.all_cmds())
+        self.node.subscribe("faults", k.faults())
+        self.node.watch_liveliness("alive", k.all_alive("agent"))
+        self.node.declare_token(k.alive("supervisor", "supervisor"))
+
+    def handle(self, item: Inbound) -> None:
+        if item.tag == "clock":
+            msg = try_decode(item.payload, self.counters, "clock")
+            if isinstance(msg, ClockMsg):
+                self._on_clock(msg)
+        elif item.tag == "state":
+            self._on_state(item)
+        elif item.tag == "cmd":
+            self._on_cmd(item)
+        elif item.tag == "alive":
+            rid = item.key.rsplit("/", 1)[-1]
+            (self.alive.discard if item.kind == DELETE else self.alive.add)(rid)
+        elif item.tag == "faults":
+            msg = try_decode(item.payload, self.counters, "faults")
+            if isinstance(msg, FaultsMsg):
+                self.events.append((max(self.tick, 0) * self.sc.dt, "faults",
+                                    f"revision {msg.revision}: {list(msg.links)}"))
+
+    def _sender(self, item: Inbound) -> str | None:
+        parsed = parse_robot_key(item.key, self.node.keys.swarm)
+        return parsed[0] if parsed and parsed[0] in self.index else None
+
+    def _on_state(self, item: Inbound) -> None:
+        rid = self._sender(item)
+        msg = try_decode(item.payload, self.counters, "state", rid) if rid else None
+        if not isinstance(msg, StateMsg) or not 0 <= msg.seq < self.sc.ticks:
+            return
+        i = self.index[msg.robot]
+        for name in TRAJECTORY_FIELDS:
+            if name not in ("v", "omega"):
+                self.data[name][0, msg.seq, i] = getattr(msg, name)
+        self.worst_e_l[i] = msg.e_l
+
+    def _on_cmd(self, item: Inbound) -> None:
+        rid = self._sender(item)
+        msg = try_decode(item.payload, self.counters, "cmd", rid) if rid else None
+        if isinstance(msg, CmdMsg) and 0 <= msg.tick < self.sc.ticks:
+            i = self.index[msg.robot]
+            self.data["v"][0, msg.tick, i] = msg.v
+            self.data["omega"][0, msg.tick, i] = msg.omega
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        if not msg.running:
+            self.done = True
+            return
+        if msg.tick <= self.tick:
+            return
+        self.tick = msg.tick
+        for fault in self._schedule.get(msg.tick, []):
+            self._carry_out(fault)
+        r, k = self.ref, msg.tick
+        if k < len(r.t):
+            self.node.publish(self.node.keys.reference(), StateMsg.reference(
+                seq=k, t=float(r.t[k]), stamp=time.time(), x=float(r.x[k]), y=float(r.y[k]),
+                theta=float(r.theta[k]), ref_v=float(r.v[k]), ref_omega=float(r.omega[k])))
+        if self.progress is not None:
+            self.progress(self)
+
+    def _carry_out(self, fault: ProcessFault) -> None:
+        t = fault.at
+        self.events.append((t, fault.action, fault.target))
+        if fault.action == "kill":
+            self.procs.kill(fault.target)
+            self._wait(lambda: fault.target not in self.alive)
+        elif fault.action == "restart":
+            self.procs.restart(fault.target)
+            self._wait(lambda: fault.target in self.alive)
+        elif fault.action == "pause":
+            self.procs.pause(fault.target, fault.duration or 0.0)
+        elif fault.action == "resume":
+            self.procs.resume(fault.target)
+
+    def _wait(self, condition: Callable[[], bool]) -> None:
+        """Keep the bus flowing (as the clock stands still) until condition holds."""
+        deadline = time.monotonic() + PROCESS_WAIT
+        deferred = []
+        while not condition() and time.monotonic() < deadline:
+            item = self.node.next(0.05)
+            if item is None:
+                continue
+            if item.tag == "clock":
+                deferred.append(item)
+            else:
+                self.handle(item)
+        for item in deferred:
+            self.node.inbox.put(item)
+
+    def loop(self, stop_after: float = 3.0) -> None:
+        """Until the world's clock ends (then collect stragglers for a moment)."""
+        while not self.done:
+            item = self.node.next(0.5)
+            if item is not None:
+                self.handle(item)
+        deadline = time.monotonic() + stop_after
+        while time.monotonic() < deadline and np.isnan(self.data["e_l"][0, -1]).any():
+            item = self.node.next(0.05)
+            if item is not None and item.tag in ("state", "cmd"):
+                self.handle(item)
+
+    def stop_swarm(self) -> None:
+        self.node.publish(self.node.keys.plan(), PlanMsg(command="stop", args={}))
+
+    def query_counters(self, timeout: float = 2.0) -> dict[str, dict[str, int]]:
+        """Every agent's counters, by asking its status queryable."""
+        out: dict[str, dict[str, int]] = {}
+        for rid in self.ids:
+            for reply in self.node.session.get(self.node.keys.status(rid), timeout=timeout):
+                if reply.ok is None:
+                    continue
+                try:
+                    msg = decode(reply.ok.payload.to_bytes(), "status", rid)
+                except ValueError:
+                    continue
+                if isinstance(msg, StatusMsg):
+                    out[rid] = dict(msg.counters)
+        return out
+
+    def result(self, counters: dict[str, dict[str, int]] | None = None) -> EngineResult:
+        counters = counters or {}
+        names = ("received", "dropped", "late", "stale", "duplicated")
+        table = {c: np.array([[counters.get(r, {}).get(c, 0) for r in self.ids]])
+                 for c in names}
+        t = np.arange(self.sc.ticks) * self.sc.dt
+        return EngineResult(self.sc, np.array([self.sc.seed]), t, self.data, table, self.events)
+
+
+def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None) -> int:
+    node = Node(cfg)
+    try:
+        sup = Supervisor(scenario, node)
+        sup.start()
+        sup.loop()
+        counters = sup.query_counters()
+        sup.stop_swarm()
+        result = sup.result(counters)
+    finally:
+        node.close()
+    if out_dir is not None:
+        from supervisor.output import write_run
+        write_run(result, out_dir)
+        print(f"flexform supervisor: wrote {out_dir}", file=sys.stderr)
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("supervisor", help="run the supervisor process",
+                       description="Publishes the formation reference, carries out the fault "
+                                   "schedule, observes and records the run.")
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    install_signal_handlers()
+    scenario = load_scenario(args.scenario)
+    try:
+        return main(scenario, bus_config_from_args(args), args.out)
+    except (SystemExit, KeyboardInterrupt):
+        return 130

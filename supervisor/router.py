@@ -1,0 +1,39 @@
+"""``flexform router``: a Zenoh router session (the embedded default bus)."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+
+from bus.node import Node
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+
+
+def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:
+    stop = stop or threading.Event()
+    node = Node(cfg)
+    try:
+        node.declare_token(node.keys.alive("router", "router"))
+        print(f"flexform router: listening on {', '.join(cfg.listen or ())}", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        node.close()
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("router", help="run a Zenoh router",
+                       description="A Zenoh router session; every other process connects to it. "
+                                   "Listens on tcp/127.0.0.1:7447 unless told otherwise.")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run, mode="router")
+
+
+def _run(args: argparse.Namespace) -> int:
+    install_signal_handlers()
+    args.mode = "router"
+    try:
+        return main(bus_config_from_args(args))
+    except (SystemExit, KeyboardInterrupt):
+        return 0

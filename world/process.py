@@ -1,0 +1,208 @@
+"""``flexform world``: the sim-world process.
+
+Integrates every robot's unicycle kinematics (1), publishes each robot's
+odometry on that robot's own key and the clock, and applies the commands
+it hears, with the safe stop of world/actuation.py for silent agents.
+
+- lockstep: tick k = publish clock and odometry, wait for the command of
+  every live agent and for the supervisor's reference of tick k (the
+  supervisor paces faults and recording), then step. Bounded waits.
+- realtime: step every dt of wall time with the newest commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from bus.codec import ClockMsg, CmdMsg, Counters, OdomMsg, PlanMsg, StateMsg, try_decode
+from bus.keys import REF_ID, parse_robot_key
+from bus.node import DELETE, Inbound, Node
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from supervisor.scenario import Scenario, load_scenario
+from world.actuation import applied_command
+from world.kinematics import unicycle_step
+
+#: lockstep: how long to wait for a live agent's command before giving up on it [s]
+COMMAND_WAIT = 2.0
+#: how long the world waits for every agent and the supervisor at start-up [s]
+START_WAIT = 60.0
+
+
+class World:
+    def __init__(self, scenario: Scenario, node: Node, mode: str,
+                 log: bool = True) -> None:
+        self.sc, self.node, self.mode, self.log = scenario, node, mode, log
+        self.ids = scenario.robot_ids
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        start = np.array([r.start for r in scenario.robots], dtype=float)
+        self.x, self.y, self.theta = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
+        n = len(self.ids)
+        self.cmd_v, self.cmd_omega = np.zeros(n), np.zeros(n)
+        self.last_v, self.last_omega = np.zeros(n), np.zeros(n)
+        self.fresh = np.zeros(n, dtype=bool)
+        self.last_heard = np.zeros(n)  # sim time of each agent's last command
+        self.cmd_tick = np.full(n, -1, dtype=np.int64)
+        self.alive_agents: set[str] = set()
+        self.supervisor_alive = False
+        self.ref_tick = -1
+        self.counters = Counters()
+        self.running = True
+
+    def start(self) -> None:
+        k = self.node.keys
+        self.node.subscribe("cmd", k.all_cmds())
+        self.node.subscribe("ref", k.reference())
+        self.node.subscribe("plan", k.plan())
+        self.node.watch_liveliness("agents", k.all_alive("agent"))
+        self.node.watch_liveliness("supervisor", k.all_alive("supervisor"))
+        self.node.declare_token(k.alive("world", "world"))
+
+    # ------------------------------------------------------------ inbox
+    def handle(self, item: Inbound) -> None:
+        if item.tag == "cmd":
+            self._on_cmd(item)
+        elif item.tag == "agents":
+            rid = item.key.rsplit("/", 1)[-1]
+            (self.alive_agents.discard if item.kind == DELETE else self.alive_agents.add)(rid)
+        elif item.tag == "supervisor":
+            self.supervisor_alive = item.kind != DELETE
+        elif item.tag == "ref":
+            msg = try_decode(item.payload, self.counters, "state", REF_ID)
+            if isinstance(msg, StateMsg):
+                self.ref_tick = max(self.ref_tick, msg.seq)
+        elif item.tag == "plan":
+            msg = try_decode(item.payload, self.counters, "plan")
+            if isinstance(msg, PlanMsg) and msg.command == "stop":
+                self.running = False
+
+    def _on_cmd(self, item: Inbound) -> None:
+        parsed = parse_robot_key(item.key, self.node.keys.swarm)
+        if parsed is None or parsed[0] not in self.index:
+            self.counters.reject("unknown_robot")
+            return
+        msg = try_decode(item.payload, self.counters, "cmd", parsed[0])
+        if not isinstance(msg, CmdMsg):
+            return
+        i = self.index[msg.robot]
+        if msg.tick < self.cmd_tick[i]:
+            return  # older than what we have
+        self.cmd_tick[i] = msg.tick
+        self.cmd_v[i], self.cmd_omega[i] = msg.v, msg.omega
+        self.fresh[i] = True
+
+    def drain(self, timeout: float) -> bool:
+        item = self.node.next(timeout)
+        if item is None:
+            return False
+        self.handle(item)
+        return True
+
+    # ------------------------------------------------------------ stepping
+    def wait_for_swarm(self) -> None:
+        deadline = time.monotonic() + START_WAIT
+        while time.monotonic() < deadline and self.running:
+            if self.supervisor_alive and self.alive_agents >= set(self.ids):
+                return
+            self.drain(0.05)
+        missing = sorted(set(self.ids) - self.alive_agents)
+        raise RuntimeError(f"swarm incomplete after {START_WAIT:g} s: agents missing "
+                           f"{missing}, supervisor {'up' if self.supervisor_alive else 'missing'}")
+
+    def publish(self, k: int, running: bool = True) -> None:
+        t, now = k * self.sc.dt, time.time()
+        keys = self.node.keys
+        self.node.publish(keys.clock(), ClockMsg(tick=k, t=t, stamp=now, running=running))
+        if not running:
+            return
+        for i, rid in enumerate(self.ids):
+            self.node.publish(keys.odom(rid), OdomMsg(
+                robot=rid, tick=k, t=t, stamp=now, x=float(self.x[i]), y=float(self.y[i]),
+                theta=float(self.theta[i])))
+
+    def step(self, k: int) -> None:
+        t = k * self.sc.dt
+        self.last_heard = np.where(self.fresh, t, self.last_heard)
+        limits = self.sc.limits
+        v, omega = applied_command(self.fresh, self.cmd_v, self.cmd_omega, self.last_v,
+                                   self.last_omega, t - self.last_heard, limits.v_max,
+                                   limits.omega_max)
+        self.last_v, self.last_omega = v, omega
+        self.fresh[:] = False
+        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, v, omega,
+                                                   self.sc.dt)
+
+    def run_lockstep(self) -> None:
+        for k in range(self.sc.ticks):
+            if not self.running:
+                return
+            expected = {self.index[r] for r in self.alive_agents if r in self.index}
+            self.publish(k)
+            deadline = time.monotonic() + COMMAND_WAIT
+            while self.running and time.monotonic() < deadline:
+                got = all(self.cmd_tick[i] >= k for i in expected)
+                paced = self.ref_tick >= k or not self.supervisor_alive
+                if got and paced:
+                    break
+                self.drain(max(deadline - time.monotonic(), 0.0))
+                expected &= {self.index[r] for r in self.alive_agents if r in self.index}
+            self.fresh &= self.cmd_tick == k
+            self.step(k)
+        self.publish(self.sc.ticks, running=False)
+
+    def run_realtime(self) -> None:
+        start = time.monotonic()
+        for k in range(self.sc.ticks):
+            if not self.running:
+                return
+            self.publish(k)
+            wake = start + (k + 1) * self.sc.dt
+            while (remaining := wake - time.monotonic()) > 0 and self.running:
+                self.drain(remaining)
+            self.step(k)
+        self.publish(self.sc.ticks, running=False)
+
+
+def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
+    node = Node(cfg)
+    try:
+        world = World(scenario, node, mode)
+        world.start()
+        world.wait_for_swarm()
+        if mode == "lockstep":
+            world.run_lockstep()
+        else:
+            world.run_realtime()
+        # hold on until the supervisor says stop, so late listeners get the end
+        deadline = time.monotonic() + 5.0
+        while world.running and time.monotonic() < deadline:
+            world.drain(0.1)
+    finally:
+        node.close()
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("world", help="run the sim-world process",
+                       description="The sim-world: integrates the robots' unicycle kinematics, "
+                                   "publishes odometry and the clock, applies commands.")
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--time-mode", choices=("lockstep", "realtime"), default="lockstep",
+                   dest="time_mode", help="lockstep (deterministic, default) or realtime")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    install_signal_handlers()
+    scenario = load_scenario(args.scenario)
+    try:
+        return main(scenario, bus_config_from_args(args), args.time_mode)
+    except RuntimeError as err:
+        print(f"flexform world: error: {err}", file=sys.stderr)
+        return 1
+    except (SystemExit, KeyboardInterrupt):
+        return 0
