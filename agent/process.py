@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import math
 import os
 import sys
 import time
@@ -76,6 +77,7 @@ class Agent:
         self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
         self.pose = _Pose()
         self.missing = 0
+        self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
 
     # ------------------------------------------------------------ set-up
@@ -97,8 +99,10 @@ class Agent:
 
     def status(self) -> StatusMsg:
         counters = {k: int(v) for k, v in self.uplink.counters.items()}
+        mean_latency = self.latency_sum / self.latency_n if self.latency_n else 0.0
         counters.update({"payloads": self.bus_counters.received, "missing": self.missing,
-                         "tick": max(self.pose.tick, 0)})
+                         "tick": max(self.pose.tick, 0),
+                         "delivery_latency_us": round(mean_latency * 1e6)})
         counters.update({k: v for k, v in self.bus_counters.as_dict().items()
                          if k.startswith("rejected")})
         role = self.role
@@ -195,8 +199,12 @@ class Agent:
             self.node.inbox.put(item)
 
     def _on_faults(self, msg: FaultsMsg) -> None:
+        """Runtime faults: their start/end count from now (this agent's sim time)."""
+        now = self.pose.t
         try:
-            extra = [LinkFault.from_dict(spec) for spec in msg.links]
+            extra = [LinkFault.from_dict({**spec, "start": now + float(spec.get("start", 0.0)),
+                                          "end": now + float(spec.get("end", math.inf))})
+                     for spec in msg.links]
         except (ValueError, TypeError):
             self.bus_counters.reject("faults")
             return
@@ -260,6 +268,8 @@ class Agent:
         return newest
 
     def _accept(self, msg: StateMsg) -> None:
+        self.latency_sum += max(time.time() - msg.stamp, 0.0)
+        self.latency_n += 1
         vector = np.array([msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega])
         noisy = np.asarray(self.role is not None and self.role.upstream != REFERENCE)
         self.uplink.accept(np.asarray(True), vector, np.asarray(msg.seq), noisy, self.src_key,

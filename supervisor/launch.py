@@ -134,7 +134,8 @@ class Progress:
 
 
 def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None = None,
-              quiet: bool = True, *, swarm: str = "default") -> EngineResult:
+              quiet: bool = True, *, swarm: str = "default",
+              endpoint: str | None = None) -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
@@ -148,7 +149,7 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
     out.mkdir(parents=True, exist_ok=True)
     scenario_file = out / "scenario.toml"
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     procs = LocalProcesses(scenario_file, endpoint, mode, out / "logs", swarm)
     progress = Progress(quiet)
     result = None

@@ -24,6 +24,7 @@ from bus.codec import (
     CmdMsg,
     Counters,
     FaultsMsg,
+    OdomMsg,
     PlanMsg,
     StateMsg,
     StatusMsg,
@@ -37,6 +38,8 @@ from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
 from supervisor.reference import build_reference
 from supervisor.scenario import ProcessFault, Scenario, load_scenario
 
+#: what the recorder takes from a robot's state message (the pose comes from odometry)
+RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
 #: how long to wait for a restarted agent's token, and for a kill to show [s]
 PROCESS_WAIT = 20.0
 
@@ -110,6 +113,7 @@ class Supervisor:
         self.node.subscribe("clock", k.clock())
         self.node.subscribe("state", k.all_states())
         self.node.subscribe("cmd", k.all_cmds())
+        self.node.subscribe("odom", k.all_odoms())
         self.node.subscribe("faults", k.faults())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
         self.node.declare_token(k.alive("supervisor", "supervisor"))
@@ -123,6 +127,8 @@ class Supervisor:
             self._on_state(item)
         elif item.tag == "cmd":
             self._on_cmd(item)
+        elif item.tag == "odom":
+            self._on_odom(item)
         elif item.tag == "alive":
             rid = item.key.rsplit("/", 1)[-1]
             (self.alive.discard if item.kind == DELETE else self.alive.add)(rid)
@@ -142,10 +148,18 @@ class Supervisor:
         if not isinstance(msg, StateMsg) or not 0 <= msg.seq < self.sc.ticks:
             return
         i = self.index[msg.robot]
-        for name in TRAJECTORY_FIELDS:
-            if name not in ("v", "omega"):
-                self.data[name][0, msg.seq, i] = getattr(msg, name)
+        for name in RECORDED_FROM_STATE:
+            self.data[name][0, msg.seq, i] = getattr(msg, name)
         self.worst_e_l[i] = msg.e_l
+
+    def _on_odom(self, item: Inbound) -> None:
+        """Ground truth, also of robots whose agent is silent (safe stop shows)."""
+        rid = self._sender(item)
+        msg = try_decode(item.payload, self.counters, "odom", rid) if rid else None
+        if isinstance(msg, OdomMsg) and 0 <= msg.tick < self.sc.ticks:
+            i = self.index[msg.robot]
+            for name in ("x", "y", "theta"):
+                self.data[name][0, msg.tick, i] = getattr(msg, name)
 
     def _on_cmd(self, item: Inbound) -> None:
         rid = self._sender(item)

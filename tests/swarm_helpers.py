@@ -1,0 +1,55 @@
+"""Helpers for the multi-process tests: runs in a thread, a bus observer."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from bus.node import Node
+from bus.session import BusConfig, free_tcp_port
+from supervisor.engine import EngineResult
+from supervisor.launch import run_swarm
+from supervisor.scenario import Scenario
+
+
+class SwarmRun:
+    """``run_swarm`` in a background thread, with its endpoint known."""
+
+    def __init__(self, scenario: Scenario, out: Path, mode: str = "lockstep",
+                 swarm: str = "test") -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.swarm = swarm
+        self.result: EngineResult | None = None
+        self.error: BaseException | None = None
+
+        def target() -> None:
+            try:
+                self.result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm,
+                                        endpoint=self.endpoint)
+            except BaseException as err:  # re-raised in join()
+                self.error = err
+        self.thread = threading.Thread(target=target, daemon=True)
+        self.thread.start()
+
+    def observer(self) -> Node:
+        return Node(BusConfig(mode="client", connect=(self.endpoint,), swarm=self.swarm),
+                    open_timeout=20)
+
+    def join(self, timeout: float = 240.0) -> EngineResult:
+        self.thread.join(timeout)
+        assert not self.thread.is_alive(), "the swarm run did not finish in time"
+        if self.error is not None:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, every: float = 0.1) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(every)
+    return condition()

@@ -1,0 +1,200 @@
+"""The distributed swarm: real processes on a localhost Zenoh router.
+
+Each test launches router + world + 4 agents + supervisor (pinned to
+127.0.0.1, multicast off, a free port). Lockstep runs must equal the
+in-process engine sample by sample (same information rule, same seeded
+noise and link faults).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from swarm_helpers import SwarmRun, wait_until
+
+from bus.codec import StatusMsg, decode
+from bus.links import LinkFault
+from supervisor.engine import simulate
+from supervisor.metrics import compute_metrics
+from supervisor.scenario import ProcessFault, load_scenario
+from supervisor.sim import with_duration
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
+SCENARIO2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
+COMPARED = ("x", "y", "theta", "target_x", "target_y", "target_theta", "e_l", "e_theta")
+
+
+def _short(path: Path, duration: float):
+    return with_duration(load_scenario(path), duration)
+
+
+def _assert_same(swarm, engine, atol=1e-6):
+    for name in COMPARED:
+        a, b = swarm.data[name][0], engine.data[name][0]
+        assert not np.isnan(a).any(), f"{name}: {np.isnan(a).sum()} samples not recorded"
+        worst = np.abs(a - b).max()
+        assert worst <= atol, f"{name}: swarm and engine differ by {worst:g}"
+
+
+def _converged(result, tol_l=0.15, tol_th=0.1):
+    metrics = compute_metrics(result)
+    for rid, m in metrics["robots"].items():
+        assert m["settled_max_e_l"] <= tol_l, (rid, m)
+        assert m["settled_max_e_theta"] <= tol_th, (rid, m)
+
+
+def test_lockstep_converges_and_equals_engine(tmp_path):
+    scenario = _short(SCENARIO1, 30.0)
+    result = SwarmRun(scenario, tmp_path / "run", swarm="eq").join()
+    _converged(result)
+    _assert_same(result, simulate(scenario))
+    assert (tmp_path / "run" / "trajectory.csv").exists()
+
+
+def test_lockstep_with_drops_and_latency_equals_engine(tmp_path):
+    faults = (LinkFault(link="1->2", start=5.0, end=12.0, drop=0.3, latency=0.05, jitter=0.03),
+              LinkFault(link="*->4", start=8.0, end=20.0, burst_enter=0.05, burst_exit=0.3),
+              LinkFault(link="ref->1", start=3.0, end=6.0, drop=0.5))
+    scenario = _short(SCENARIO1, 30.0).replace(link_faults=faults)
+    result = SwarmRun(scenario, tmp_path / "run", swarm="faulty").join()
+    engine = simulate(scenario)
+    _assert_same(result, engine)
+    for counter in ("dropped", "received", "late"):
+        np.testing.assert_array_equal(result.counters[counter], engine.counters[counter],
+                                      err_msg=counter)
+    assert result.counters["dropped"][0, 1] > 0
+
+
+def _statuses(node, ids):
+    out = {}
+    for rid in ids:
+        for reply in node.session.get(node.keys.status(rid), timeout=2.0):
+            if reply.ok is not None:
+                msg = decode(reply.ok.payload.to_bytes(), "status", rid)
+                assert isinstance(msg, StatusMsg)
+                out[rid] = msg
+    return out
+
+
+def test_each_agent_subscribes_to_exactly_one_data_key_in_every_phase(tmp_path):
+    scenario = _short(SCENARIO2, 12.0)
+    run = SwarmRun(scenario, tmp_path / "run", swarm="decent")
+    expected_upstream = {0: {"1": "ref", "2": "1", "3": "1", "4": "3"},
+                         1: {"1": "ref", "2": "1", "3": "1", "4": "3"}}
+    seen: dict[int, dict[str, tuple]] = {0: {}, 1: {}}
+    node = run.observer()
+    try:
+        def sample() -> bool:
+            for rid, st in _statuses(node, scenario.robot_ids).items():
+                seen[st.phase][rid] = (st.data_keys, st.upstream)
+            return all(len(seen[p]) == 4 for p in seen)
+        assert wait_until(sample, timeout=120, every=0.2), seen
+    finally:
+        node.close()
+    run.join()
+    for phase, by_robot in seen.items():
+        for rid, (data_keys, upstream) in by_robot.items():
+            assert len(data_keys) == 1, (phase, rid, data_keys)
+            want = expected_upstream[phase][rid]
+            key = "formation/reference" if want == "ref" else f"robot/{want}/state"
+            assert data_keys[0] == f"flexform/decent/{key}", (phase, rid, data_keys)
+            assert upstream == want
+
+
+def test_full_drop_on_a_link_makes_data_stale_then_recovers(tmp_path):
+    cut = LinkFault(link="1->2", start=12.0, end=16.0, drop=1.0)
+    scenario = _short(SCENARIO1, 30.0).replace(link_faults=(cut,))
+    result = SwarmRun(scenario, tmp_path / "run", swarm="cut").join()
+    stale = result.counters["stale"][0]
+    assert stale[1] >= 300, f"robot 2 stale ticks {stale[1]} (4 s cut at 100 Hz)"
+    assert stale[2] < 50
+    _converged(result)
+
+
+def test_injected_latency_shows_in_delivery_latency(tmp_path):
+    slow = LinkFault(link="1->2", latency=0.25)
+    scenario = _short(SCENARIO1, 10.0).replace(link_faults=(slow,))
+    run = SwarmRun(scenario, tmp_path / "run", mode="realtime", swarm="lat")
+    node = run.observer()
+    latency = {}
+    try:
+        def sample() -> bool:
+            for rid, st in _statuses(node, ("2", "3")).items():
+                latency[rid] = st.counters.get("delivery_latency_us", 0) / 1e6
+            return latency.get("2", 0) > 0 and latency.get("3", 0) > 0 and \
+                _statuses(node, ("2",))["2"].counters["tick"] > 500
+        assert wait_until(sample, timeout=60, every=0.5), latency
+    finally:
+        node.close()
+    run.join()
+    assert 0.25 <= latency["2"] <= 0.35, latency
+    assert latency["3"] < 0.05, latency
+
+
+def test_realtime_run_converges(tmp_path):
+    result = SwarmRun(_short(SCENARIO1, 20.0), tmp_path / "run", mode="realtime",
+                      swarm="rt").join()
+    # realtime: wall-clock jitter on a loaded 2-core machine; looser than lockstep
+    metrics = compute_metrics(result)
+    for rid, m in metrics["robots"].items():
+        assert m["max_e_l"] is not None and m["max_e_l"] <= 0.6, (rid, m)
+    final = np.nanmax(result.data["e_l"][0, -100:], axis=0)
+    assert (final <= 0.3).all(), final
+
+
+def test_killed_agent_is_safe_stopped_then_rejoins(tmp_path):
+    kill = ProcessFault(action="kill", target="3", at=8.0, duration=4.0)
+    scenario = _short(SCENARIO1, 30.0).replace(process_faults=(kill,))
+    result = SwarmRun(scenario, tmp_path / "run", swarm="kill").join()
+    t = result.t
+    i = 2
+    window = (t > 8.3) & (t < 11.9)
+    # the world stops robot 3 within its silence timeout (0.1 s) and holds it
+    x, y = result.data["x"][0, window, i], result.data["y"][0, window, i]
+    assert np.ptp(x) < 1e-9 and np.ptp(y) < 1e-9, (np.ptp(x), np.ptp(y))
+    assert np.isnan(result.data["e_l"][0, window, i]).all()  # and it said nothing
+    later = (t > 28.0)
+    assert np.nanmax(result.data["e_l"][0, later, i]) < 0.15
+    assert any(e[1] == "kill" for e in result.events)
+
+
+def _children_of_swarm(tag: str) -> list[int]:
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if tag in cmd and "supervisor.cli" in cmd and int(entry) != os.getpid():
+            pids.append(int(entry))
+    return pids
+
+
+@pytest.mark.parametrize("interrupt", [False, True])
+def test_up_leaves_no_child_behind(tmp_path, interrupt):
+    tag = f"orphans{os.getpid()}{int(interrupt)}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "supervisor.cli", "up", str(SCENARIO1), "--duration", "4",
+         "--out", str(tmp_path / "run"), "--quiet", "--swarm", tag],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    if interrupt:
+        assert wait_until(lambda: len(_children_of_swarm(tag)) >= 6, timeout=30)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert wait_until(lambda: not _children_of_swarm(tag), timeout=10), \
+        (_children_of_swarm(tag), out.decode())
+    if not interrupt:
+        assert proc.returncode in (0, 1), out.decode()
+        assert (tmp_path / "run" / "metrics.json").exists()
