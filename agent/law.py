@@ -18,7 +18,6 @@ from agent.params import (
     LOS_MIN,
     RADIUS_MIN,
     REST_HOLD_RADIUS,
-    REST_OMEGA,
     REST_V,
     Gains,
 )
@@ -171,25 +170,30 @@ class Tracking(NamedTuple):
     theta_d: np.ndarray  #: heading the vector field asks for [rad], eq. (6)
 
 
-def at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, gains: Gains) -> Tracking:
-    """Rule for a target at rest (v_t = ω_t = 0), which has no route.
+def at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains: Gains) -> Tracking:
+    """Rule for a target that does not travel (v_t = 0), which has no route.
 
-    EQUATIONS.md finding 2: the vector field is undefined there. We go to
-    the point, forwards or backwards whichever needs less turning, then,
-    within REST_HOLD_RADIUS, turn to the target's heading:
+    EQUATIONS.md finding 2: for v_t = ω_t = 0 the vector field is undefined;
+    for v_t = 0, ω_t != 0 (turning on the spot) r_t = 0 puts the COR on the
+    target and the field's heading is a fixed world direction. So: go to the
+    point, forwards or backwards whichever needs less turning, then, within
+    REST_HOLD_RADIUS, hold the target's heading, turning with it:
 
-        v_c = k_l e_l cos(θ_c - λ),   ω_c = -k_θ wrap(θ_c - θ_d)
+        v_c = k_l e_l cos(θ_c - λ)
         θ_d = λ or λ + π (e_l > REST_HOLD_RADIUS),  θ_t otherwise
+        ω_c = ω_t - k_θ wrap(θ_c - θ_d)   (ω_t feed-forward only when holding)
 
     e_r is reported as e_l (the route has shrunk to the point).
     """
     e_l, lam, _, q_c = line_of_sight(x_c, y_c, theta_c, x_t, y_t, theta_t)
     facing = np.cos(q_c)
     approach_heading = np.where(facing >= 0.0, lam, lam + np.pi)
-    theta_d = wrap(np.where(e_l > REST_HOLD_RADIUS, approach_heading, theta_t))
+    holding = e_l <= REST_HOLD_RADIUS
+    theta_d = wrap(np.where(holding, theta_t, approach_heading))
     e_theta = wrap(np.asarray(theta_c, dtype=float) - theta_d)
     v_c = gains.k_l * e_l * facing
-    return Tracking(v_c, -gains.k_theta * e_theta, e_l, e_theta, e_l, theta_d)
+    omega_c = np.where(holding, omega_t, 0.0) - gains.k_theta * e_theta
+    return Tracking(v_c, omega_c, e_l, e_theta, e_l, theta_d)
 
 
 def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> Tracking:
@@ -197,8 +201,8 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
 
     Parameters are the robot's pose (x_c, y_c, θ_c) and the target's pose
     and velocity (x_t, y_t, θ_t, v_t, ω_t); all broadcast to one shape.
-    A target at rest (|v_t| < REST_V and |ω_t| < REST_OMEGA) is handled by
-    :func:`at_rest_control`.
+    A target that does not travel (|v_t| < REST_V: at rest, or turning on
+    the spot) is handled by :func:`at_rest_control`.
     """
     x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t = _arrays(
         x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t
@@ -215,10 +219,10 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
     omega_c = angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains)
     moving = Tracking(v_c, omega_c, e_l, e_theta, e_r, theta_d)
 
-    at_rest = (np.abs(v_t) < REST_V) & (np.abs(omega_t) < REST_OMEGA)
+    at_rest = np.abs(v_t) < REST_V
     if not np.any(at_rest):
         return moving
-    resting = at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, gains)
+    resting = at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains)
     return Tracking(*(np.where(at_rest, r, m) for r, m in zip(resting, moving, strict=True)))
 
 

@@ -12,9 +12,8 @@ from dataclasses import asdict, dataclass, fields
 # Numerical guards (not tuning knobs).
 #: |ω_t| below this is replaced by ±OMEGA_MIN in (2) (Remark 1) [rad/s].
 OMEGA_MIN = 1e-3
-#: a target with |v_t| and |ω_t| below these is "at rest" (no route) [m/s], [rad/s].
+#: a target with |v_t| below this does not travel (no route) [m/s].
 REST_V = 1e-4
-REST_OMEGA = 1e-4
 #: below this distance the line of sight is undefined; take λ = θ_c [m].
 LOS_MIN = 1e-9
 #: radius guard for 1/r_c in (14), robot at the centre of rotation [m].

@@ -294,8 +294,26 @@ class Agent:
     def loop(self) -> None:
         while self.running:
             item = self.node.next(timeout=0.5)
-            if item is not None:
+            if item is None:
+                continue
+            if self.mode == "realtime":
+                self._handle_batch(item)
+            else:
                 self.handle(item)
+
+    def _handle_batch(self, first: Inbound) -> None:
+        """Realtime: take everything waiting, act once on the newest odometry,
+        so a robot that fell behind catches up instead of working off a backlog."""
+        items = [first]
+        while (item := self.node.next(timeout=0)) is not None:
+            items.append(item)
+        odoms = [i for i in items if i.tag == "odom"]
+        for item in items:
+            if item.tag != "odom":
+                self.handle(item)
+        self.bus_counters.received += max(len(odoms) - 1, 0)  # superseded by a newer tick
+        if odoms:
+            self.handle(odoms[-1])
 
 
 def _finite(value: object, bound: float = 1e5) -> float:

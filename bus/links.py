@@ -69,6 +69,8 @@ class LinkFault:
     down: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.link, str):
+            raise FaultSpecError(f"link: expected 'src->dst' (ids or *), got {self.link!r}")
         src, sep, dst = self.link.partition("->")
         if not sep or not src.strip() or not dst.strip():
             raise FaultSpecError(f"link: expected 'src->dst' (ids or *), got {self.link!r}")

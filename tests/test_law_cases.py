@@ -251,7 +251,7 @@ def test_at_rest_first_command_drives_to_the_point_the_short_way():
 
 
 def test_at_rest_within_hold_radius_turns_to_the_target_heading():
-    out = at_rest_control(0.005, 0.0, 0.0, 0.0, 0.0, 1.0, GAINS)
+    out = at_rest_control(0.005, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, GAINS)
     assert float(out.theta_d) == pytest.approx(1.0)
     assert float(out.omega) == pytest.approx(GAINS.k_theta * 1.0)
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -156,11 +155,6 @@ def test_wrap_range_and_period(a):
     assert abs(k - round(k)) < 1e-9 * (1 + abs(k)), f"wrap({a!r}) = {w!r}: not a - 2πk"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "turn on the spot (v_t = 0, ω_t != 0) is not handled: r_t = 0 puts the COR on the "
-    "target, so for a robot on its target φ_c = atan2(0, 0) = 0 and θ_d = ±π/2 in the world "
-    "frame; the robot turns to that fixed heading and stops while the target keeps turning "
-    "(heading error 0.63 rad after 1 s for ω_t = 0.3, θ_t(0) = 0.5)"))
 def test_robot_on_a_target_turning_on_the_spot_turns_with_it():
     omega_t = np.array([0.3, -0.3])
     x, y, x_t, y_t = (np.zeros(2) for _ in range(4))

@@ -361,10 +361,6 @@ def test_from_dict_rejects_with_the_field_named(spec, field):
     assert isinstance(err.value, ValueError)
 
 
-@pytest.mark.xfail(strict=True, raises=AttributeError,
-                   reason="bus.links.LinkFault.__post_init__ calls self.link.partition() without "
-                          "checking the type: a non-string link raises AttributeError, not "
-                          "FaultSpecError('link: ...')")
 @pytest.mark.parametrize("link", [12, None, ["1", "2"]])
 def test_from_dict_rejects_non_string_link_with_the_field_named(link):
     with pytest.raises(FaultSpecError, match=r"^link:"):

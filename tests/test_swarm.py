@@ -141,14 +141,13 @@ def test_injected_latency_shows_in_delivery_latency(tmp_path):
 
 
 def test_realtime_run_converges(tmp_path):
-    result = SwarmRun(_short(SCENARIO1, 20.0), tmp_path / "run", mode="realtime",
+    result = SwarmRun(_short(SCENARIO1, 30.0), tmp_path / "run", mode="realtime",
                       swarm="rt").join()
-    # realtime: wall-clock jitter on a loaded 2-core machine; looser than lockstep
-    metrics = compute_metrics(result)
-    for rid, m in metrics["robots"].items():
-        assert m["max_e_l"] is not None and m["max_e_l"] <= 0.6, (rid, m)
-    final = np.nanmax(result.data["e_l"][0, -100:], axis=0)
-    assert (final <= 0.3).all(), final
+    # realtime: the wall clock jitters on a loaded 2-core machine, and a robot
+    # may skip ticks; so looser than lockstep: 0.3 m, 0.3 rad in the settled window
+    _converged(result, tol_l=0.3, tol_th=0.3)
+    recorded = ~np.isnan(result.data["e_l"][0])
+    assert recorded.mean() > 0.9, f"only {recorded.mean():.0%} of the samples recorded"
 
 
 def test_killed_agent_is_safe_stopped_then_rejoins(tmp_path):
@@ -198,3 +197,69 @@ def test_up_leaves_no_child_behind(tmp_path, interrupt):
     if not interrupt:
         assert proc.returncode in (0, 1), out.decode()
         assert (tmp_path / "run" / "metrics.json").exists()
+
+
+def _bad_payloads(sender: str) -> list[bytes]:
+    """Every kind of bad input a receiver must count and drop."""
+    import msgpack
+
+    rng = np.random.default_rng(7)
+    good = {"robot": sender, "seq": 1, "t": 0.0, "stamp": 0.0, "x": 0.0, "y": 0.0,
+            "theta": 0.0, "ref_v": 0.0, "ref_omega": 0.0, "target_x": 0.0, "target_y": 0.0,
+            "target_theta": 0.0, "e_l": 0.0, "e_theta": 0.0, "e_r": 0.0, "upstream": ""}
+
+    def state(**changes) -> bytes:
+        return msgpack.packb({"v": 1, "kind": "state", "data": {**good, **changes}})
+
+    return [
+        rng.bytes(40), rng.bytes(3), b"", msgpack.packb([1, 2, 3]), msgpack.packb("hello"),
+        state(x=float("nan")), state(y=float("inf")), state(seq="7"), state(theta=True),
+        state(robot="spoofed"), msgpack.packb({"v": 99, "kind": "state", "data": good}),
+        msgpack.packb({"v": 1, "kind": "odom", "data": {"robot": sender, "tick": -5}}),
+        msgpack.packb({"v": 1, "kind": "cmd", "data": {"robot": sender, "tick": 1, "stamp": 0.0,
+                                                       "v": float("nan"), "omega": 0.0}}),
+        b"\x91" * 2000, rng.bytes(5000),
+    ]
+
+
+def test_bad_input_on_every_key_is_counted_and_harmless(tmp_path):
+    import threading
+
+    scenario = _short(SCENARIO1, 25.0)
+    run = SwarmRun(scenario, tmp_path / "run", swarm="bad")
+    node = run.observer()
+    keys = node.keys
+    targets = [(keys.reference(), "ref"), (keys.plan(), "x"), (keys.faults(), "x"),
+               (keys.clock(), "x")]
+    for rid in scenario.robot_ids:
+        targets += [(keys.state(rid), rid), (keys.odom(rid), rid), (keys.cmd(rid), rid)]
+    stop = threading.Event()
+
+    def flood() -> None:
+        pubs = {key: node.session.declare_publisher(key) for key, _ in targets}
+        while not stop.is_set():
+            for key, sender in targets:
+                for payload in _bad_payloads(sender):
+                    pubs[key].put(payload)
+            time.sleep(0.05)
+
+    flooder = threading.Thread(target=flood, daemon=True)
+    rejected: dict[str, int] = {}
+    try:
+        assert wait_until(lambda: bool(_statuses(node, ("1",))), timeout=60)
+        flooder.start()
+        time.sleep(4.0)
+
+        def count() -> bool:
+            for rid in (*scenario.robot_ids, "world"):
+                for st in _statuses(node, (rid,)).values():
+                    rejected[rid] = st.counters.get("rejected", 0)
+            return len(rejected) == 5
+        assert wait_until(count, timeout=30), rejected
+    finally:
+        stop.set()
+        flooder.join(5)
+        node.close()
+    result = run.join()
+    assert all(n > 0 for n in rejected.values()), rejected
+    _assert_same(result, simulate(scenario))

@@ -18,7 +18,16 @@ import time
 
 import numpy as np
 
-from bus.codec import ClockMsg, CmdMsg, Counters, OdomMsg, PlanMsg, StateMsg, try_decode
+from bus.codec import (
+    ClockMsg,
+    CmdMsg,
+    Counters,
+    OdomMsg,
+    PlanMsg,
+    StateMsg,
+    StatusMsg,
+    try_decode,
+)
 from bus.keys import REF_ID, parse_robot_key
 from bus.node import DELETE, Inbound, Node
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
@@ -59,7 +68,12 @@ class World:
         self.node.subscribe("plan", k.plan())
         self.node.watch_liveliness("agents", k.all_alive("agent"))
         self.node.watch_liveliness("supervisor", k.all_alive("supervisor"))
+        self.node.serve(k.status("world"), self.status)
         self.node.declare_token(k.alive("world", "world"))
+
+    def status(self) -> StatusMsg:
+        return StatusMsg(robot="world", role="world", data_keys=(),
+                         counters=self.counters.as_dict(), phase=0, upstream="")
 
     # ------------------------------------------------------------ inbox
     def handle(self, item: Inbound) -> None:

@@ -1,0 +1,40 @@
+# The two set-up commands of the README: `make demo` (the local 4-robot swarm)
+# and `make test` (the whole suite). Both create .venv on first use.
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed-stamp
+SCENARIO ?= scenarios/paper-scenario1-delta.toml
+
+.PHONY: demo sim test lint bench results experiments system-deps clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "flexform needs Python >= 3.11")'
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+# Debian packages the headless Rerun screenshot needs (CPU Vulkan); best effort,
+# only as root on a Debian-like machine. Without them that one test skips.
+system-deps:
+	@scripts/system-deps
+
+demo: $(STAMP)
+	$(VENV)/bin/flexform up $(SCENARIO) --out runs/demo
+
+sim: $(STAMP)
+	$(VENV)/bin/flexform sim $(SCENARIO) --out runs/sim
+
+test: $(STAMP) system-deps
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/bench_engine.py
+	$(VENV)/bin/python benchmarks/bench_swarm.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache
