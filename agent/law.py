@@ -28,6 +28,9 @@ HALF_PI = 0.5 * np.pi
 def _arrays(*values: object) -> list[np.ndarray]:
     """Broadcast inputs to one float shape, with a clear error if they cannot."""
     arrays = [np.asarray(v, dtype=float) for v in values]
+    shape = arrays[0].shape
+    if all(a.shape == shape for a in arrays):
+        return arrays  # already one shape: nothing to broadcast (the common, hot case)
     try:
         return list(np.broadcast_arrays(*arrays))
     except ValueError:

@@ -219,19 +219,31 @@ def decide(params: LinkParams, seed, src_key, dst_key, seq, burst_bad) -> Fate:
     arrays over links (shape (N,)); everything broadcasts. ``burst_bad`` is
     each link's Gilbert-Elliott state before this message.
     """
-    def u(channel: int) -> np.ndarray:
-        return uniform(seed, src_key, dst_key, seq, channel)
-
     burst_bad = np.asarray(burst_bad, dtype=bool)
-    flip = u(_CH_BURST)
+    shape = np.broadcast_shapes(np.shape(seed), np.shape(src_key), np.shape(dst_key),
+                                np.shape(seq), burst_bad.shape, np.shape(params.drop))
+    if not _any_fault(params):
+        # the exact outcome of the draws below when nothing is configured
+        never = np.zeros(shape, dtype=bool)
+        return Fate(~never, np.zeros(shape), never, never)
+    channels = np.arange(_CH_DROP, _CH_REORDER + 1, dtype=np.uint64).reshape(-1, *[1] * len(shape))
+    u_drop, flip, u_burst_loss, u_jitter, u_dup, u_reorder = uniform(
+        seed, src_key, dst_key, seq, channels)  # one draw per channel, all at once
     bad = np.where(burst_bad, flip >= params.burst_exit, flip < params.burst_enter)
-    lost = (u(_CH_DROP) < params.drop) | (bad & (u(_CH_BURST_LOSS) < params.burst_loss))
+    lost = (u_drop < params.drop) | (bad & (u_burst_loss < params.burst_loss))
     delivered = ~(lost | params.down)
-    held_back = u(_CH_REORDER) < params.reorder
-    delay = np.maximum(params.latency + params.jitter * (2.0 * u(_CH_JITTER) - 1.0), 0.0)
+    held_back = u_reorder < params.reorder
+    delay = np.maximum(params.latency + params.jitter * (2.0 * u_jitter - 1.0), 0.0)
     delay = delay + np.where(held_back, params.reorder_delay, 0.0)
-    duplicated = delivered & (u(_CH_DUP) < params.duplicate)
+    duplicated = delivered & (u_dup < params.duplicate)
     return Fate(delivered, delay, duplicated, bad)
+
+
+def _any_fault(params: LinkParams) -> bool:
+    return bool(np.any(params.drop > 0) or np.any(params.burst_enter > 0)
+                or np.any(params.latency > 0) or np.any(params.jitter > 0)
+                or np.any(params.duplicate > 0) or np.any(params.reorder > 0)
+                or np.any(params.down))
 
 
 def delay_ticks(delay: np.ndarray, dt: float) -> np.ndarray:
@@ -314,7 +326,10 @@ class MeasurementNoise:
 
     def sample(self, seed, src_key, dst_key, seq) -> tuple[np.ndarray, ...]:
         """Noise for each of (x, y, θ, v, ω), broadcast over the inputs."""
-        return tuple(
-            amp * (2.0 * uniform(seed, src_key, dst_key, seq, _CH_NOISE + i) - 1.0)
-            for i, amp in enumerate(self.amplitudes)
-        )
+        shape = np.broadcast_shapes(np.shape(seed), np.shape(src_key), np.shape(dst_key),
+                                    np.shape(seq))
+        amps = np.array(self.amplitudes).reshape(-1, *[1] * len(shape))
+        if not amps.any():
+            return tuple(np.zeros((5, *shape)))
+        channels = (_CH_NOISE + np.arange(5, dtype=np.uint64)).reshape(amps.shape)
+        return tuple(amps * (2.0 * uniform(seed, src_key, dst_key, seq, channels) - 1.0))
