@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import msgpack
@@ -230,8 +230,10 @@ class Message:
     """Name of the field that must match the sender the key implies, if any."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, self.SPEC[f.name](f.name, getattr(self, f.name)))
+        # SPEC names every field (a test checks it); iterating it, not
+        # dataclasses.fields(), keeps decoding off the hot path's profile
+        for name, check in self.SPEC.items():
+            object.__setattr__(self, name, check(name, getattr(self, name)))
         self._check()
 
     def _check(self) -> None:
@@ -243,7 +245,7 @@ class Message:
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain values (tuples as lists); the wire map's ``data``."""
-        return {f.name: _to_plain(getattr(self, f.name)) for f in fields(self)}
+        return {name: _to_plain(getattr(self, name)) for name in self.SPEC}
 
 
 def _to_plain(value: Any) -> Any:

@@ -59,6 +59,8 @@ class World:
         self.supervisor_alive = False
         self.ref_tick = -1
         self.counters = Counters()
+        self.agent_ticks = 0  # realtime: (live agent, tick) pairs
+        self.late_commands = 0  # of those, commands that missed their tick
         self.running = True
 
     def start(self) -> None:
@@ -72,8 +74,10 @@ class World:
         self.node.declare_token(k.alive("world", "world"))
 
     def status(self) -> StatusMsg:
-        return StatusMsg(robot="world", role="world", data_keys=(),
-                         counters=self.counters.as_dict(), phase=0, upstream="")
+        counters = {**self.counters.as_dict(), "agent_ticks": self.agent_ticks,
+                    "late_commands": self.late_commands}
+        return StatusMsg(robot="world", role="world", data_keys=(), counters=counters, phase=0,
+                         upstream="")
 
     # ------------------------------------------------------------ inbox
     def handle(self, item: Inbound) -> None:
@@ -176,8 +180,15 @@ class World:
             wake = start + (k + 1) * self.sc.dt
             while (remaining := wake - time.monotonic()) > 0 and self.running:
                 self.drain(remaining)
+            self._count_late(k)
             self.step(k)
         self.publish(self.sc.ticks, running=False)
+
+    def _count_late(self, k: int) -> None:
+        """Realtime: a live agent whose command for tick k missed its tick is late."""
+        live = [self.index[r] for r in self.alive_agents if r in self.index]
+        self.agent_ticks += len(live)
+        self.late_commands += sum(1 for i in live if self.cmd_tick[i] < k)
 
 
 def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
@@ -190,6 +201,10 @@ def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
             world.run_lockstep()
         else:
             world.run_realtime()
+        if mode == "realtime":
+            share = world.late_commands / max(world.agent_ticks, 1)
+            print(f"flexform world: realtime late commands {world.late_commands} of "
+                  f"{world.agent_ticks} ({share:.2%})", file=sys.stderr, flush=True)
         # hold on until the supervisor says stop, so late listeners get the end
         deadline = time.monotonic() + 5.0
         while world.running and time.monotonic() < deadline:

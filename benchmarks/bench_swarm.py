@@ -1,0 +1,229 @@
+"""Benchmarks of the distributed swarm (figures for docs/performance.md).
+
+    .venv/bin/python benchmarks/bench_swarm.py [--only P1,P2,P4,P5] [--sizes 4,16,32,64,100]
+
+P1  delivery latency of a state message through bus/ (Node + codec) against a
+    raw zenoh-python ping-pong, both through one router, measured in one run
+P2  lockstep speed: simulated seconds per wall second, 4-robot paper scenario 1
+P4  robot processes at 100 Hz realtime: share of late commands per swarm size
+P5  resident memory and start-up time of one agent process
+
+Not a test: it prints figures; nothing asserts on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bus.codec import StateMsg, decode  # noqa: E402
+from bus.node import Node  # noqa: E402
+from bus.session import BusConfig, free_tcp_port  # noqa: E402
+from supervisor.launch import run_swarm  # noqa: E402
+from supervisor.scenario import load_scenario, parse_scenario  # noqa: E402
+from supervisor.sim import with_duration  # noqa: E402
+
+SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
+CLI = [sys.executable, "-m", "supervisor.cli"]
+
+ECHO = r"""
+import sys, zenoh, time
+from bus.session import BusConfig
+from bus.node import Node
+cfg = BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench")
+node = Node(cfg)
+raw = sys.argv[2] == "raw"
+if raw:  # idiomatic zenoh-python: a FIFO channel subscriber read in the main thread
+    pub = node.session.declare_publisher("bench/pong", express=True)
+    sub = node.session.declare_subscriber("bench/ping")
+else:
+    from bus.codec import decode
+    node.subscribe("ping", "bench/ping")
+print("ready", flush=True)
+deadline = time.monotonic() + 60
+while time.monotonic() < deadline:
+    if raw:
+        sample = sub.try_recv() or sub.recv()
+        pub.put(sample.payload.to_bytes())
+        continue
+    item = node.next(0.2)
+    if item is not None:
+        msg = decode(item.payload, "state")
+        node.publish("bench/pong", msg)
+"""
+
+
+def _router(port: int) -> subprocess.Popen:
+    return subprocess.Popen([*CLI, "router", "--listen", f"tcp/127.0.0.1:{port}",
+                             "--swarm", "bench"], cwd=ROOT, stdout=subprocess.DEVNULL)
+
+
+def _state(seq: int) -> StateMsg:
+    return StateMsg(robot="1", seq=seq, t=seq * 0.01, stamp=time.time(), x=1.0, y=2.0,
+                    theta=0.3, ref_v=0.5, ref_omega=0.1, target_x=1.0, target_y=2.0,
+                    target_theta=0.3, e_l=0.01, e_theta=0.02, e_r=0.01, upstream="ref")
+
+
+def p1(rounds: int = 1000) -> None:
+    port = free_tcp_port()
+    router = _router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    results = {}
+    try:
+        time.sleep(0.7)
+        for kind in ("raw", "bus"):
+            echo = subprocess.Popen([sys.executable, "-c", ECHO, endpoint, kind], cwd=ROOT,
+                                    stdout=subprocess.PIPE, text=True)
+            assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+            node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+            try:
+                node.subscribe("pong", "bench/pong")
+                time.sleep(0.5)
+                payload = _state(0)
+                rtts = []
+                raw_pub = node.session.declare_publisher("bench/ping", express=True)
+                for i in range(rounds + 50):
+                    t0 = time.perf_counter()
+                    if kind == "raw":
+                        raw_pub.put(b"x" * 180)
+                    else:
+                        node.publish("bench/ping", payload)
+                    item = node.next(2.0)
+                    if item is None:
+                        continue
+                    if kind == "bus":
+                        decode(item.payload, "state")
+                    if i >= 50:
+                        rtts.append((time.perf_counter() - t0) / 2)
+                results[kind] = sorted(rtts)
+            finally:
+                node.close()
+                echo.terminate()
+                echo.wait()
+    finally:
+        router.terminate()
+        router.wait()
+
+    def pct(xs: list[float], q: float) -> float:
+        return xs[min(int(q * len(xs)), len(xs) - 1)] * 1e6
+
+    raw, bus = results["raw"], results["bus"]
+    print(f"P1 one-way latency via router, {rounds} round trips (half RTT):")
+    print(f"   raw zenoh   p50 {pct(raw, .5):7.0f} us  p99 {pct(raw, .99):7.0f} us")
+    print(f"   bus/ codec  p50 {pct(bus, .5):7.0f} us  p99 {pct(bus, .99):7.0f} us")
+    print(f"   ratio bus/raw: p50 {pct(bus, .5) / pct(raw, .5):.2f}x  "
+          f"p99 {pct(bus, .99) / pct(raw, .99):.2f}x")
+
+
+def p2(duration: float = 20.0) -> None:
+    scenario = with_duration(load_scenario(SCENARIO1), duration)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_swarm(scenario, "lockstep", Path(tmp) / "run", quiet=True, swarm="benchp2")
+        wall = time.perf_counter() - t0
+    print(f"P2 lockstep, 4 robots, {duration:g} s simulated: {wall:.1f} s wall incl. start-up "
+          f"-> {duration / wall:.1f} sim s per wall s")
+
+
+def chain_scenario(n: int, duration: float) -> dict:
+    """n robots in subgroups of up to 4 (leader + members at ±1, -2 m), in a column."""
+    robots, groups = [], []
+    for g in range((n + 3) // 4):
+        ids = [str(4 * g + j + 1) for j in range(min(4, n - 4 * g))]
+        for j, rid in enumerate(ids):
+            robots.append({"id": rid, "start": [-2.0 * g, [0.0, 1.0, -1.0, -2.0][j], 0.0]})
+        group = {"leader": ids[0], "members": [
+            {"robot": rid, "offset": [1.0, -1.0, -2.0][j]} for j, rid in enumerate(ids[1:])]}
+        if g:
+            group |= {"follows": str(4 * (g - 1) + 1), "spacing": 2.0}
+        groups.append(group)
+    return {"name": f"chain{n}", "duration": duration, "dt": 0.01, "seed": 1, "robots": robots,
+            "reference": {"start": [0.0, 0.0, 0.0],
+                          "segments": [{"until": duration, "v": 0.3, "omega": 0.0}]},
+            "phases": [{"start": 0.0, "subgroups": groups}]}
+
+
+def p4(sizes: list[int], duration: float = 10.0) -> None:
+    print(f"P4 realtime at 100 Hz, {duration:g} s per size: late commands (missed their tick)")
+    for n in sizes:
+        scenario = parse_scenario(chain_scenario(n, duration), f"chain{n}")
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run"
+            t0 = time.perf_counter()
+            try:
+                run_swarm(scenario, "realtime", out, quiet=True, swarm=f"benchp4n{n}")
+            except Exception as err:  # report and go on with the next size
+                print(f"   N = {n:4d}: failed: {err}")
+                continue
+            wall = time.perf_counter() - t0
+            log = (out / "logs" / "world.log").read_text(errors="replace")
+            found = re.search(r"late commands (\d+) of (\d+) \(([\d.]+)%\)", log)
+            share = found.group(3) + "%" if found else "n/a"
+            print(f"   N = {n:4d}: late {share:>7}  ({wall:.0f} s wall incl. start-up)")
+
+
+def p5(repeats: int = 3) -> None:
+    port = free_tcp_port()
+    router = _router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    starts, rss = [], []
+    try:
+        time.sleep(0.7)
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        node.watch_liveliness("alive", node.keys.all_alive("agent"))
+        try:
+            for i in range(repeats):
+                t0 = time.perf_counter()
+                agent = subprocess.Popen(
+                    [*CLI, "agent", "--robot", "1", "--scenario", str(SCENARIO1), "--connect",
+                     endpoint, "--swarm", "bench"], cwd=ROOT, stdout=subprocess.DEVNULL)
+                while True:
+                    item = node.next(10.0)
+                    if item is None or (item.kind == "put" and item.key.endswith("/1")):
+                        break
+                starts.append(time.perf_counter() - t0)
+                time.sleep(1.0)
+                status = Path(f"/proc/{agent.pid}/status").read_text()
+                rss.append(int(re.search(r"VmRSS:\s+(\d+)", status).group(1)) / 1024)
+                agent.terminate()
+                agent.wait()
+                while node.next(0.5) is not None:
+                    pass
+                del i
+        finally:
+            node.close()
+    finally:
+        router.terminate()
+        router.wait()
+    print(f"P5 agent process: start-up to liveliness token median {statistics.median(starts):.2f} s"
+          f" (runs: {', '.join(f'{s:.2f}' for s in starts)}), RSS median "
+          f"{statistics.median(rss):.0f} MB")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", default="P1,P2,P4,P5", help="comma-separated subset")
+    parser.add_argument("--sizes", default="4,16,32,64,100", help="P4 swarm sizes")
+    args = parser.parse_args()
+    only = set(args.only.upper().split(","))
+    if "P5" in only:
+        p5()
+    if "P1" in only:
+        p1()
+    if "P2" in only:
+        p2()
+    if "P4" in only:
+        p4([int(s) for s in args.sizes.split(",")])
+
+
+if __name__ == "__main__":
+    main()
