@@ -263,3 +263,23 @@ def test_bad_input_on_every_key_is_counted_and_harmless(tmp_path):
     result = run.join()
     assert all(n > 0 for n in rejected.values()), rejected
     _assert_same(result, simulate(scenario))
+
+
+def test_lost_subgroup_leader_downstream_reattaches_and_returns(tmp_path):
+    kill = ProcessFault(action="kill", target="2", at=10.0, duration=6.0)
+    scenario = _short(SCENARIO1, 30.0).replace(process_faults=(kill,))
+    run = SwarmRun(scenario, tmp_path / "run", swarm="loss")
+    node = run.observer()
+    upstreams: dict[str, list[str]] = {"3": [], "4": []}
+    try:
+        def sample() -> bool:
+            for rid, st in _statuses(node, ("3", "4")).items():
+                if not upstreams[rid] or upstreams[rid][-1] != st.upstream:
+                    upstreams[rid].append(st.upstream)
+            return all(u[-3:] == ["2", "1", "2"] for u in upstreams.values())
+        assert wait_until(sample, timeout=180, every=0.05), upstreams
+    finally:
+        node.close()
+    result = run.join()
+    late = result.t > 28.0
+    assert np.nanmax(result.data["e_l"][0, late, 1:]) < 0.15
