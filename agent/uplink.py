@@ -21,7 +21,7 @@ import numpy as np
 
 from agent.controller import target_point
 from agent.formation import RefState
-from bus.links import Arrivals, DeliveryBuffer, LinkModel, MeasurementNoise, decide
+from bus.links import Arrivals, DeliveryBuffer, Fate, LinkModel, MeasurementNoise, decide
 
 #: a control tick computed on upstream data older than this counts as stale [s]
 STALE_AFTER = 0.1
@@ -30,10 +30,14 @@ COUNTERS = ("received", "dropped", "late", "stale", "duplicated")
 
 class Uplink:
     def __init__(self, shape: tuple[int, ...], depth: int, model: LinkModel,
-                 noise: MeasurementNoise, seed: np.ndarray | int, dt: float) -> None:
+                 noise: MeasurementNoise, seed: np.ndarray | int, dt: float,
+                 min_horizon: float = 0.0) -> None:
+        """``min_horizon`` [s]: longest delay the buffer must hold besides the
+        model's own (a process whose faults can change at run time)."""
         self.shape, self.model, self.noise, self.dt = shape, model, noise, dt
         self.seed = np.asarray(seed, dtype=np.uint64)
-        self.buffer = DeliveryBuffer(shape, int(np.ceil(model.max_delay / dt)) + 3)
+        horizon = max(model.max_delay, min_horizon)
+        self.buffer = DeliveryBuffer(shape, int(np.ceil(horizon / dt)) + 3)
         self.burst_bad = np.zeros(shape, dtype=bool)
         self.listen_from = np.zeros(shape, dtype=np.int64)
         self.held = np.zeros((5, *shape))  # x, y, θ, v, ω of the upstream's last message
@@ -59,14 +63,21 @@ class Uplink:
              upstream_sent: np.ndarray | bool) -> None:
         """The upstream sent message ``seq``: decide its fate on each link."""
         sent = np.asarray(upstream_sent, dtype=bool) & (seq >= self.listen_from)
+        fate = self.fate(seq, links, src_key, dst_key, sent)
+        self.buffer.record(seq, fate, self.dt, sent)
+
+    def fate(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
+             sent: np.ndarray | bool = True) -> Fate:
+        """The link model's decision on message ``seq`` (advances the burst
+        state and counts drops where ``sent``); realtime agents call it directly."""
         params = self.model.params(links, seq * self.dt)
-        if len(links) == 1 and self.shape == ():
+        if self.shape == ():
             params = type(params)(*(p[0] for p in params))
         fate = decide(params, self.seed, src_key, dst_key, seq, self.burst_bad)
         self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
-        self.buffer.record(seq, fate, self.dt, sent)
         self.counters["dropped"] += sent & ~fate.delivered
         self.counters["duplicated"] += sent & fate.duplicated
+        return fate
 
     def due(self, tick: int, running: np.ndarray | bool = True) -> Arrivals:
         """Which message each robot uses at ``tick`` (newest due; -1: none new)."""
