@@ -1,0 +1,374 @@
+"""Every validation rule of supervisor/scenario.py, one case each.
+
+Each case breaks a valid scenario in one way, writes it as TOML and loads
+it: the error must be a single line that names the file and the field.
+A few cases also go through the command line: exit status 2, one line on
+stderr, no traceback.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from supervisor.cli import main
+from supervisor.scenario import ScenarioError, load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def toml_value(value) -> str:
+    """A value as inline TOML (enough for scenario files)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(value)
+
+
+def to_toml(raw: dict) -> str:
+    return "".join(f"{json.dumps(k)} = {toml_value(v)}\n" for k, v in raw.items())
+
+
+def base() -> dict:
+    """A valid scenario: 4 robots, a delta then a line, two reference segments."""
+    return {
+        "name": "valid",
+        "duration": 20.0,
+        "dt": 0.01,
+        "seed": 3,
+        "robots": [{"id": "a", "start": [0.0, 0.0, 0.0]}, {"id": "b", "start": [-2.0, 0.0, 0.0]},
+                   {"id": "c", "start": [-2.0, -2.0, 0.0]}, {"id": "d", "start": [-4.0, 0, 0]}],
+        "reference": {"start": [0.0, 0.0, 0.0],
+                      "segments": [{"until": 10.0, "v": 0.5, "omega": 0.1},
+                                   {"until": 20.0, "v": 0.5,
+                                    "omega": {"tanh": 0.1, "t0": 15.0}}]},
+        "phases": [
+            {"name": "delta", "start": 0.0, "subgroups": [
+                {"leader": "a"},
+                {"leader": "b", "follows": "a", "spacing": 2.0,
+                 "members": [{"robot": "c", "offset": -2.0}]},
+                {"leader": "d", "follows": "b", "spacing": 2.0}]},
+            {"name": "line", "start": 8.0, "subgroups": [
+                {"leader": "a", "members": [{"robot": "b", "offset": 1.0},
+                                            {"robot": "c", "offset": -1.0}]},
+                {"leader": "d", "follows": "a", "spacing": 2.0}]},
+        ],
+        "noise": {"position": 0.02, "velocity": 0.02},
+        "gains": {"k_d": 1.5, "k_l": 1.5},
+        "limits": {"v_max": 2.0, "omega_max": 3.0},
+        "control": {"predict": True},
+        "faults": {"links": [{"link": "a->b", "drop": 0.1, "start": 1.0, "end": 2.0}],
+                   "process": [{"action": "kill", "target": "d", "at": 5.0, "duration": 1.0}]},
+    }
+
+
+def edit(fn: Callable[[dict], object]) -> Callable[[], dict]:
+    def make() -> dict:
+        raw = copy.deepcopy(base())
+        fn(raw)
+        return raw
+    return make
+
+
+def setter(path: str, value) -> Callable[[], dict]:
+    """Set raw[path] (dotted, with [i] indices) to value; value None deletes it."""
+    def fn(raw: dict) -> None:
+        parts = path.replace("[", ".[").split(".")
+        node = raw
+        for part in parts[:-1]:
+            node = node[int(part[1:-1])] if part.startswith("[") else node[part]
+        last = parts[-1]
+        key = int(last[1:-1]) if last.startswith("[") else last
+        if value is _DELETE:
+            del node[key]
+        else:
+            node[key] = value
+    return edit(fn)
+
+
+_DELETE = object()
+SG0 = "phases[0].subgroups"
+
+# (case id, broken scenario, field the message must name, words of the reason)
+CASES: list[tuple[str, Callable[[], dict], str, str]] = [
+    # top level
+    ("unknown top field", setter("colour", "red"), "colour", "unknown field"),
+    ("duration missing", setter("duration", _DELETE), "duration", "missing"),
+    ("duration not a number", setter("duration", "long"), "duration", "must be a number"),
+    ("duration infinite", setter("duration", math.inf), "duration", "finite"),
+    ("duration nan", setter("duration", math.nan), "duration", "finite"),
+    ("duration negative", setter("duration", -5.0), "duration", "> 0"),
+    ("duration zero", setter("duration", 0.0), "duration", "> 0"),
+    ("duration too long", setter("duration", 1e6), "duration", "must be in"),
+    ("dt zero", setter("dt", 0.0), "dt", "> 0"),
+    ("dt too large", setter("dt", 2.0), "dt", "must be in"),
+    ("dt above duration", edit(lambda r: r.update(duration=0.5, dt=0.8)), "dt",
+     "must not exceed duration"),
+    ("seed negative", setter("seed", -1), "seed", "must be in"),
+    ("seed fractional", setter("seed", 1.5), "seed", "whole number"),
+    ("seed too large", setter("seed", 2**33), "seed", "must be in"),
+    ("name not a string", setter("name", 3), "name", "must be a string"),
+    # robots
+    ("robots missing", setter("robots", _DELETE), "robots", "missing"),
+    ("robots not an array", setter("robots", 4), "robots", "array of tables"),
+    ("robots empty", setter("robots", []), "robots", "at least one robot"),
+    ("robot not a table", setter("robots[1]", 7), "robots[1]", "must be a table"),
+    ("robot unknown field", setter("robots[0].colour", "red"), "robots[0].colour",
+     "unknown field"),
+    ("robot id invalid", setter("robots[0].id", "a b"), "robots[0].id", "[A-Za-z0-9_-]"),
+    ("robot id reserved", setter("robots[0].id", "ref"), "robots[0].id", "reserved"),
+    ("robot id missing", setter("robots[0].id", _DELETE), "robots[0].id", "got None"),
+    ("robot id duplicate", setter("robots[2].id", "a"), "robots[2].id", "duplicate robot id"),
+    ("start wrong length", setter("robots[1].start", [1.0, 2.0]), "robots[1].start",
+     "[x, y, theta]"),
+    ("start non-finite", setter("robots[1].start", [1.0, math.inf, 0.0]), "robots[1].start",
+     "finite"),
+    ("start not numbers", setter("robots[1].start", [1.0, "y", 0.0]), "robots[1].start",
+     "finite numbers"),
+    # reference
+    ("reference unknown field", setter("reference.colour", 1), "reference.colour",
+     "unknown field"),
+    ("reference not a table", setter("reference", 3), "reference", "must be a table"),
+    ("reference start bad", setter("reference.start", [0.0]), "reference.start",
+     "[x, y, theta]"),
+    ("segments missing", setter("reference.segments", _DELETE), "reference.segments",
+     "missing"),
+    ("segments empty", setter("reference.segments", []), "reference.segments",
+     "at least one segment"),
+    ("segment unknown field", setter("reference.segments[0].speed", 1.0),
+     "reference.segments[0].speed", "unknown field"),
+    ("segment until negative", setter("reference.segments[0].until", -1.0),
+     "reference.segments[0].until", "> 0"),
+    ("segments out of order", setter("reference.segments[1].until", 5.0),
+     "reference.segments[1].until", "time order"),
+    ("segments end early", setter("reference.segments[1].until", 15.0), "reference.segments",
+     "before duration"),
+    ("segment v missing", setter("reference.segments[0].v", _DELETE),
+     "reference.segments[0].v", "missing"),
+    ("segment v non-finite", setter("reference.segments[0].v", math.nan),
+     "reference.segments[0].v", "finite"),
+    ("segment v absurd", setter("reference.segments[0].v", 1000.0), "reference.segments[0].v",
+     "must be in"),
+    ("segment omega absurd", setter("reference.segments[0].omega", -500.0),
+     "reference.segments[0].omega", "must be in"),
+    ("omega profile unknown field", setter("reference.segments[1].omega.sin", 1.0),
+     "reference.segments[1].omega.sin", "unknown field"),
+    ("omega profile t0 missing", setter("reference.segments[1].omega.t0", _DELETE),
+     "reference.segments[1].omega.t0", "missing"),
+    ("omega profile t0 negative", setter("reference.segments[1].omega.t0", -1.0),
+     "reference.segments[1].omega.t0", "must be in"),
+    ("omega profile tanh non-finite", setter("reference.segments[1].omega.tanh", math.inf),
+     "reference.segments[1].omega.tanh", "finite"),
+    # phases
+    ("phases missing", setter("phases", _DELETE), "phases", "missing"),
+    ("phases empty", setter("phases", []), "phases", "at least one phase"),
+    ("phase unknown field", setter("phases[0].shape", "delta"), "phases[0].shape",
+     "unknown field"),
+    ("first phase late", setter("phases[0].start", 1.0), "phases[0].start", "must start at 0"),
+    ("phase start negative", setter("phases[1].start", -1.0), "phases[1].start", "must be in"),
+    ("phases out of order", edit(lambda r: r["phases"].insert(
+        2, {**copy.deepcopy(r["phases"][1]), "start": 4.0})), "phases[2].start",
+     "out of order"),
+    ("phase after the end", setter("phases[1].start", 20.0), "phases[1].start",
+     "at or after the end"),
+    ("subgroups missing", setter("phases[0].subgroups", _DELETE), "phases[0].subgroups",
+     "missing"),
+    # subgroups
+    ("subgroup unknown field", setter(f"{SG0}[0].shape", 1), f"{SG0}[0].shape",
+     "unknown field"),
+    ("leader missing", setter(f"{SG0}[0].leader", _DELETE), f"{SG0}[0].leader",
+     "missing robot id"),
+    ("leader unknown robot", setter(f"{SG0}[0].leader", "z"), f"{SG0}[0].leader",
+     "unknown robot id 'z'"),
+    ("leader not an id", setter(f"{SG0}[0].leader", [1]), f"{SG0}[0].leader",
+     "must be a robot id"),
+    ("follows unknown robot", setter(f"{SG0}[1].follows", "z"), f"{SG0}[1].follows",
+     "unknown robot id 'z'"),
+    ("spacing negative", setter(f"{SG0}[1].spacing", -2.0), f"{SG0}[1].spacing", "must be in"),
+    ("spacing zero when following", setter(f"{SG0}[1].spacing", 0.0), f"{SG0}[1].spacing",
+     "column spacing > 0"),
+    ("member unknown field", setter(f"{SG0}[1].members[0].side", "left"),
+     f"{SG0}[1].members[0].side", "unknown field"),
+    ("member unknown robot", setter(f"{SG0}[1].members[0].robot", "z"),
+     f"{SG0}[1].members[0].robot", "unknown robot id"),
+    ("member offset zero", setter(f"{SG0}[1].members[0].offset", 0.0),
+     f"{SG0}[1].members[0].offset", "offset != 0"),
+    ("member offset missing", setter(f"{SG0}[1].members[0].offset", _DELETE),
+     f"{SG0}[1].members[0].offset", "missing"),
+    ("member offset non-finite", setter(f"{SG0}[1].members[0].offset", -math.inf),
+     f"{SG0}[1].members[0].offset", "finite"),
+    ("robot in two subgroups", setter(f"{SG0}[2].members", [{"robot": "c", "offset": 1.0}]),
+     f"{SG0}[2]", "'c' is in two subgroups"),
+    ("leader twice", setter(f"{SG0}[2].leader", "b"), f"{SG0}[2]", "'b' is in two subgroups"),
+    ("robot in no subgroup", setter(f"{SG0}[1].members", []), "phases[0].subgroups",
+     "'c' is in no subgroup"),
+    ("two roots", setter(f"{SG0}[2].follows", _DELETE), "phases[0].subgroups",
+     "exactly one subgroup must track the reference"),
+    ("no root", edit(lambda r: r["phases"][0]["subgroups"][0].update(follows="d", spacing=2.0)),
+     "phases[0].subgroups",
+     "exactly one subgroup must track the reference"),
+    ("dangling follows", setter(f"{SG0}[2].follows", "c"), "phases[0].subgroups",
+     "dangling"),
+    ("follows cycle", edit(lambda r: r["phases"][0]["subgroups"][1].update(follows="d")),
+     "phases[0].subgroups", "cycle"),
+    # noise, gains, limits, control
+    ("noise unknown field", setter("noise.colour", 0.1), "noise.colour", "unknown field"),
+    ("noise negative", setter("noise.position", -0.02), "noise.position", "must be in"),
+    ("noise non-finite", setter("noise.velocity", math.inf), "noise.velocity", "finite"),
+    ("gains unknown field", setter("gains.k_x", 1.0), "gains.k_x", "unknown field"),
+    ("gain negative", setter("gains.k_l", -1.0), "gains.k_l", "> 0"),
+    ("gain zero", setter("gains.sigma", 0.0), "gains.sigma", "> 0"),
+    ("gain non-finite", setter("gains.k_theta", math.nan), "gains.k_theta", "finite"),
+    ("limits unknown field", setter("limits.a_max", 1.0), "limits.a_max", "unknown field"),
+    ("limit negative", setter("limits.v_max", -1.0), "limits.v_max", "> 0"),
+    ("control unknown field", setter("control.filter", True), "control.filter",
+     "unknown field"),
+    ("predict not a bool", setter("control.predict", "yes"), "control.predict",
+     "true or false"),
+    # faults
+    ("faults unknown field", setter("faults.network", []), "faults.network", "unknown field"),
+    ("link fault unknown field", setter("faults.links[0].loss", 0.1), "faults.links[0].loss",
+     "unknown field"),
+    ("link fault probability", setter("faults.links[0].drop", 1.5), "faults.links[0].drop",
+     "must be in"),
+    ("link fault negative latency", setter("faults.links[0].latency", -0.1),
+     "faults.links[0].latency", "must be in"),
+    ("link fault ends before start", setter("faults.links[0].end", 0.5),
+     "faults.links[0].end", "after start"),
+    ("link fault malformed", setter("faults.links[0].link", "a-b"), "faults.links[0].link",
+     "src->dst"),
+    ("link fault unknown robot", setter("faults.links[0].link", "a->z"),
+     "faults.links[0].link", "unknown robot id 'z'"),
+    ("process fault unknown field", setter("faults.process[0].signal", 9),
+     "faults.process[0].signal", "unknown field"),
+    ("process fault action", setter("faults.process[0].action", "explode"),
+     "faults.process[0].action", "must be one of"),
+    ("process fault target", setter("faults.process[0].target", "z"),
+     "faults.process[0].target", "robot id or 'world'"),
+    ("process fault at negative", setter("faults.process[0].at", -1.0),
+     "faults.process[0].at", "must be in"),
+    ("process fault duration negative", setter("faults.process[0].duration", -1.0),
+     "faults.process[0].duration", "> 0"),
+    ("pause without duration", edit(lambda r: r["faults"]["process"][0].update(
+        action="pause") or r["faults"]["process"][0].pop("duration")),
+     "faults.process[0].duration", "a pause needs a duration"),
+    # Remark 2: a member as wide as the tightest turn radius would reverse
+    ("remark 2 constant turn", setter(f"{SG0}[1].members[0].offset", -5.0),
+     f"{SG0}[1].members[0].offset", "Remark 2"),
+    # ω = 0.6 tanh(t - 15) from 10 s: radius 0.5/0.6 < 1 m in the line phase, 1 m member
+    ("remark 2 tanh turn", setter("reference.segments[1].omega.tanh", 0.6),
+     "phases[1].subgroups[0].members[0].offset", "Remark 2"),
+]
+
+
+def write(tmp_path: Path, raw: dict) -> Path:
+    path = tmp_path / "broken.toml"
+    path.write_text(to_toml(raw), encoding="utf-8")
+    return path
+
+
+def test_the_base_scenario_is_valid(tmp_path):
+    scenario = load_scenario(write(tmp_path, base()))
+    assert scenario.robot_ids == ("a", "b", "c", "d")
+    assert scenario.change_times() == [8.0, 10.0, 15.0]
+
+
+@pytest.mark.parametrize(("case", "make", "field", "reason"), CASES, ids=[c[0] for c in CASES])
+def test_rule(tmp_path, case, make, field, reason):
+    path = write(tmp_path, make())
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(path)
+    message = str(exc.value)
+    assert "\n" not in message, message
+    assert message.startswith(f"{path}: {field}: ") or message.startswith(f"{path}: {field} "), \
+        f"{case}: {message}"
+    assert reason in message, f"{case}: {message}"
+
+
+def test_remark_2_radius_just_inside_is_accepted(tmp_path):
+    # tightest radius in the delta phase: v/ω = 0.5/0.1 = 5 m
+    raw = base()
+    raw["phases"][0]["subgroups"][1]["members"][0]["offset"] = -4.99
+    load_scenario(write(tmp_path, raw))
+
+
+def test_broken_toml(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text('name = "x"\nduration = = 3\n', encoding="utf-8")
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(path)
+    message = str(exc.value)
+    assert "\n" not in message and message.startswith(f"{path}: not valid TOML")
+    assert "line 2" in message
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nowhere.toml"
+    with pytest.raises(ScenarioError, match=r"nowhere\.toml: file not found$") as exc:
+        load_scenario(path)
+    assert str(exc.value) == f"{path}: file not found"
+
+
+def test_unreadable_file(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(path)
+    assert str(exc.value).startswith(f"{path}: cannot read") and "\n" not in str(exc.value)
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path)  # a directory
+
+
+# ---------------------------------------------------------------- through the CLI
+
+CLI_CASES = ["unknown top field", "robot id duplicate", "follows cycle", "remark 2 tanh turn",
+             "segments end early"]
+
+
+@pytest.mark.parametrize("case", CLI_CASES)
+def test_cli_rejects_in_one_line(tmp_path, capsys, case):
+    make, field = next((c[1], c[2]) for c in CASES if c[0] == case)
+    path = write(tmp_path, make())
+    assert main(["sim", str(path), "--out", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert "\n" not in err and err.startswith("flexform sim: error: ")
+    assert str(path) in err and field in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("kind", ["broken", "missing", "invalid"])
+def test_cli_subprocess_exit_2_without_traceback(tmp_path, kind):
+    path = tmp_path / f"{kind}.toml"
+    if kind == "broken":
+        path.write_text("duration = [\n", encoding="utf-8")
+    elif kind == "invalid":
+        path.write_text(to_toml(setter("robots[2].id", "a")()), encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "supervisor.cli", "sim", str(path), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and str(path) in lines[0]
+    assert proc.stdout == ""

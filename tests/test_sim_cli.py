@@ -1,0 +1,140 @@
+"""``flexform sim``: files, columns, keys, flags, and the trajectory read back."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supervisor.cli import main
+from supervisor.engine import TRAJECTORY_FIELDS, simulate
+from supervisor.output import CSV_COLUMNS, read_trajectory, write_run
+from supervisor.scenario import load_scenario
+from supervisor.sim import with_duration
+
+ROOT = Path(__file__).resolve().parents[1]
+S1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
+S2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
+ROBOT_KEYS = {"max_e_l", "rms_e_l", "max_e_theta", "rms_e_theta", "settled_max_e_l",
+              "settled_max_e_theta", "settle_times"}
+
+
+def run_cli(*args: str) -> int:
+    return main(["sim", *map(str, args)])
+
+
+def test_sim_writes_the_four_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run_cli(S1, "--out", out, "--duration", "1.5") == 0
+    assert sorted(p.name for p in out.iterdir()) == ["errors.png", "metrics.json", "routes.png",
+                                                     "trajectory.csv"]
+    with (out / "trajectory.csv").open() as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == CSV_COLUMNS == ("t", "robot", "x", "y", "theta", "v", "omega",
+                                             "target_x", "target_y", "target_theta", "e_l",
+                                             "e_theta", "e_r")
+    assert len(rows) - 1 == 150 * 4
+    assert [r[1] for r in rows[1:5]] == ["1", "2", "3", "4"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"scenario", "seed", "transient", "settle_threshold", "changes",
+                            "settled_windows", "robots", "counters"}
+    assert metrics["scenario"] == "paper-scenario1-delta" and metrics["seed"] == 1
+    assert metrics["transient"] == 20.0 and metrics["changes"] == []
+    assert set(metrics["robots"]) == {"1", "2", "3", "4"}
+    assert all(set(m) == ROBOT_KEYS for m in metrics["robots"].values())
+    assert set(metrics["counters"]["2"]) == {"received", "dropped", "late", "stale",
+                                             "duplicated"}
+    for name in ("routes.png", "errors.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    printed = capsys.readouterr().out
+    assert "settled max e_l" in printed and all(f"     {r}  " in printed for r in "1234")
+
+
+def test_trajectory_reads_back_exactly(tmp_path):
+    sc = with_duration(load_scenario(S2), 0.8)
+    result = simulate(sc, [3])
+    write_run(result, tmp_path)
+    back = read_trajectory(tmp_path / "trajectory.csv")
+    assert back.ids == ("1", "2", "3", "4")
+    np.testing.assert_array_equal(back.t, result.t)
+    for name in TRAJECTORY_FIELDS:
+        np.testing.assert_array_equal(back.data[name], result.data[name], err_msg=name)
+
+
+def test_trials_and_seed(tmp_path, capsys):
+    out = tmp_path / "batch"
+    assert run_cli(S2, "--out", out, "--duration", "1", "--trials", "3", "--seed", "10") == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["seed"] == 10
+    assert [m["seed"] for m in metrics["trials"]] == [10, 11, 12]
+    single = simulate(with_duration(load_scenario(S2), 1.0), [10])
+    back = read_trajectory(out / "trajectory.csv")
+    np.testing.assert_allclose(back.data["x"], single.data["x"], rtol=0, atol=1e-12)
+    assert "worst of 3 trials" in capsys.readouterr().out
+
+
+def test_duration_longer_extends_the_last_segment():
+    sc = load_scenario(S2)
+    longer = with_duration(sc, 45.0)
+    assert longer.duration == 45.0 and longer.segments[-1].until == 45.0
+    assert longer.path == sc.path
+    shorter = with_duration(sc, 5.0)
+    assert [p.name for p in shorter.phases] == ["delta"]
+    assert shorter.segments[-1].until == 5.0 and shorter.change_times() == []
+    s1 = with_duration(load_scenario(S1), 25.0)
+    assert [s.until for s in s1.segments] == [10.0, 20.0, 25.0]
+
+
+def test_quiet_prints_nothing(tmp_path, capsys):
+    assert run_cli(S1, "--out", tmp_path, "--duration", "0.5", "--quiet") == 0
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == ""
+
+
+def test_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for flag in ("--out", "--seed", "--duration", "--trials", "--quiet", "SCENARIO"):
+        assert flag in text
+
+
+@pytest.mark.parametrize("args", [
+    ["--bogus"],
+    ["--duration", "0"],
+    ["--duration", "-3"],
+    ["--duration", "nan"],
+    ["--trials", "0"],
+    ["--seed", "-1"],
+])
+def test_wrong_flags_exit_2(tmp_path, capsys, args):
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", str(S1), "--out", str(tmp_path), *args])
+    assert exc.value.code == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_missing_out_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", str(S1)])
+    assert exc.value.code == 2
+
+
+def test_duration_below_dt_is_one_line(tmp_path, capsys):
+    assert run_cli(S1, "--out", tmp_path, "--duration", "0.001") == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--duration" in err and "dt" in err
+
+
+def test_entry_point_runs_as_a_module(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "supervisor.cli", "sim", str(S1), "--out",
+                           str(tmp_path), "--duration", "0.3", "--quiet"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "trajectory.csv").exists()
