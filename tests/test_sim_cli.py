@@ -138,3 +138,19 @@ def test_entry_point_runs_as_a_module(tmp_path):
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "trajectory.csv").exists()
+
+
+def test_write_run_with_missing_samples(tmp_path):
+    """A recorder of a distributed run may miss samples (NaN) or a whole robot."""
+    sc = with_duration(load_scenario(S1), 1.0)
+    result = simulate(sc, [1])
+    rng = np.random.default_rng(0)
+    for values in result.data.values():
+        values[rng.random(values.shape) < 0.1] = np.nan
+        values[:, :, 3] = np.nan
+    paths = write_run(result, tmp_path)
+    metrics = json.loads(paths["metrics"].read_text())
+    assert metrics["robots"]["4"]["settle_times"] == [None]
+    back = read_trajectory(paths["trajectory"])
+    np.testing.assert_array_equal(back.data["e_l"], result.data["e_l"])  # NaN == NaN here
+    assert paths["routes"].stat().st_size > 0 and paths["errors"].stat().st_size > 0
