@@ -63,4 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the importable module, not this __main__ copy: subcommands raise
+    # supervisor.cli.UsageError, which must be the class main() catches.
+    from supervisor import cli
+
+    sys.exit(cli.main())

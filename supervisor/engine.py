@@ -13,7 +13,7 @@ the scenario and differ by seed.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,11 +84,15 @@ def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int)
 
 def simulate(scenario: Scenario, seeds: Sequence[int] | np.ndarray | None = None, *,
              fields: Sequence[str] = TRAJECTORY_FIELDS, dtype: type = np.float64,
-             link_model: LinkModel | None = None) -> EngineResult:
-    """Run ``scenario`` once per seed (default: the scenario's seed), all at once."""
+             link_model: LinkModel | None = None,
+             progress: Callable[[int, int], None] | None = None) -> EngineResult:
+    """Run ``scenario`` once per seed (default: the scenario's seed), all at once.
+
+    ``progress(done_ticks, total_ticks)`` is called about every 1% of the run.
+    """
     seeds = np.atleast_1d(np.asarray([scenario.seed] if seeds is None else seeds, dtype=np.int64))
     model = link_model if link_model is not None else LinkModel(scenario.link_faults)
-    return _Engine(scenario, seeds, model, tuple(fields), dtype).run()
+    return _Engine(scenario, seeds, model, tuple(fields), dtype).run(progress)
 
 
 class _Engine:
@@ -125,9 +129,12 @@ class _Engine:
             self._link_cache[key] = _links_for(self.sc, key[0], key[1], self.depth)
         return self._link_cache[key]
 
-    def run(self) -> EngineResult:
+    def run(self, progress: Callable[[int, int], None] | None = None) -> EngineResult:
+        every = max(self.K // 100, 1)
         for k in range(self.K):
             self.step(k)
+            if progress is not None and (k + 1) % every == 0:
+                progress(k + 1, self.K)
         t = np.arange(self.K) * self.sc.dt
         return EngineResult(self.sc, self.seed_col[:, 0].astype(np.int64), t, self.data,
                             self.counters, self.events)

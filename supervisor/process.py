@@ -90,6 +90,7 @@ class Supervisor:
         self.counters = Counters()
         self.alive: set[str] = set()
         self.tick = -1
+        self.ref_sent = -1
         self.done = False
         self.events: list[tuple[float, str, str]] = []
         self.worst_e_l = np.zeros(N)
@@ -176,15 +177,22 @@ class Supervisor:
         if msg.tick <= self.tick:
             return
         self.tick = msg.tick
-        for fault in self._schedule.get(msg.tick, []):
-            self._carry_out(fault)
-        r, k = self.ref, msg.tick
-        if k < len(r.t):
-            self.node.publish(self.node.keys.reference(), StateMsg.reference(
-                seq=k, t=float(r.t[k]), stamp=time.time(), x=float(r.x[k]), y=float(r.y[k]),
-                theta=float(r.theta[k]), ref_v=float(r.v[k]), ref_omega=float(r.omega[k])))
+        # One tick ahead: the world needs reference k before it steps tick k, so
+        # publishing k + 1 now keeps the supervisor off the lockstep critical path.
+        # The faults of tick j are carried out before reference j goes out.
+        for k in range(self.ref_sent + 1, min(msg.tick + 2, len(self.ref.t))):
+            for fault in self._schedule.get(k, []):
+                self._carry_out(fault)
+            self._publish_reference(k)
         if self.progress is not None:
             self.progress(self)
+
+    def _publish_reference(self, k: int) -> None:
+        r = self.ref
+        self.node.publish(self.node.keys.reference(), StateMsg.reference(
+            seq=k, t=float(r.t[k]), stamp=time.time(), x=float(r.x[k]), y=float(r.y[k]),
+            theta=float(r.theta[k]), ref_v=float(r.v[k]), ref_omega=float(r.omega[k])))
+        self.ref_sent = k
 
     def _carry_out(self, fault: ProcessFault) -> None:
         t = fault.at

@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import inspect
 import math
 import sys
-import threading
 import time
 import tomllib
 from dataclasses import dataclass
@@ -130,8 +128,6 @@ class _Progress:
         self.label, self.enabled = label, enabled
         self.t0 = time.monotonic()
         self._last = self.t0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     def callback(self, done: int, total: int) -> None:
         now = time.monotonic()
@@ -140,33 +136,18 @@ class _Progress:
             print(f"sim: {self.label}: {100 * done / total:.0f}% ({now - self.t0:.0f} s)",
                   file=sys.stderr, flush=True)
 
-    def heartbeat(self) -> None:
-        """For an engine without a progress hook: elapsed time only."""
-        def beat() -> None:
-            while not self._stop.wait(PROGRESS_EVERY):
-                print(f"sim: {self.label}: running ({time.monotonic() - self.t0:.0f} s)",
-                      file=sys.stderr, flush=True)
-        if self.enabled:
-            self._thread = threading.Thread(target=beat, daemon=True)
-            self._thread.start()
-
     def __enter__(self) -> _Progress:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
+        pass
 
 
 def run(scenario: Scenario, seeds: np.ndarray, quiet: bool = True):
     """simulate() with progress on stderr (unless quiet)."""
     label = f"{scenario.name}, {len(seeds)} trial(s) x {scenario.ticks} ticks"
     with _Progress(label, not quiet) as progress:
-        if "progress" in inspect.signature(simulate).parameters:
-            return simulate(scenario, seeds, progress=progress.callback)
-        progress.heartbeat()
-        return simulate(scenario, seeds)
+        return simulate(scenario, seeds, progress=progress.callback)
 
 
 def _fmt(value: float | None) -> str:
