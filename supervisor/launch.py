@@ -27,7 +27,7 @@ import numpy as np
 from bus.node import Node
 from bus.session import BusConfig, free_tcp_port, install_signal_handlers
 from supervisor.engine import EngineResult
-from supervisor.process import Supervisor
+from supervisor.process import Supervisor, finish_recording, live_recorder
 from supervisor.scenario import Scenario, load_scenario, to_toml
 
 MODES = ("lockstep", "realtime")
@@ -135,7 +135,7 @@ class Progress:
 
 def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None = None,
               quiet: bool = True, *, swarm: str = "default",
-              endpoint: str | None = None) -> EngineResult:
+              endpoint: str | None = None, viewer: str = "none") -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
@@ -152,12 +152,13 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     procs = LocalProcesses(scenario_file, endpoint, mode, out / "logs", swarm)
     progress = Progress(quiet)
+    recorder = live_recorder(scenario, out if out_dir is not None else None, viewer)
     result = None
     try:
         procs.spawn("router")
         node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm), open_timeout=20)
         try:
-            sup = Supervisor(scenario, node, procs, progress)
+            sup = Supervisor(scenario, node, procs, progress, recorder)
             sup.start()
             procs.spawn("world")
             for rid in scenario.robot_ids:
@@ -173,13 +174,15 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
             node.close()
     finally:
         procs.stop_all()
-        if result is not None and out_dir is not None:
-            from supervisor.output import write_run
-            write_run(result, out)
+        if result is not None:
+            finish_recording(result, out if out_dir is not None else None, recorder)
+        elif recorder is not None:
+            recorder.close(stop_viewer=True)
     return result
 
 
-def _summary(result: EngineResult, mode: str) -> tuple[str, bool]:
+def summary(result: EngineResult, mode: str) -> tuple[str, bool]:
+    """Per-robot table and whether the formation converged (TOLERANCE[mode])."""
     from supervisor.metrics import compute_metrics
 
     metrics = compute_metrics(result)
@@ -193,6 +196,11 @@ def _summary(result: EngineResult, mode: str) -> tuple[str, bool]:
         c = metrics["counters"].get(rid, {})
         lines.append(f"{rid:>6} {_fmt(e_l):>20} {_fmt(e_th):>22} {c.get('received', 0):>7} "
                      f"{c.get('dropped', 0):>6} {c.get('stale', 0):>6}")
+    judged = any(m["settled_max_e_l"] is not None for m in metrics["robots"].values())
+    if not judged:
+        lines.append("convergence not judged: no settled window (the last 2 s before a change "
+                     "or the end, from 20 s on)")
+        return "\n".join(lines), True
     verdict = "converged" if ok else "did NOT converge"
     lines.append(f"formation {verdict} (tolerance e_l <= {tol_l} m, e_θ <= {tol_th} rad)")
     return "\n".join(lines), ok
@@ -216,6 +224,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, help="override the duration [s]")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--swarm", default=f"up{os.getpid()}", help="swarm name (key prefix)")
+    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
+                   help="stream the run live to a Rerun viewer: spawn a native one, connect to "
+                        "a running one, or serve a web viewer on 127.0.0.1 (default: none; "
+                        "run.rrd is written at the end either way)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=_run)
 
@@ -235,7 +247,8 @@ def _run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     interrupted = False
     try:
-        result = run_swarm(scenario, args.mode, args.out, args.quiet, swarm=args.swarm)
+        result = run_swarm(scenario, args.mode, args.out, args.quiet, swarm=args.swarm,
+                           viewer=args.viewer)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
         result = None
@@ -244,7 +257,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"flexform up: interrupted after {wall:.1f} s; outputs in {args.out}",
               file=sys.stderr)
         return 130 if interrupted else 1
-    text, ok = _summary(result, args.mode)
+    text, ok = summary(result, args.mode)
     print(text)
     print(f"{scenario.duration:.1f} s simulated in {wall:.1f} s wall "
           f"({scenario.duration / wall:.1f}x); outputs in {args.out}")

@@ -15,7 +15,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -78,8 +78,12 @@ class BusProcessControl:
 
 class Supervisor:
     def __init__(self, scenario: Scenario, node: Node, procs: ProcessControl | None = None,
-                 progress: Callable[[Supervisor], None] | None = None) -> None:
+                 progress: Callable[[Supervisor], None] | None = None,
+                 recorder: Any = None) -> None:
+        """``recorder``: a live supervisor.rerun_log.Recorder (None: the run is
+        logged to Rerun from the recorded arrays at the end, off the loop)."""
         self.sc, self.node = scenario, node
+        self.recorder = recorder
         self.procs = procs or BusProcessControl(node)
         self.progress = progress
         self.ids = scenario.robot_ids
@@ -136,8 +140,8 @@ class Supervisor:
         elif item.tag == "faults":
             msg = try_decode(item.payload, self.counters, "faults")
             if isinstance(msg, FaultsMsg):
-                self.events.append((max(self.tick, 0) * self.sc.dt, "faults",
-                                    f"revision {msg.revision}: {list(msg.links)}"))
+                self.event(max(self.tick, 0) * self.sc.dt, "faults",
+                           f"revision {msg.revision}: {list(msg.links)}")
 
     def _sender(self, item: Inbound) -> str | None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)
@@ -152,6 +156,9 @@ class Supervisor:
         for name in RECORDED_FROM_STATE:
             self.data[name][0, msg.seq, i] = getattr(msg, name)
         self.worst_e_l[i] = msg.e_l
+        if self.recorder is not None:
+            self.recorder.log_target(msg.t, msg.robot, msg.target_x, msg.target_y,
+                                     msg.target_theta, msg.e_l, msg.e_theta, msg.e_r)
 
     def _on_odom(self, item: Inbound) -> None:
         """Ground truth, also of robots whose agent is silent (safe stop shows)."""
@@ -161,6 +168,8 @@ class Supervisor:
             i = self.index[msg.robot]
             for name in ("x", "y", "theta"):
                 self.data[name][0, msg.tick, i] = getattr(msg, name)
+            if self.recorder is not None:
+                self.recorder.log_truth(msg.t, msg.robot, msg.x, msg.y, msg.theta)
 
     def _on_cmd(self, item: Inbound) -> None:
         rid = self._sender(item)
@@ -193,10 +202,17 @@ class Supervisor:
             seq=k, t=float(r.t[k]), stamp=time.time(), x=float(r.x[k]), y=float(r.y[k]),
             theta=float(r.theta[k]), ref_v=float(r.v[k]), ref_omega=float(r.omega[k])))
         self.ref_sent = k
+        if self.recorder is not None:
+            self.recorder.log_reference(float(r.t[k]), float(r.x[k]), float(r.y[k]),
+                                        float(r.theta[k]))
+
+    def event(self, t: float, kind: str, text: str) -> None:
+        self.events.append((t, kind, text))
+        if self.recorder is not None:
+            self.recorder.log_event(t, kind, text)
 
     def _carry_out(self, fault: ProcessFault) -> None:
-        t = fault.at
-        self.events.append((t, fault.action, fault.target))
+        self.event(fault.at, fault.action, fault.target)
         if fault.action == "kill":
             self.procs.kill(fault.target)
             self._wait(lambda: fault.target not in self.alive)
@@ -262,22 +278,76 @@ class Supervisor:
         return EngineResult(self.sc, np.array([self.sc.seed]), t, self.data, table, self.events)
 
 
-def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None) -> int:
-    node = Node(cfg)
+def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str) -> Any:
+    """A live Rerun recorder for a viewer (it also writes out_dir/run.rrd), or None."""
+    if viewer == "none":
+        return None
+    from supervisor.rerun_log import Recorder
+    rrd = None if out_dir is None else Path(out_dir) / "run.rrd"
+    if rrd is not None:
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+    recorder = Recorder(rrd_path=rrd, viewer=viewer, robot_ids=scenario.robot_ids)
+    recorder.log_blueprint()
+    if recorder.web_url:
+        print(f"flexform: Rerun web viewer at {recorder.web_url}", file=sys.stderr, flush=True)
+    return recorder
+
+
+def hold_viewer(recorder: Any) -> None:
+    """Keep a web viewer we serve up until the user is done, then stop it, so
+    no process outlives the run (a native spawned viewer is the user's window)."""
+    if recorder is None or not getattr(recorder, "web_url", None):
+        return
     try:
-        sup = Supervisor(scenario, node)
+        if sys.stdin.isatty():
+            print(f"flexform: the run is over; the web viewer stays at {recorder.web_url} "
+                  f"until you press Enter", file=sys.stderr, flush=True)
+            sys.stdin.readline()
+    except (KeyboardInterrupt, SystemExit):
+        pass
+    finally:
+        recorder.stop_viewer()
+
+
+def finish_recording(result: EngineResult, out_dir: Path | None, recorder: Any) -> None:
+    """Outputs of a recorded run: the files of ``flexform sim`` and run.rrd."""
+    if recorder is not None:
+        recorder.close()
+        hold_viewer(recorder)
+    if out_dir is None:
+        return
+    from supervisor.output import write_run
+    write_run(result, out_dir)
+    if recorder is None:
+        from supervisor.rerun_log import save_run
+        save_run(result, out_dir)
+
+
+def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None, viewer: str = "none") -> int:
+    recorder = live_recorder(scenario, out_dir, viewer)
+    node = Node(cfg)
+    result = None
+    try:
+        sup = Supervisor(scenario, node, recorder=recorder)
         sup.start()
-        sup.loop()
-        counters = sup.query_counters()
-        sup.stop_swarm()
-        result = sup.result(counters)
+        try:
+            sup.loop()
+        finally:
+            counters = sup.query_counters() if sup.done else {}
+            sup.stop_swarm()
+            result = sup.result(counters)
     finally:
         node.close()
+        if result is not None:
+            finish_recording(result, out_dir, recorder)
+        elif recorder is not None:
+            recorder.close(stop_viewer=True)
     if out_dir is not None:
-        from supervisor.output import write_run
-        write_run(result, out_dir)
         print(f"flexform supervisor: wrote {out_dir}", file=sys.stderr)
-    return 0
+    from supervisor.launch import summary
+    text, ok = summary(result, "realtime")
+    print(text, flush=True)
+    return 0 if ok else 1
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -286,6 +356,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "schedule, observes and records the run.")
     p.add_argument("--scenario", required=True, help="scenario TOML file")
     p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
+    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
+                   help="stream the run live to a Rerun viewer (default: none, the file "
+                        "run.rrd is written at the end)")
     add_bus_arguments(p)
     p.set_defaults(func=_run)
 
@@ -294,6 +367,6 @@ def _run(args: argparse.Namespace) -> int:
     install_signal_handlers()
     scenario = load_scenario(args.scenario)
     try:
-        return main(scenario, bus_config_from_args(args), args.out)
+        return main(scenario, bus_config_from_args(args), args.out, args.viewer)
     except (SystemExit, KeyboardInterrupt):
         return 130

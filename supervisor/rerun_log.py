@@ -843,3 +843,23 @@ def recording_ids(path: str | Path) -> list[str]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return [s.recording_id for s in RrdReader(str(path)).recordings()]
+
+
+def save_run(result: EngineResult, out_dir: str | Path, viewer: str = "none", trial: int = 0,
+             recording_id: str | None = None) -> Path:
+    """Write ``out_dir/run.rrd`` for a finished run, and show it in ``viewer``.
+
+    The same entity tree for every kind of run: ``flexform sim`` and a swarm
+    run recorded by the supervisor both come here.
+    """
+    path = Path(out_dir) / "run.rrd"
+    if viewer == "none":
+        log_result(result, trial, recording_id=recording_id, sink=path)
+        return path
+    recorder = Recorder(recording_id=recording_id, rrd_path=path, viewer=viewer,
+                        robot_ids=result.ids)
+    try:
+        log_result(result, trial, sink=recorder)
+    finally:
+        recorder.close()
+    return path

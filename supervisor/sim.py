@@ -31,6 +31,7 @@ import numpy as np
 
 from supervisor.engine import simulate
 from supervisor.output import run_metrics, write_run
+from supervisor.rerun_log import VIEWER_MODES, save_run
 from supervisor.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 
 #: seconds between progress lines on stderr
@@ -47,6 +48,7 @@ class SimConfig:
     duration: float | None = None
     trials: int = 1
     quiet: bool = False
+    viewer: str = "none"
 
 
 def _positive_float(text: str) -> float:
@@ -89,6 +91,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--trials", type=_whole(1), default=1, metavar="N",
                    help="run N seeds (seed, seed+1, ...) as one batch; metrics for each, "
                         "trajectory and figures of the first (default: 1)")
+    p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
+                   help="also show the recording: none (file run.rrd only, default), spawn a "
+                        "native viewer, connect to a running one, or serve a web viewer on "
+                        "127.0.0.1")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=_from_args)
     return p
@@ -96,7 +102,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _from_args(args: argparse.Namespace) -> int:
     return main(SimConfig(args.scenario, args.out, args.seed, args.duration, args.trials,
-                          args.quiet))
+                          args.quiet, args.viewer))
 
 
 def with_duration(scenario: Scenario, duration: float) -> Scenario:
@@ -185,6 +191,7 @@ def main(config: SimConfig) -> int:
     result = run(scenario, seeds, config.quiet)
     elapsed = time.monotonic() - started
     paths = write_run(result, config.out)
+    paths["recording"] = save_run(result, config.out, config.viewer)
     if not config.quiet:
         print(summary(result, run_metrics(result)))
         print(f"simulated in {elapsed:.1f} s; wrote {', '.join(str(p) for p in paths.values())}",

@@ -58,6 +58,12 @@ def test_lockstep_converges_and_equals_engine(tmp_path):
     _converged(result)
     _assert_same(result, simulate(scenario))
     assert (tmp_path / "run" / "trajectory.csv").exists()
+    # the swarm's recording has the same entity tree as flexform sim's
+    from supervisor.rerun_log import expected_entities, recording_entities, verify_rrd
+    rrd = tmp_path / "run" / "run.rrd"
+    verify_rrd(rrd)
+    missing = expected_entities(scenario.robot_ids) - set(recording_entities(rrd))
+    assert not missing, missing
 
 
 def test_lockstep_with_drops_and_latency_equals_engine(tmp_path):
