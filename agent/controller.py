@@ -23,6 +23,15 @@ def target_point(held: RefState, age, kinds: np.ndarray, params: np.ndarray,
     return apply_hops(source, kinds, params)
 
 
+def own_point_if_none(target: RefState, has_target, x, y, theta) -> RefState:
+    """Without a target yet, a robot's point is where it stands, at rest: what it
+    records and passes downstream then means the same in the engine and a process."""
+    if np.all(has_target):
+        return target
+    own = (x, y, theta, 0.0, 0.0)
+    return RefState(*(np.where(has_target, t, o) for t, o in zip(target, own, strict=True)))
+
+
 def control_step(x, y, theta, target: RefState, has_target, gains: Gains) -> Tracking:
     """Command for robots at (x, y, θ). Without a target yet (``has_target``
     false: nothing heard since start) a robot stands still, errors 0."""

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.controller import control_step
+from agent.controller import control_step, own_point_if_none
 from agent.hierarchy import Role, hop_arrays, max_depth, roles_without
 from agent.uplink import Uplink
 from bus.codec import (
@@ -77,6 +77,7 @@ class Agent:
         self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
         self.pose = _Pose()
         self.missing = 0
+        self.joined = False
         self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
 
@@ -213,6 +214,10 @@ class Agent:
     # ------------------------------------------------------------ control
     def on_tick(self) -> None:
         k = self.pose.tick
+        if not self.joined:
+            self.joined = True
+            if k > 0:  # a restarted agent joins mid-run: nothing earlier reaches it
+                self.uplink.relink(True, k, forget=True)
         self._set_role(self._role_for(self.pose.t), tick=k)
         assert self.role is not None
         up = self.role.upstream
@@ -278,6 +283,7 @@ class Agent:
     def _act(self, k: int) -> None:
         p = self.pose
         target, _ = self.uplink.target(k, self.sc.control.predict)
+        target = own_point_if_none(target, self.uplink.has_target, p.x, p.y, p.theta)
         tr = control_step(p.x, p.y, p.theta, target, self.uplink.has_target, self.sc.gains)
         now = time.time()
         v, omega = (float(np.clip(a, -100.0, 100.0)) for a in (tr.v, tr.omega))

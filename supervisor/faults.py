@@ -6,7 +6,8 @@ these ticks; the in-process engine applies their effects with the same
 masks, modelling what the real swarm does:
 
 - a killed agent stops at once; its liveliness token goes within about
-  12 ms (TCP closes), so downstream robots re-attach one tick later;
+  12 ms (TCP closes); in lockstep the supervisor kills it between two ticks
+  and waits for the token to go, so downstream robots re-attach at once;
 - a paused agent (SIGSTOP) stops too, but its token stays until the 10 s
   lease expires: downstream robots hold stale data until then;
 - a restarted agent comes back with no memory and re-declares its token.
@@ -22,8 +23,9 @@ from supervisor.scenario import ProcessFault, Scenario
 
 #: seconds until a SIGSTOPped process's liveliness token expires (zenoh lease)
 LEASE = 10.0
-#: ticks from a kill to the downstream robots knowing (token DELETE ~12 ms)
-KILL_DETECT_TICKS = 1
+#: ticks from a kill to the downstream robots knowing (token DELETE ~12 ms,
+#: and the lockstep world holds the tick until the supervisor has seen it)
+KILL_DETECT_TICKS = 0
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ def _apply(fault: ProcessFault, i: int, dt: float, running: np.ndarray, lost: np
     end = running.shape[0] if fault.duration is None else _tick(fault.at + fault.duration, dt)
     running[start:end, i] = False
     if fault.action == "kill":
-        lost[start + KILL_DETECT_TICKS:end + 1, i] = True
+        lost[start + KILL_DETECT_TICKS:end, i] = True  # back with its token at restart
         fresh[end:end + 1, i] = True
     else:  # pause: the token outlives the process only until the lease runs out
         lost[min(start + _tick(LEASE, dt), end):end, i] = True

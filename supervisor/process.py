@@ -53,6 +53,21 @@ class ProcessControl(Protocol):
     def resume(self, target: str) -> None: ...
 
 
+def process_fault_ticks(scenario: Scenario) -> list[tuple[int, ProcessFault]]:
+    """(tick, fault) of every agent process fault, with the implied restarts
+    and resumes; the world holds its odometry at these ticks (lockstep)."""
+    out = []
+    for f in scenario.process_faults:
+        if f.target == "world":
+            continue
+        out.append((round(f.at / scenario.dt), f))
+        if f.duration is not None:
+            end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
+                               f.at + f.duration)
+            out.append((round(end.at / scenario.dt), end))
+    return sorted(out, key=lambda item: item[0])
+
+
 class BusProcessControl:
     """For processes the supervisor does not own (containers): plan messages.
     A killed agent exits; its container's restart policy brings it back."""
@@ -103,14 +118,8 @@ class Supervisor:
 
     def _process_schedule(self) -> dict[int, list[ProcessFault]]:
         by_tick: dict[int, list[ProcessFault]] = {}
-        for f in self.sc.process_faults:
-            if f.target == "world":
-                continue
-            by_tick.setdefault(round(f.at / self.sc.dt), []).append(f)
-            if f.duration is not None:
-                end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
-                                   f.at + f.duration)
-                by_tick.setdefault(round(end.at / self.sc.dt), []).append(end)
+        for tick, fault in process_fault_ticks(self.sc):
+            by_tick.setdefault(tick, []).append(fault)
         return by_tick
 
     def start(self) -> None:
@@ -188,9 +197,14 @@ class Supervisor:
         self.tick = msg.tick
         # One tick ahead: the world needs reference k before it steps tick k, so
         # publishing k + 1 now keeps the supervisor off the lockstep critical path.
-        # The faults of tick j are carried out before reference j goes out.
+        # Except at a process fault's tick j: its faults are carried out on clock
+        # j itself, then reference j goes out, and the world waits for reference j
+        # before it publishes odometry j; so a kill lands exactly between ticks.
         for k in range(self.ref_sent + 1, min(msg.tick + 2, len(self.ref.t))):
-            for fault in self._schedule.get(k, []):
+            faults = self._schedule.get(k, [])
+            if faults and k > msg.tick:
+                break
+            for fault in faults:
                 self._carry_out(fault)
             self._publish_reference(k)
         if self.progress is not None:

@@ -28,11 +28,11 @@ def run_cli(*args: str) -> int:
     return main(["sim", *map(str, args)])
 
 
-def test_sim_writes_the_four_files(tmp_path, capsys):
+def test_sim_writes_the_four_files_and_the_recording(tmp_path, capsys):
     out = tmp_path / "run"
     assert run_cli(S1, "--out", out, "--duration", "1.5") == 0
     assert sorted(p.name for p in out.iterdir()) == ["errors.png", "metrics.json", "routes.png",
-                                                     "trajectory.csv"]
+                                                     "run.rrd", "trajectory.csv"]
     with (out / "trajectory.csv").open() as f:
         rows = list(csv.reader(f))
     assert tuple(rows[0]) == CSV_COLUMNS == ("t", "robot", "x", "y", "theta", "v", "omega",

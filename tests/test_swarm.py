@@ -38,10 +38,12 @@ def _short(path: Path, duration: float):
 
 
 def _assert_same(swarm, engine, atol=1e-6):
+    """Sample by sample; a sample missing (NaN: the robot's agent was down)
+    must be missing in both."""
     for name in COMPARED:
         a, b = swarm.data[name][0], engine.data[name][0]
-        assert not np.isnan(a).any(), f"{name}: {np.isnan(a).sum()} samples not recorded"
-        worst = np.abs(a - b).max()
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{name}: NaN pattern")
+        worst = np.nanmax(np.abs(a - b))
         assert worst <= atol, f"{name}: swarm and engine differ by {worst:g}"
 
 
@@ -170,6 +172,8 @@ def test_killed_agent_is_safe_stopped_then_rejoins(tmp_path):
     later = (t > 28.0)
     assert np.nanmax(result.data["e_l"][0, later, i]) < 0.15
     assert any(e[1] == "kill" for e in result.events)
+    # lockstep kills between two ticks: the swarm still equals the engine
+    _assert_same(result, simulate(scenario))
 
 
 def _children_of_swarm(tag: str) -> list[int]:

@@ -31,12 +31,15 @@ from bus.codec import (
 from bus.keys import REF_ID, parse_robot_key
 from bus.node import DELETE, Inbound, Node
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from supervisor.process import PROCESS_WAIT, process_fault_ticks
 from supervisor.scenario import Scenario, load_scenario
 from world.actuation import applied_command
 from world.kinematics import unicycle_step
 
 #: lockstep: how long to wait for a live agent's command before giving up on it [s]
 COMMAND_WAIT = 2.0
+#: lockstep: how long a process fault's tick is held for liveliness to settle [s]
+FAULT_SETTLE = 0.2
 #: how long the world waits for every agent and the supervisor at start-up [s]
 START_WAIT = 60.0
 
@@ -58,6 +61,7 @@ class World:
         self.alive_agents: set[str] = set()
         self.supervisor_alive = False
         self.ref_tick = -1
+        self.fault_ticks = {tick for tick, _ in process_fault_ticks(scenario)}
         self.counters = Counters()
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick
@@ -131,11 +135,17 @@ class World:
                            f"{missing}, supervisor {'up' if self.supervisor_alive else 'missing'}")
 
     def publish(self, k: int, running: bool = True) -> None:
+        self.publish_clock(k, running)
+        if running:
+            self.publish_odometry(k)
+
+    def publish_clock(self, k: int, running: bool = True) -> None:
+        self.node.publish(self.node.keys.clock(), ClockMsg(
+            tick=k, t=k * self.sc.dt, stamp=time.time(), running=running))
+
+    def publish_odometry(self, k: int) -> None:
         t, now = k * self.sc.dt, time.time()
         keys = self.node.keys
-        self.node.publish(keys.clock(), ClockMsg(tick=k, t=t, stamp=now, running=running))
-        if not running:
-            return
         for i, rid in enumerate(self.ids):
             self.node.publish(keys.odom(rid), OdomMsg(
                 robot=rid, tick=k, t=t, stamp=now, x=float(self.x[i]), y=float(self.y[i]),
@@ -157,8 +167,11 @@ class World:
         for k in range(self.sc.ticks):
             if not self.running:
                 return
+            self.publish_clock(k)
+            if k in self.fault_ticks:
+                self._await_reference(k)  # the supervisor carries out the faults first
             expected = {self.index[r] for r in self.alive_agents if r in self.index}
-            self.publish(k)
+            self.publish_odometry(k)
             deadline = time.monotonic() + COMMAND_WAIT
             while self.running and time.monotonic() < deadline:
                 got = all(self.cmd_tick[i] >= k for i in expected)
@@ -170,6 +183,18 @@ class World:
             self.fresh &= self.cmd_tick == k
             self.step(k)
         self.publish(self.sc.ticks, running=False)
+
+    def _await_reference(self, k: int) -> None:
+        """Hold tick k until the supervisor has carried out its process faults,
+        plus FAULT_SETTLE for the liveliness change to reach every agent (zenoh
+        orders samples per publisher; a token's DELETE comes from the router)."""
+        deadline = time.monotonic() + PROCESS_WAIT
+        while self.running and self.ref_tick < k and self.supervisor_alive \
+                and time.monotonic() < deadline:
+            self.drain(0.05)
+        settle = time.monotonic() + FAULT_SETTLE
+        while (remaining := settle - time.monotonic()) > 0:
+            self.drain(remaining)
 
     def run_realtime(self) -> None:
         start = time.monotonic()
