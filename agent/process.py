@@ -38,14 +38,19 @@ from bus.codec import (
 from bus.keys import parse_robot_key
 from bus.links import REFERENCE, LinkFault, LinkModel, link_keys
 from bus.node import DELETE, Inbound, Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from bus.session import (
+    BusConfig,
+    add_bus_arguments,
+    add_time_mode_argument,
+    bus_config_from_args,
+    run_until_signal,
+)
 from supervisor.scenario import Scenario, load_scenario
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
 LOCKSTEP_WAIT = 2.0
 #: delays the agent can honour from faults set at run time [s]
 RUNTIME_MAX_DELAY = 2.0
-MODES = ("lockstep", "realtime")
 
 
 @dataclass
@@ -345,21 +350,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "tracks its formation point with the vector-field law.")
     p.add_argument("--robot", required=True, help="robot id (from the scenario)")
     p.add_argument("--scenario", required=True, help="scenario TOML file")
-    p.add_argument("--time-mode", choices=MODES, default="lockstep", dest="time_mode",
-                   help="lockstep (deterministic, default) or realtime")
+    add_time_mode_argument(p)
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     add_bus_arguments(p)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    install_signal_handlers()
     scenario = load_scenario(args.scenario)
     if args.robot not in scenario.robot_ids:
         print(f"flexform agent: error: robot {args.robot!r} is not in {args.scenario} "
               f"(robots: {', '.join(scenario.robot_ids)})", file=sys.stderr)
         return 2
-    try:
-        return main(scenario, args.robot, bus_config_from_args(args), args.time_mode, args.seed)
-    except (SystemExit, KeyboardInterrupt):
-        return 0
+    return run_until_signal(lambda: main(scenario, args.robot, bus_config_from_args(args),
+                                         args.time_mode, args.seed))

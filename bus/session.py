@@ -323,3 +323,24 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
         return sock.getsockname()[1]
+
+
+TIME_MODES = ("lockstep", "realtime")
+
+
+def add_time_mode_argument(parser: argparse.ArgumentParser) -> None:
+    """``--time-mode lockstep|realtime`` (``--mode`` is zenoh's session mode)."""
+    parser.add_argument(
+        "--time-mode", choices=TIME_MODES, default="lockstep", dest="time_mode",
+        help="lockstep (deterministic, default) or realtime",
+    )  # fmt: skip
+
+
+def run_until_signal(work: Callable[[], int], interrupted: int = 0) -> int:
+    """Run a process's main work with SIGTERM/SIGINT turned into a clean exit:
+    ``finally`` blocks close the session; returns ``interrupted`` on a signal."""
+    install_signal_handlers()
+    try:
+        return work()
+    except (SystemExit, KeyboardInterrupt):
+        return interrupted

@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from bus.node import Node
-from bus.session import BusConfig, free_tcp_port, install_signal_handlers
+from bus.session import TIME_MODES, BusConfig, free_tcp_port, install_signal_handlers
 from supervisor.engine import EngineResult
 from supervisor.process import Supervisor, finish_recording, live_recorder
 from supervisor.scenario import Scenario, load_scenario, to_toml
 
-MODES = ("lockstep", "realtime")
+MODES = TIME_MODES
 #: converged: every robot's settled max e_l and e_θ below these (realtime looser)
 TOLERANCE = {"lockstep": (0.15, 0.1), "realtime": (0.3, 0.3)}
 

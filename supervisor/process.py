@@ -33,7 +33,7 @@ from bus.codec import (
 )
 from bus.keys import parse_robot_key
 from bus.node import DELETE, Inbound, Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
 from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
 from supervisor.reference import build_reference
 from supervisor.scenario import ProcessFault, Scenario, load_scenario
@@ -378,9 +378,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    install_signal_handlers()
     scenario = load_scenario(args.scenario)
-    try:
-        return main(scenario, bus_config_from_args(args), args.out, args.viewer)
-    except (SystemExit, KeyboardInterrupt):
-        return 130
+    return run_until_signal(
+        lambda: main(scenario, bus_config_from_args(args), args.out, args.viewer), 130)

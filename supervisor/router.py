@@ -6,7 +6,7 @@ import argparse
 import threading
 
 from bus.node import Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
 
 
 def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:
@@ -31,9 +31,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    install_signal_handlers()
     args.mode = "router"
-    try:
-        return main(bus_config_from_args(args))
-    except (SystemExit, KeyboardInterrupt):
-        return 0
+    return run_until_signal(lambda: main(bus_config_from_args(args)))

@@ -30,7 +30,13 @@ from bus.codec import (
 )
 from bus.keys import REF_ID, parse_robot_key
 from bus.node import DELETE, Inbound, Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, install_signal_handlers
+from bus.session import (
+    BusConfig,
+    add_bus_arguments,
+    add_time_mode_argument,
+    bus_config_from_args,
+    run_until_signal,
+)
 from supervisor.process import PROCESS_WAIT, process_fault_ticks
 from supervisor.scenario import Scenario, load_scenario
 from world.actuation import applied_command
@@ -244,19 +250,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="The sim-world: integrates the robots' unicycle kinematics, "
                                    "publishes odometry and the clock, applies commands.")
     p.add_argument("--scenario", required=True, help="scenario TOML file")
-    p.add_argument("--time-mode", choices=("lockstep", "realtime"), default="lockstep",
-                   dest="time_mode", help="lockstep (deterministic, default) or realtime")
+    add_time_mode_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    install_signal_handlers()
     scenario = load_scenario(args.scenario)
-    try:
-        return main(scenario, bus_config_from_args(args), args.time_mode)
-    except RuntimeError as err:
-        print(f"flexform world: error: {err}", file=sys.stderr)
-        return 1
-    except (SystemExit, KeyboardInterrupt):
-        return 0
+
+    def work() -> int:
+        try:
+            return main(scenario, bus_config_from_args(args), args.time_mode)
+        except RuntimeError as err:
+            print(f"flexform world: error: {err}", file=sys.stderr)
+            return 1
+    return run_until_signal(work)
