@@ -125,13 +125,19 @@ def p1(rounds: int = 1000) -> None:
 
 
 def p2(duration: float = 20.0) -> None:
+    """Lockstep speed, and the same run with the supervisor logging to Rerun live."""
     scenario = with_duration(load_scenario(SCENARIO1), duration)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        run_swarm(scenario, "lockstep", Path(tmp) / "run", quiet=True, swarm="benchp2")
-        wall = time.perf_counter() - t0
-    print(f"P2 lockstep, 4 robots, {duration:g} s simulated: {wall:.1f} s wall incl. start-up "
-          f"-> {duration / wall:.1f} sim s per wall s")
+    walls = {}
+    for live in (False, True):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run_swarm(scenario, "lockstep", Path(tmp) / "run", quiet=True,
+                      swarm=f"benchp2{int(live)}", live_recording=live)
+            walls[live] = time.perf_counter() - t0
+    print(f"P2 lockstep, 4 robots, {duration:g} s simulated: {walls[False]:.1f} s wall incl. "
+          f"start-up and outputs -> {duration / walls[False]:.1f} sim s per wall s")
+    print(f"P6 the same with live Rerun logging in the supervisor: {walls[True]:.1f} s wall -> "
+          f"{duration / walls[True]:.1f} sim s per wall s (ratio {walls[True] / walls[False]:.2f})")
 
 
 def chain_scenario(n: int, duration: float) -> dict:

@@ -135,7 +135,8 @@ class Progress:
 
 def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None = None,
               quiet: bool = True, *, swarm: str = "default",
-              endpoint: str | None = None, viewer: str = "none") -> EngineResult:
+              endpoint: str | None = None, viewer: str = "none",
+              live_recording: bool = False) -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
@@ -152,7 +153,8 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     procs = LocalProcesses(scenario_file, endpoint, mode, out / "logs", swarm)
     progress = Progress(quiet)
-    recorder = live_recorder(scenario, out if out_dir is not None else None, viewer)
+    recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
+                             live_recording)
     result = None
     try:
         procs.spawn("router")

@@ -292,9 +292,11 @@ class Supervisor:
         return EngineResult(self.sc, np.array([self.sc.seed]), t, self.data, table, self.events)
 
 
-def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str) -> Any:
-    """A live Rerun recorder for a viewer (it also writes out_dir/run.rrd), or None."""
-    if viewer == "none":
+def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
+                  live: bool = False) -> Any:
+    """A live Rerun recorder for a viewer (it also writes out_dir/run.rrd), or None.
+    ``live``: stream into the file during the run even without a viewer."""
+    if viewer == "none" and not (live and out_dir is not None):
         return None
     from supervisor.rerun_log import Recorder
     rrd = None if out_dir is None else Path(out_dir) / "run.rrd"
