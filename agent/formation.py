@@ -10,7 +10,8 @@ robot composes the lost robot's hops with its own and tracks the next
 robot up (see agent/hierarchy.py): the same functions serve both.
 
 All functions are pure and vectorized: arrays broadcast, one element per
-robot (and trial).
+robot (and trial). Like the law they compute in the floating dtype of their
+inputs (float64 by default, float32 for a float32 batch).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from world.kinematics import unicycle_step
+from agent.law import float_dtype
+from world.kinematics import sinc, unicycle_step
 
 #: hop kinds, as stored in integer hop arrays
 LINE = 0
@@ -39,8 +41,20 @@ class RefState(NamedTuple):
 
 
 def as_ref(x, y, theta, v, omega) -> RefState:
-    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (x, y, theta, v, omega)))
+    dtype = float_dtype(x, y, theta, v, omega)
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=dtype) for a in (x, y, theta, v, omega)))
     return RefState(*arrays)
+
+
+def _param(value, leader: RefState) -> np.ndarray:
+    """A hop parameter as an array in the dtype the hop computes in."""
+    return np.asarray(value, dtype=float_dtype(value, *leader))
+
+
+def _full(value: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """``value`` in the shape of ``like`` (a pass-through field whose shape the
+    hop's parameter may have widened); no copy when it already has it."""
+    return value if value.shape == like.shape else np.broadcast_to(value, like.shape).copy()
 
 
 def line_target(leader: RefState, offset) -> RefState:
@@ -52,13 +66,14 @@ def line_target(leader: RefState, offset) -> RefState:
     (22) is s = +d_{i-1} (left), (23) is s = -d_{i+1} (right). In a left
     turn the left (inner) member is slower.
     """
-    s = np.asarray(offset, dtype=float)
+    s = _param(offset, leader)
+    x = leader.x - s * np.sin(leader.theta)  # (22)/(23)
     return RefState(
-        leader.x - s * np.sin(leader.theta),
+        x,
         leader.y + s * np.cos(leader.theta),
-        leader.theta + 0.0 * s,
+        _full(leader.theta, x),
         leader.v - s * leader.omega,
-        leader.omega + 0.0 * s,
+        _full(leader.omega, x),
     )
 
 
@@ -67,7 +82,7 @@ def _arc_offset(arc, curvature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     along a path of signed curvature κ; continuous through κ = 0."""
     turn = curvature * arc
     half = 0.5 * turn
-    chord = arc * np.sinc(half / np.pi)  # 2 sin(κs/2)/κ, = s when κ = 0
+    chord = arc * sinc(half)  # 2 sin(κs/2)/κ, = s when κ = 0
     return chord * np.cos(half), chord * np.sin(half), turn
 
 
@@ -88,17 +103,21 @@ def column_target(leader: RefState, spacing) -> RefState:
     A leader with |v_l| < COLUMN_V_MIN has no route: the point is l_d
     straight behind its back.
     """
-    l_d = np.asarray(spacing, dtype=float)
+    l_d = _param(spacing, leader)
     moving = np.abs(leader.v) >= COLUMN_V_MIN
-    curvature = np.where(moving, leader.omega / np.where(moving, leader.v, 1.0), 0.0)
+    if moving.all():
+        curvature = leader.omega / leader.v
+    else:
+        curvature = np.where(moving, leader.omega / np.where(moving, leader.v, 1.0), 0.0)
     forward, left, turn = _arc_offset(-l_d, curvature)
     c, s = np.cos(leader.theta), np.sin(leader.theta)
+    x = leader.x + c * forward - s * left
     return RefState(
-        leader.x + c * forward - s * left,
+        x,
         leader.y + s * forward + c * left,
-        leader.theta + turn,
-        leader.v + 0.0 * l_d,
-        leader.omega + 0.0 * l_d,
+        leader.theta + turn,  # (24d)
+        _full(leader.v, x),
+        _full(leader.omega, x),
     )
 
 
@@ -109,20 +128,64 @@ def apply_hops(source: RefState, kinds: np.ndarray, params: np.ndarray) -> RefSt
     LINE (param = lateral offset s) or COLUMN (param = spacing l_d). Padding
     hops are LINE with s = 0, which is the identity, so robots with chains
     of different lengths share one array.
+
+    When the chains do not vary over the leading (trial) axes of the state,
+    i.e. ``kinds`` is (H,) (one robot) or (N, H) with the state's last axis
+    N (a batch of trials of one configuration, the engine's usual case), each
+    hop is computed only for the robots that take it: a column hop only on
+    the columns of the column robots, no identity hops at all. Otherwise
+    both hops are computed for every robot and merged; the results agree.
     """
     kinds = np.asarray(kinds)
-    params = np.asarray(params, dtype=float)
+    params = np.asarray(params)
+    fields = [np.asarray(f) for f in source]
+    if kinds.ndim == 1 or (kinds.ndim == 2 and all(f.ndim >= 1 and f.shape[-1] == kinds.shape[0]
+                                                   for f in fields)):
+        return _per_robot_hops(source, kinds, params)
+    params = np.asarray(params, dtype=float_dtype(params, *fields))
     state = source
     for h in range(kinds.shape[-1]):
         kind, param = kinds[..., h], params[..., h]
         as_line = line_target(state, np.where(kind == LINE, param, 0.0))
-        if not np.any(kind == COLUMN):
+        if not (kind == COLUMN).any():
             state = as_line
             continue
         as_column = column_target(state, np.where(kind == COLUMN, param, 0.0))
         state = RefState(*(np.where(kind == COLUMN, c, ln) for c, ln in zip(as_column, as_line,
                                                                              strict=True)))
     return state
+
+
+def _per_robot_hops(state: RefState, kinds: np.ndarray, params: np.ndarray) -> RefState:
+    """apply_hops for chains given per robot: kinds (H,) or (N, H)."""
+    for h in range(kinds.shape[-1]):
+        kind, param = kinds[..., h], params[..., h]
+        column = kind == COLUMN
+        line = ~column & (param != 0.0)  # a LINE hop with s = 0 is the identity
+        if column.all():
+            state = column_target(state, param)
+        elif not column.any():
+            if line.any():  # (the identity robots' s = 0 costs less than a gather)
+                state = line_target(state, param)
+        else:  # robots of different kinds (kinds is (N, H))
+            state = _hop_columns(state, param, np.flatnonzero(column), np.flatnonzero(line))
+    return state
+
+
+def _hop_columns(state: RefState, param: np.ndarray, column: np.ndarray,
+                 line: np.ndarray) -> RefState:
+    """One hop level: the column robots' hop (24) on their columns of the
+    state (last axis), the line robots' (22)/(23) on theirs, the rest kept."""
+    dtype = float_dtype(param, *state)
+    shape = state.x.shape
+    fields = state if all(np.shape(f) == shape for f in state) else np.broadcast_arrays(*state)
+    out = [f.astype(dtype) for f in fields]  # copies: the identity robots' values stay
+    for robots, hop in ((column, column_target), (line, line_target)):
+        if robots.size:
+            moved = hop(RefState(*(f[..., robots] for f in fields)), param[robots])
+            for o, m in zip(out, moved, strict=True):
+                o[..., robots] = m
+    return RefState(*out)
 
 
 def predict(state: RefState, age) -> RefState:
@@ -133,4 +196,5 @@ def predict(state: RefState, age) -> RefState:
     Uses the unicycle model (1) that the world integrates with.
     """
     x, y, theta = unicycle_step(state.x, state.y, state.theta, state.v, state.omega, age)
-    return RefState(x, y, theta, state.v + 0.0 * x, state.omega + 0.0 * x)
+    v, omega = (np.asarray(f, dtype=x.dtype) for f in (state.v, state.omega))
+    return RefState(x, y, theta, _full(v, x), _full(omega, x))

@@ -5,10 +5,17 @@ other, one element per robot (any shape: (robots,), (trials, robots), ...),
 and returns arrays of the broadcast shape. Nothing here does I/O or keeps
 state. Signs and conventions follow ``shared/paper/EQUATIONS.md``:
 ``wrap`` maps to (-π, π], ``sgn(0) = +1``.
+
+The law computes in the floating dtype of its inputs (numpy's promotion,
+Python scalars and integer inputs do not widen it): float64 by default,
+float32 for a float32 batch, whose SIMD transcendentals are ~10x faster
+(docs/performance.md). The agent processes and the lockstep comparison with
+the engine use float64.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -22,12 +29,37 @@ from agent.params import (
     Gains,
 )
 
-HALF_PI = 0.5 * np.pi
+# Python floats, not numpy scalars: they do not widen a float32 computation.
+HALF_PI = 0.5 * math.pi
+TWO_PI = 2.0 * math.pi
+INV_TWO_PI = 1.0 / TWO_PI
 
 
-def _arrays(*values: object) -> list[np.ndarray]:
-    """Broadcast inputs to one float shape, with a clear error if they cannot."""
-    arrays = [np.asarray(v, dtype=float) for v in values]
+def float_dtype(*values: object) -> np.dtype:
+    """The dtype the law computes in for these inputs: numpy's promotion of
+    them (Python scalars do not widen), float64 unless that is a float."""
+    try:
+        dtype = np.result_type(*values)
+    except TypeError:  # lists, tuples: look at them as arrays
+        dtype = np.result_type(*(np.asarray(v) for v in values))
+    return dtype if dtype.kind == "f" else np.dtype(np.float64)
+
+
+def _arrays(*values: object) -> tuple[np.ndarray, ...] | list[np.ndarray]:
+    """Inputs as arrays of one float dtype and shape, with a clear error if they
+    do not broadcast."""
+    first = values[0]
+    if type(first) is np.ndarray and first.dtype.kind == "f":
+        # the hot case (the engine, and track's calls of its parts): float arrays of
+        # one dtype and shape already; checking is cheaper than converting
+        dtype, shape = first.dtype, first.shape
+        for v in values:
+            if type(v) is not np.ndarray or v.dtype != dtype or v.shape != shape:
+                break
+        else:
+            return values
+    dtype = float_dtype(*values)
+    arrays = [np.asarray(v, dtype=dtype) for v in values]
     shape = arrays[0].shape
     if all(a.shape == shape for a in arrays):
         return arrays  # already one shape: nothing to broadcast (the common, hot case)
@@ -39,19 +71,33 @@ def _arrays(*values: object) -> list[np.ndarray]:
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
-    """Map angles to (-π, π]."""
-    a = np.asarray(angle, dtype=float)
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi  # in [-π, π)
-    return np.where(w == -np.pi, np.pi, w)
+    """Map angles to (-π, π]: b - 2π floor(b / 2π) - π with b = a + π.
+
+    The same reduction as ``np.mod(a + π, 2π) - π``, written with a floor
+    and a multiply (~1 µs each on 4,000 elements; ``np.mod`` is ~40 µs).
+    Rounding can leave the result an ulp outside [-π, π]: the -π side (and
+    -π itself) goes to +π, the half-open interval's convention, and an ulp
+    above +π is clamped to π.
+    """
+    a = np.asarray(angle)
+    if a.dtype.kind != "f":
+        a = a.astype(np.float64)
+    b = a + math.pi
+    w = b - TWO_PI * np.floor(b * INV_TWO_PI) - math.pi  # in [-π, π) up to rounding
+    w = np.where(w <= -math.pi, w + TWO_PI, w)
+    return np.minimum(w, math.pi)
 
 
 def sgn(value: np.ndarray) -> np.ndarray:
     """Sign with sgn(0) = +1 (EQUATIONS.md): the geometry needs a side."""
-    return np.where(np.asarray(value, dtype=float) >= 0.0, 1.0, -1.0)
+    v = np.asarray(value)
+    one = (v.dtype if v.dtype.kind == "f" else np.dtype(np.float64)).type(1.0)
+    return np.where(v >= 0.0, one, -one)
 
 
 def centre_of_rotation(
-    x_t, y_t, theta_t, v_t, omega_t, omega_min: float
+    x_t, y_t, theta_t, v_t, omega_t, omega_min: float, *,
+    heading: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Centre of rotation (COR) of the target's route. Eq. (2), Appendix A.
 
@@ -63,12 +109,19 @@ def centre_of_rotation(
     = +1), so a straight route is a circle of very large radius.
 
     Returns (x_C, y_C, r_t, ω_eff), ω_eff being the ω used for the circle.
+
+    Evaluated without the angle θ_t ± π/2: with s = sgn(v_t) sgn(ω_t),
+    cos(θ_t + s π/2) = -s sin θ_t and sin(θ_t + s π/2) = s cos θ_t, and
+    s r_t = v_t / ω_t (the signed radius), so
+        x_Cr = x_t - (v_t/ω_t) sin θ_t,   y_Cr = y_t + (v_t/ω_t) cos θ_t.
+    ``heading``: (cos θ_t, sin θ_t) if the caller has them (track does).
     """
     x_t, y_t, theta_t, v_t, omega_t = _arrays(x_t, y_t, theta_t, v_t, omega_t)
-    omega_eff = np.where(np.abs(omega_t) < omega_min, sgn(omega_t) * omega_min, omega_t)
-    r_t = np.abs(v_t / omega_eff)
-    side = theta_t + sgn(v_t) * sgn(omega_eff) * HALF_PI  # COR to the left or right
-    return x_t + r_t * np.cos(side), y_t + r_t * np.sin(side), r_t, omega_eff
+    cos_t, sin_t = (np.cos(theta_t), np.sin(theta_t)) if heading is None else heading
+    small = np.abs(omega_t) < omega_min  # Remark 1
+    omega_eff = np.where(small, sgn(omega_t) * omega_min, omega_t) if small.any() else omega_t
+    signed_r = v_t / omega_eff  # sgn(v_t) sgn(ω_t) r_t: the COR to the left or right
+    return x_t - signed_r * sin_t, y_t + signed_r * cos_t, np.abs(signed_r), omega_eff
 
 
 def field_heading(
@@ -91,11 +144,55 @@ def field_heading(
     )
     dx, dy = x_c - x_cor, y_c - y_cor
     phi_c = np.arctan2(dy, dx)  # (4)
-    r_c = np.hypot(dx, dy)
+    r_c = np.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot's overflow guard is ~5x slower
     e_r = r_c - r_t  # (5)
-    quarter = np.where(v_t >= 0.0, HALF_PI, -HALF_PI)
-    theta_d = phi_c + sgn(omega_t) * (quarter + np.arctan(k_d * e_r))  # (6)
+    approach = np.arctan(k_d * e_r)
+    turn = np.where(v_t >= 0.0, approach + HALF_PI, approach - HALF_PI)  # ±π/2 + atan(k_d e_r)
+    theta_d = phi_c + np.where(omega_t >= 0.0, turn, -turn)  # (6): times sgn(ω_t)
     return wrap(theta_d), phi_c, r_c, e_r
+
+
+class Sight(NamedTuple):
+    """The line of sight (10)-(11) in components: e_l and the cosines and
+    sines of λ, q_t = θ_t - λ and q_c = θ_c - λ."""
+
+    e_l: np.ndarray
+    cos_lam: np.ndarray
+    sin_lam: np.ndarray
+    cos_qt: np.ndarray
+    sin_qt: np.ndarray
+    cos_qc: np.ndarray
+    sin_qc: np.ndarray
+
+
+def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) -> Sight:
+    """Distance error and line of sight from the robot to the target. Eqs. (10)-(11).
+
+        e_l = |p_t - p_c|,   (cos λ, sin λ) = (p_t - p_c) / e_l
+        q_t = θ_t - λ,  q_c = θ_c - λ
+
+    from the headings' (cos θ, sin θ), without angles: cos q = cos θ cos λ +
+    sin θ sin λ, sin q = sin θ cos λ - cos θ sin λ. This needs neither atan2
+    nor wrap, and (13) needs only cos q_t, cos q_c and |q_c|.
+
+    On the target (e_l < LOS_MIN) λ is undefined; we take λ = θ_c, so q_c = 0
+    and a robot sitting on its target keeps the target's speed instead of
+    stalling at an arbitrary q_c = ±π/2.
+    """
+    x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t = _arrays(
+        x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t)
+    dx, dy = x_t - x_c, y_t - y_c
+    e_l = np.sqrt(dx * dx + dy * dy)  # (10); np.hypot's overflow guard is ~5x slower
+    on_target = e_l < LOS_MIN
+    if on_target.any():
+        safe = np.where(on_target, 1.0, e_l)
+        cos_lam = np.where(on_target, cos_c, dx / safe)
+        sin_lam = np.where(on_target, sin_c, dy / safe)
+    else:
+        cos_lam, sin_lam = dx / e_l, dy / e_l
+    return Sight(e_l, cos_lam, sin_lam,
+                 cos_t * cos_lam + sin_t * sin_lam, sin_t * cos_lam - cos_t * sin_lam,  # q_t
+                 cos_c * cos_lam + sin_c * sin_lam, sin_c * cos_lam - cos_c * sin_lam)  # q_c
 
 
 def line_of_sight(
@@ -106,15 +203,22 @@ def line_of_sight(
         e_l = |p_t - p_c|,   λ = atan2(y_t - y_c, x_t - x_c)
         q_t = wrap(θ_t - λ),  q_c = wrap(θ_c - λ)
 
-    On the target (e_l < LOS_MIN) λ is undefined; we take λ = θ_c, so q_c = 0
-    and a robot sitting on its target keeps the target's speed instead of
-    stalling at an arbitrary q_c = ±π/2. Returns (e_l, λ, q_t, q_c).
+    The angles of :func:`sight` (λ = θ_c on the target). Returns (e_l, λ, q_t, q_c).
     """
     x_c, y_c, theta_c, x_t, y_t, theta_t = _arrays(x_c, y_c, theta_c, x_t, y_t, theta_t)
-    dx, dy = x_t - x_c, y_t - y_c
-    e_l = np.hypot(dx, dy)
-    lam = np.where(e_l < LOS_MIN, theta_c, np.arctan2(dy, dx))
-    return e_l, lam, wrap(theta_t - lam), wrap(theta_c - lam)
+    s = sight(x_c, y_c, np.cos(theta_c), np.sin(theta_c), x_t, y_t, np.cos(theta_t),
+              np.sin(theta_t))
+    lam = np.arctan2(s.sin_lam, s.cos_lam)
+    on_target = s.e_l < LOS_MIN
+    if on_target.any():
+        lam = np.where(on_target, theta_c, lam)
+    return s.e_l, lam, _angle(s.sin_qt, s.cos_qt), _angle(s.sin_qc, s.cos_qc)
+
+
+def _angle(sin: np.ndarray, cos: np.ndarray) -> np.ndarray:
+    """The angle in (-π, π] with this sine and cosine (atan2 gives -π for sin = -0)."""
+    a = np.arctan2(sin, cos)
+    return np.where(a == -math.pi, math.pi, a)
 
 
 def rho(q_c, sigma: float) -> np.ndarray:
@@ -122,21 +226,26 @@ def rho(q_c, sigma: float) -> np.ndarray:
 
     ρ = 0 at |q_c| = π/2 (target abeam): the robot turns before it drives.
     """
-    q_c = np.asarray(q_c, dtype=float)
-    return 1.0 - np.exp(-((np.abs(q_c) - HALF_PI) ** 2) / (2.0 * sigma**2))
+    (q_c,) = _arrays(q_c)
+    return 1.0 - np.exp((np.abs(q_c) - HALF_PI) ** 2 / (-2.0 * sigma**2))  # x/(-c) = -(x/c)
 
 
-def linear_velocity(q_c, q_t, e_l, v_t, gains: Gains) -> np.ndarray:
+def linear_velocity(s: Sight, v_t, gains: Gains) -> np.ndarray:
     """Linear velocity command. Eq. (13).
 
         v_c = ρ(q_c) (v_t cos q_t + k_l e_l) / cos q_c,   v_c := 0 where cos q_c = 0
 
     ρ vanishes quadratically where cos q_c vanishes linearly, so v_c is finite.
+    ``s`` is the line of sight (10)-(11) from :func:`sight`; ρ needs only
+    |q_c| = atan2(|sin q_c|, cos q_c).
     """
-    q_c, q_t, e_l, v_t = _arrays(q_c, q_t, e_l, v_t)
-    cos_qc = np.cos(q_c)
+    (v_t,) = _arrays(v_t)
+    cos_qc = s.cos_qc
     singular = np.abs(cos_qc) < COS_MIN
-    numerator = rho(q_c, gains.sigma) * (v_t * np.cos(q_t) + gains.k_l * e_l)
+    abs_qc = np.arctan2(np.abs(s.sin_qc), cos_qc)
+    numerator = rho(abs_qc, gains.sigma) * (v_t * s.cos_qt + gains.k_l * s.e_l)
+    if not singular.any():
+        return numerator / cos_qc
     return np.where(singular, 0.0, numerator / np.where(singular, 1.0, cos_qc))
 
 
@@ -158,7 +267,8 @@ def angular_velocity(
     bearing = theta_c - phi_c
     orbit_rate = v_c / np.maximum(r_c, RADIUS_MIN) * np.sin(bearing)  # φ̇_c
     smooth_sign = np.tanh(omega_t / gains.eps)
-    approach_rate = smooth_sign * gains.k_d * v_c * np.cos(bearing) / (1.0 + (gains.k_d * e_r) ** 2)
+    k_e = gains.k_d * e_r
+    approach_rate = smooth_sign * gains.k_d * v_c * np.cos(bearing) / (1.0 + k_e * k_e)
     return orbit_rate + approach_rate - gains.k_theta * e_theta
 
 
@@ -193,7 +303,7 @@ def at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains: Gains)
     approach_heading = np.where(facing >= 0.0, lam, lam + np.pi)
     holding = e_l <= REST_HOLD_RADIUS
     theta_d = wrap(np.where(holding, theta_t, approach_heading))
-    e_theta = wrap(np.asarray(theta_c, dtype=float) - theta_d)
+    e_theta = wrap(np.asarray(theta_c, dtype=theta_d.dtype) - theta_d)
     v_c = gains.k_l * e_l * facing
     omega_c = np.where(holding, omega_t, 0.0) - gains.k_theta * e_theta
     return Tracking(v_c, omega_c, e_l, e_theta, e_l, theta_d)
@@ -210,20 +320,21 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
     x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t = _arrays(
         x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t
     )
+    heading_t = np.cos(theta_t), np.sin(theta_t)  # for (2) and (11): computed once
     x_cor, y_cor, r_t, omega_eff = centre_of_rotation(
-        x_t, y_t, theta_t, v_t, omega_t, gains.omega_min
+        x_t, y_t, theta_t, v_t, omega_t, gains.omega_min, heading=heading_t
     )
     theta_d, phi_c, r_c, e_r = field_heading(
         x_c, y_c, x_cor, y_cor, r_t, v_t, omega_eff, gains.k_d
     )
     e_theta = wrap(theta_c - theta_d)  # (10)
-    e_l, _, q_t, q_c = line_of_sight(x_c, y_c, theta_c, x_t, y_t, theta_t)
-    v_c = linear_velocity(q_c, q_t, e_l, v_t, gains)
+    s = sight(x_c, y_c, np.cos(theta_c), np.sin(theta_c), x_t, y_t, *heading_t)
+    v_c = linear_velocity(s, v_t, gains)
     omega_c = angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains)
-    moving = Tracking(v_c, omega_c, e_l, e_theta, e_r, theta_d)
+    moving = Tracking(v_c, omega_c, s.e_l, e_theta, e_r, theta_d)
 
     at_rest = np.abs(v_t) < REST_V
-    if not np.any(at_rest):
+    if not at_rest.any():
         return moving
     resting = at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains)
     return Tracking(*(np.where(at_rest, r, m) for r, m in zip(resting, moving, strict=True)))
@@ -231,13 +342,14 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
 
 def lyapunov(e_l, e_theta) -> np.ndarray:
     """V = ½ (e_θ² + e_l²). Eq. (16)."""
-    return 0.5 * (np.asarray(e_theta, dtype=float) ** 2 + np.asarray(e_l, dtype=float) ** 2)
+    e_l, e_theta = _arrays(e_l, e_theta)
+    return 0.5 * (e_theta**2 + e_l**2)
 
 
 def lyapunov_rate_bound(e_l, e_theta, q_t, q_c, v_t, gains: Gains) -> np.ndarray:
     """V̇ of (18) under the law: -k_θ e_θ² - ρ k_l e_l² + e_l v_t cos q_t (1 - ρ)."""
     r = rho(q_c, gains.sigma)
-    e_l = np.asarray(e_l, dtype=float)
+    (e_l,) = _arrays(e_l)
     return (
         -gains.k_theta * np.asarray(e_theta) ** 2
         - r * gains.k_l * e_l**2

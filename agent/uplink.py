@@ -22,31 +22,42 @@ import numpy as np
 from agent.controller import target_point
 from agent.formation import RefState
 from bus.links import Arrivals, DeliveryBuffer, Fate, LinkModel, MeasurementNoise, decide
+from bus.rng import mix_keys
 
 #: a control tick computed on upstream data older than this counts as stale [s]
 STALE_AFTER = 0.1
 COUNTERS = ("received", "dropped", "late", "stale", "duplicated")
+#: the fate of every message on a link without an active fault (0-d: broadcasts)
+_NO_FAULT = Fate(np.asarray(True), np.asarray(0.0), np.asarray(False), np.asarray(False))
 
 
 class Uplink:
     def __init__(self, shape: tuple[int, ...], depth: int, model: LinkModel,
                  noise: MeasurementNoise, seed: np.ndarray | int, dt: float,
-                 min_horizon: float = 0.0) -> None:
+                 min_horizon: float = 0.0, dtype: type = np.float64) -> None:
         """``min_horizon`` [s]: longest delay the buffer must hold besides the
-        model's own (a process whose faults can change at run time)."""
+        model's own (a process whose faults can change at run time).
+        ``dtype``: of the held states and hops, so of the targets (the engine's
+        batch dtype; float64 for an agent process)."""
         self.shape, self.model, self.noise, self.dt = shape, model, noise, dt
+        self.dtype = np.dtype(dtype)
         self.seed = np.asarray(seed, dtype=np.uint64)
         horizon = max(model.max_delay, min_horizon)
         self.buffer = DeliveryBuffer(shape, int(np.ceil(horizon / dt)) + 3)
         self.burst_bad = np.zeros(shape, dtype=bool)
         self.listen_from = np.zeros(shape, dtype=np.int64)
-        self.held = np.zeros((5, *shape))  # x, y, θ, v, ω of the upstream's last message
+        # x, y, θ, v, ω of the upstream's last message
+        self.held = np.zeros((5, *shape), dtype=self.dtype)
         self.held_tick = np.zeros(shape, dtype=np.int64)
         self.held_seq = np.full(shape, -1, dtype=np.int64)
         self.has_target = np.zeros(shape, dtype=bool)
+        # The hops the held data is used with: (*shape, depth), or, while every
+        # trial holds the same ones, an array that broadcasts to it (the
+        # configuration's (robots, depth)), which apply_hops computes per robot.
         self.kinds = np.zeros((*shape, depth), dtype=np.int8)
-        self.params = np.zeros((*shape, depth))
+        self.params = np.zeros((*shape, depth), dtype=self.dtype)
         self.counters = {c: np.zeros(shape, dtype=np.int64) for c in COUNTERS}
+        self._link_states: dict[tuple[bytes, bytes], np.ndarray] = {}
 
     def relink(self, mask: np.ndarray | bool, tick: int, *, forget: bool = False) -> None:
         """The robots in ``mask`` listen to a new upstream from ``tick`` on;
@@ -69,7 +80,13 @@ class Uplink:
     def fate(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
              sent: np.ndarray | bool = True) -> Fate:
         """The link model's decision on message ``seq`` (advances the burst
-        state and counts drops where ``sent``); realtime agents call it directly."""
+        state and counts drops where ``sent``); realtime agents call it directly.
+        Its arrays broadcast to the uplink's shape."""
+        if not self.model.any_active(seq * self.dt):
+            # what decide() returns when nothing is configured: delivered at
+            # once, and a message through a good link leaves the burst state good
+            self.burst_bad = self.burst_bad & ~np.asarray(sent, dtype=bool)
+            return _NO_FAULT
         params = self.model.params(links, seq * self.dt)
         if self.shape == ():
             params = type(params)(*(p[0] for p in params))
@@ -83,6 +100,10 @@ class Uplink:
         """Which message each robot uses at ``tick`` (newest due; -1: none new)."""
         arrivals = self.buffer.arrivals(tick, self.held_seq)
         running = np.asarray(running, dtype=bool)
+        if np.all(running):
+            self.counters["received"] += arrivals.arrived
+            self.counters["late"] += arrivals.late
+            return arrivals
         self.counters["received"] += np.where(running, arrivals.arrived, 0)
         self.counters["late"] += np.where(running, arrivals.late, 0)
         newest = np.where(running, arrivals.newest, -1)
@@ -90,15 +111,47 @@ class Uplink:
 
     def accept(self, new: np.ndarray, msg: np.ndarray, seq: np.ndarray, noisy: np.ndarray,
                src_key, dst_key, kinds: np.ndarray, params: np.ndarray) -> None:
-        """Take the upstream state ``msg`` (5, *shape) sent at ``seq`` where ``new``."""
-        noise = np.stack(self.noise.sample(self.seed, src_key, dst_key, seq))
-        msg = msg + np.where(noisy, noise, 0.0)
+        """Take the upstream state ``msg`` (5, *shape) sent at ``seq`` where ``new``.
+
+        ``kinds``, ``params``: the hops to use it with, (*shape, depth) or any
+        shape that broadcasts to it (the engine passes its configuration's
+        (robots, depth), an agent its (depth,))."""
+        new = np.asarray(new, dtype=bool)
+        msg = np.array(msg, dtype=self.dtype)  # our copy: the noise is added in place
+        # amplitude x 0 where the link carries no noise: msg + ±0 = msg, as with a where
+        components, noise = self.noise.sample_link(self._link_state(src_key, dst_key), seq,
+                                                   scale=np.asarray(noisy, dtype=np.float64))
+        noise = noise.astype(self.dtype, copy=False)
+        for i, component in enumerate(components):
+            msg[component] += noise[i]
+        if new.all():  # the usual tick: every robot heard its upstream
+            self.held = np.broadcast_to(msg, self.held.shape).copy() if msg.shape != \
+                self.held.shape else msg
+            self.held_tick = np.broadcast_to(seq, self.shape).astype(np.int64)
+            self.held_seq = self.held_tick.copy()
+            self.has_target = np.ones(self.shape, dtype=bool)
+            self.kinds, self.params = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
+            return
         self.held = np.where(new, msg, self.held)
         self.held_tick = np.where(new, seq, self.held_tick)
         self.held_seq = np.where(new, seq, self.held_seq)
         self.has_target = self.has_target | new
-        self.kinds = np.where(new[..., None], kinds, self.kinds)
-        self.params = np.where(new[..., None], params, self.params)
+        full = (*self.shape, self.kinds.shape[-1])
+        kinds_now = np.where(new[..., None], kinds, self.kinds)
+        params_now = np.where(new[..., None], params, self.params).astype(self.dtype, copy=False)
+        if np.array_equal(kinds_now, np.broadcast_to(kinds, full)) and np.array_equal(
+                params_now, np.broadcast_to(params, full)):
+            kinds_now, params_now = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
+        self.kinds, self.params = kinds_now, params_now
+
+    def _link_state(self, src_key, dst_key) -> np.ndarray:
+        """The random-number state of (seed, link), mixed once per link."""
+        src, dst = np.asarray(src_key, dtype=np.uint64), np.asarray(dst_key, dtype=np.uint64)
+        key = (src.tobytes(), dst.tobytes())
+        state = self._link_states.get(key)
+        if state is None:
+            state = self._link_states[key] = mix_keys(self.seed, src, dst)
+        return state
 
     def target(self, tick: int, compensate: bool, running: np.ndarray | bool = True
                ) -> tuple[RefState, np.ndarray]:
@@ -106,4 +159,5 @@ class Uplink:
         age = (tick - self.held_tick) * self.dt
         stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
         self.counters["stale"] += stale
+        age = age.astype(self.dtype, copy=False)
         return target_point(RefState(*self.held), age, self.kinds, self.params, compensate), age

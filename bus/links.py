@@ -37,7 +37,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from bus.rng import stable_id, uniform
+from bus.rng import extend, mix_keys, stable_id, to_unit, uniform
 
 REFERENCE = "ref"
 
@@ -284,6 +284,12 @@ class DeliveryBuffer:
         """Note that message ``seq`` was sent (where ``sent``) with this fate."""
         slot = seq % self.horizon
         sent = np.broadcast_to(np.asarray(sent, dtype=bool), self._seq.shape[1:])
+        if np.ndim(fate.delivered) == 0 and np.ndim(fate.delay) == 0 and sent.all():
+            # one fate for every link, all sent (a tick without faults): fill the slot
+            ticks = min(int(delay_ticks(fate.delay, dt)), self.horizon - 2)
+            self._seq[slot] = seq
+            self._due[slot] = seq + ticks + 1 if fate.delivered else self._NEVER
+            return
         ticks = np.minimum(delay_ticks(fate.delay, dt), self.horizon - 2)
         due = np.where(fate.delivered & sent, seq + ticks + 1, self._NEVER)
         self._seq[slot] = np.where(sent, seq, -1)
@@ -291,10 +297,11 @@ class DeliveryBuffer:
 
     def arrivals(self, tick: int, held: np.ndarray) -> Arrivals:
         """Messages due at ``tick``; ``held`` is the seq each receiver holds (-1: none)."""
-        due_now = self._due == tick
-        arrived = due_now.sum(axis=0)
-        usable = (self._due <= tick) & (self._seq > np.asarray(held))
-        newest = np.where(usable, self._seq, -1).max(axis=0)
+        arrived = (self._due == tick).sum(axis=0)
+        # The newest message due is usable if it is newer than the one held (then
+        # it is the newest usable one; if not, no message due is newer).
+        newest_due = np.where(self._due <= tick, self._seq, -1).max(axis=0)
+        newest = np.where(newest_due > held, newest_due, -1)
         # Held is updated every tick, so a usable message is one due now: of the
         # messages due now, all but the one used are late.
         late = arrived - (newest >= 0)
@@ -328,8 +335,27 @@ class MeasurementNoise:
         """Noise for each of (x, y, θ, v, ω), broadcast over the inputs."""
         shape = np.broadcast_shapes(np.shape(seed), np.shape(src_key), np.shape(dst_key),
                                     np.shape(seq))
-        amps = np.array(self.amplitudes).reshape(-1, *[1] * len(shape))
-        if not amps.any():
-            return tuple(np.zeros((5, *shape)))
-        channels = (_CH_NOISE + np.arange(5, dtype=np.uint64)).reshape(amps.shape)
-        return tuple(amps * (2.0 * uniform(seed, src_key, dst_key, seq, channels) - 1.0))
+        out = [np.zeros(shape) for _ in range(5)]
+        components, drawn = self.sample_link(mix_keys(seed, src_key, dst_key), seq)
+        for i, d in zip(components, drawn, strict=True):
+            out[i] = np.broadcast_to(d, shape).copy() if d.shape != shape else d
+        return tuple(out)
+
+    def sample_link(self, link, seq, scale=1.0) -> tuple[tuple[int, ...], np.ndarray]:
+        """Noise of message ``seq`` on a link given by ``link =
+        bus.rng.mix_keys(seed, src_key, dst_key)`` (a receiver mixes it once
+        per link): ``(components, noise)``, the indices into (x, y, θ, v, ω)
+        with a non-zero amplitude and their noise stacked on a new first axis.
+        Components without noise cost no draw; the draws are independent per
+        component, so the others are the same as with every one drawn.
+        ``scale`` (broadcasting against the links) multiplies the amplitudes:
+        1 or 0 per link turns the noise on or off without a ``where``."""
+        amplitudes = self.amplitudes
+        components = tuple(i for i, amp in enumerate(amplitudes) if amp > 0.0)
+        if not components:
+            return (), np.zeros((0, *np.shape(seq)))
+        at_seq = extend(link, seq)
+        shape = (-1, *[1] * at_seq.ndim)
+        channels = (_CH_NOISE + np.array(components, dtype=np.uint64)).reshape(shape)
+        amps = np.array([amplitudes[i] for i in components]).reshape(shape) * scale
+        return components, amps * (2.0 * to_unit(extend(at_seq, channels)) - 1.0)

@@ -21,9 +21,13 @@ _S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
+    """SplitMix64's finaliser, in place on ``z`` (a fresh array of the caller's)."""
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+    return z
 
 
 def stable_id(name: str) -> int:
@@ -32,13 +36,36 @@ def stable_id(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
+def mix_keys(seed, *keys) -> np.ndarray:
+    """The mixer's state (uint64) after ``seed`` and then each of ``keys``.
+
+    ``uniform(seed, *keys) == to_unit(mix_keys(seed, *keys))`` and
+    ``mix_keys(seed, *a, *b) == extend(mix_keys(seed, *a), *b)``: a caller
+    that draws for many values of the last keys (a link's messages) mixes
+    the fixed ones (seed, link) once.
+    """
+    with np.errstate(over="ignore"):
+        return extend(_mix(np.asarray(seed, dtype=np.uint64) + _GOLDEN), *keys)
+
+
+def extend(state, *keys) -> np.ndarray:
+    """``state`` (from :func:`mix_keys`) with ``keys`` mixed in, in order."""
+    h = np.asarray(state, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for key in keys:
+            h = _mix(h ^ (np.asarray(key, dtype=np.uint64) + _GOLDEN))
+    return h
+
+
+def to_unit(state) -> np.ndarray:
+    """A mixer state as a uniform number in [0, 1) (its top 53 bits)."""
+    return (np.asarray(state, dtype=np.uint64) >> _S11).astype(np.float64) * (
+        1.0 / 9007199254740992.0)
+
+
 def uniform(seed, *keys) -> np.ndarray:
     """Uniform numbers in [0, 1), one per broadcast element of the inputs.
 
     ``seed`` and ``keys`` are non-negative integers or integer arrays.
     """
-    with np.errstate(over="ignore"):
-        h = _mix(np.asarray(seed, dtype=np.uint64) + _GOLDEN)
-        for key in keys:
-            h = _mix(h ^ (np.asarray(key, dtype=np.uint64) + _GOLDEN))
-    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return to_unit(mix_keys(seed, *keys))
