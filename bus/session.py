@@ -22,6 +22,7 @@ import random
 import re
 import signal
 import socket
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -340,6 +341,9 @@ def run_until_signal(work: Callable[[], int], interrupted: int = 0) -> int:
     """Run a process's main work with SIGTERM/SIGINT turned into a clean exit:
     ``finally`` blocks close the session; returns ``interrupted`` on a signal."""
     install_signal_handlers()
+    # zenoh delivers on its own threads, which need the GIL to enqueue a sample;
+    # with the default 5 ms switch interval a busy main thread delays them that long
+    sys.setswitchinterval(float(os.environ.get("FLEXFORM_SWITCH_INTERVAL", "0.0005")))
     try:
         return work()
     except (SystemExit, KeyboardInterrupt):
