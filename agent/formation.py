@@ -131,17 +131,17 @@ def apply_hops(source: RefState, kinds: np.ndarray, params: np.ndarray) -> RefSt
 
     When the chains do not vary over the leading (trial) axes of the state,
     i.e. ``kinds`` is (H,) (one robot) or (N, H) with the state's last axis
-    N (a batch of trials of one configuration, the engine's usual case), each
-    hop is computed only for the robots that take it: a column hop only on
-    the columns of the column robots, no identity hops at all. Otherwise
-    both hops are computed for every robot and merged; the results agree.
+    N (a batch of trials of one configuration, the engine's usual case), the
+    walk is a :class:`HopChain`: each hop only for the robots that take it.
+    Otherwise both hops are computed for every robot and merged; the results
+    agree.
     """
     kinds = np.asarray(kinds)
     params = np.asarray(params)
     fields = [np.asarray(f) for f in source]
     if kinds.ndim == 1 or (kinds.ndim == 2 and all(f.ndim >= 1 and f.shape[-1] == kinds.shape[0]
                                                    for f in fields)):
-        return _per_robot_hops(source, kinds, params)
+        return HopChain(kinds, params).apply(source)
     params = np.asarray(params, dtype=float_dtype(params, *fields))
     state = source
     for h in range(kinds.shape[-1]):
@@ -156,35 +156,72 @@ def apply_hops(source: RefState, kinds: np.ndarray, params: np.ndarray) -> RefSt
     return state
 
 
-def _per_robot_hops(state: RefState, kinds: np.ndarray, params: np.ndarray) -> RefState:
-    """apply_hops for chains given per robot: kinds (H,) or (N, H)."""
-    for h in range(kinds.shape[-1]):
-        kind, param = kinds[..., h], params[..., h]
-        column = kind == COLUMN
-        line = ~column & (param != 0.0)  # a LINE hop with s = 0 is the identity
-        if column.all():
-            state = column_target(state, param)
-        elif not column.any():
-            if line.any():  # (the identity robots' s = 0 costs less than a gather)
-                state = line_target(state, param)
-        else:  # robots of different kinds (kinds is (N, H))
-            state = _hop_columns(state, param, np.flatnonzero(column), np.flatnonzero(line))
-    return state
+def robot_index(mask: np.ndarray) -> slice | np.ndarray:
+    """Indices of the robots in ``mask`` (last axis of a state): a slice when
+    they are evenly spaced (a view instead of a gather), else an index array."""
+    index = np.flatnonzero(mask)
+    if index.size == 1 or (index.size > 1 and np.all(np.diff(index) == index[1] - index[0])):
+        step = int(index[1] - index[0]) if index.size > 1 else 1
+        return slice(int(index[0]), int(index[-1]) + 1, step)
+    return index
 
 
-def _hop_columns(state: RefState, param: np.ndarray, column: np.ndarray,
-                 line: np.ndarray) -> RefState:
-    """One hop level: the column robots' hop (24) on their columns of the
-    state (last axis), the line robots' (22)/(23) on theirs, the rest kept."""
-    dtype = float_dtype(param, *state)
+class HopChain:
+    """The hops of robots whose chains do not vary over trials, prepared once.
+
+    ``kinds``, ``params``: (H,) for one robot or (N, H) for the robots on the
+    last axis of the states it is applied to (see :func:`apply_hops`). At
+    each level, the robots are split by the hop they take: a level of LINE
+    hops with s = 0 is skipped (the identity), a column hop (24) is computed
+    only on the columns of the robots that take it, a line hop (22)/(23) only
+    on its robots'. The engine and an agent prepare the chain of their
+    configuration once and apply it every tick.
+    """
+
+    def __init__(self, kinds: np.ndarray, params: np.ndarray) -> None:
+        self.kinds, self.params = np.asarray(kinds), np.asarray(params)
+        levels: list[tuple[str, object, object]] = []
+        for h in range(self.kinds.shape[-1]):
+            kind, param = self.kinds[..., h], self.params[..., h]
+            column = kind == COLUMN
+            line = ~column & (param != 0.0)  # a LINE hop with s = 0 is the identity
+            if column.all():
+                levels.append(("column", param, None))
+            elif not column.any():
+                if line.any():  # (the identity robots' s = 0 costs less than a gather)
+                    levels.append(("line", param, None))
+            else:  # robots of different kinds on the last axis
+                cols, lines = robot_index(column), robot_index(line) if line.any() else None
+                levels.append(("mixed", (cols, param[cols]),
+                               None if lines is None else (lines, param[lines])))
+        self.levels = tuple(levels)
+
+    def apply(self, state: RefState) -> RefState:
+        """The target points of the robots whose upstream is at ``state``."""
+        for how, first, second in self.levels:
+            if how == "column":
+                state = column_target(state, first)
+            elif how == "line":
+                state = line_target(state, first)
+            else:
+                state = _hop_columns(state, first, second)
+        return state
+
+
+def _hop_columns(state: RefState, column, line) -> RefState:
+    """One hop level of robots of different kinds: the column robots' hop (24)
+    on their columns of the state (last axis), the line robots' (22)/(23) on
+    theirs, the rest kept. ``column``, ``line``: (robots, their params) or None."""
+    dtype = float_dtype(column[1], *state)
     shape = state.x.shape
     fields = state if all(np.shape(f) == shape for f in state) else np.broadcast_arrays(*state)
     out = [f.astype(dtype) for f in fields]  # copies: the identity robots' values stay
-    for robots, hop in ((column, column_target), (line, line_target)):
-        if robots.size:
-            moved = hop(RefState(*(f[..., robots] for f in fields)), param[robots])
+    for hop, robots in ((column_target, column), (line_target, line)):
+        if robots is not None:
+            index, param = robots
+            moved = hop(RefState(*(f[..., index] for f in fields)), param)
             for o, m in zip(out, moved, strict=True):
-                o[..., robots] = m
+                o[..., index] = m
     return RefState(*out)
 
 

@@ -71,21 +71,18 @@ def _arrays(*values: object) -> tuple[np.ndarray, ...] | list[np.ndarray]:
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
-    """Map angles to (-π, π]: b - 2π floor(b / 2π) - π with b = a + π.
+    """Map angles to (-π, π]: a - 2π ceil((a - π) / 2π).
 
-    The same reduction as ``np.mod(a + π, 2π) - π``, written with a floor
-    and a multiply (~1 µs each on 4,000 elements; ``np.mod`` is ~40 µs).
-    Rounding can leave the result an ulp outside [-π, π]: the -π side (and
-    -π itself) goes to +π, the half-open interval's convention, and an ulp
-    above +π is clamped to π.
+    Exactly, n = ceil((a - π)/2π) puts a - 2πn in (-π, π]. A ceil and a
+    multiply are ~1 µs on 4,000 elements where ``np.mod`` is ~40 µs.
+    Rounding can leave the result an ulp outside the interval, next to its
+    edge, where -π and π are the same angle: such values become π.
     """
     a = np.asarray(angle)
     if a.dtype.kind != "f":
         a = a.astype(np.float64)
-    b = a + math.pi
-    w = b - TWO_PI * np.floor(b * INV_TWO_PI) - math.pi  # in [-π, π) up to rounding
-    w = np.where(w <= -math.pi, w + TWO_PI, w)
-    return np.minimum(w, math.pi)
+    w = a - TWO_PI * np.ceil((a - math.pi) * INV_TWO_PI)
+    return np.where((w > -math.pi) & (w <= math.pi), w, math.pi)
 
 
 def sgn(value: np.ndarray) -> np.ndarray:

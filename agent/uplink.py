@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from agent.controller import target_point
-from agent.formation import RefState
+from agent.formation import HopChain, RefState, robot_index
 from bus.links import Arrivals, DeliveryBuffer, Fate, LinkModel, MeasurementNoise, decide
 from bus.rng import mix_keys
 
@@ -46,6 +46,9 @@ class Uplink:
         self.buffer = DeliveryBuffer(shape, int(np.ceil(horizon / dt)) + 3)
         self.burst_bad = np.zeros(shape, dtype=bool)
         self.listen_from = np.zeros(shape, dtype=np.int64)
+        # plain-number summaries of those two, so a tick without faults or link
+        # changes need not look at them: max(listen_from), any(burst_bad)
+        self._listen_max, self._bursting = 0, False
         # x, y, θ, v, ω of the upstream's last message
         self.held = np.zeros((5, *shape), dtype=self.dtype)
         self.held_tick = np.zeros(shape, dtype=np.int64)
@@ -58,6 +61,7 @@ class Uplink:
         self.params = np.zeros((*shape, depth), dtype=self.dtype)
         self.counters = {c: np.zeros(shape, dtype=np.int64) for c in COUNTERS}
         self._link_states: dict[tuple[bytes, bytes], np.ndarray] = {}
+        self._chain: HopChain | None = None
 
     def relink(self, mask: np.ndarray | bool, tick: int, *, forget: bool = False) -> None:
         """The robots in ``mask`` listen to a new upstream from ``tick`` on;
@@ -67,13 +71,17 @@ class Uplink:
         self.held_seq = np.where(mask, -1, self.held_seq)
         self.burst_bad = np.where(mask, False, self.burst_bad)
         self.listen_from = np.where(mask, tick + 1, self.listen_from)
+        if mask.any():
+            self._listen_max = max(self._listen_max, tick + 1)
         if forget:
             self.has_target = np.where(mask, False, self.has_target)
 
     def sent(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
              upstream_sent: np.ndarray | bool) -> None:
         """The upstream sent message ``seq``: decide its fate on each link."""
-        sent = np.asarray(upstream_sent, dtype=bool) & (seq >= self.listen_from)
+        sent = np.asarray(upstream_sent, dtype=bool)
+        if seq < self._listen_max:  # some robots listen from a later message on
+            sent = sent & (seq >= self.listen_from)
         fate = self.fate(seq, links, src_key, dst_key, sent)
         self.buffer.record(seq, fate, self.dt, sent)
 
@@ -85,13 +93,16 @@ class Uplink:
         if not self.model.any_active(seq * self.dt):
             # what decide() returns when nothing is configured: delivered at
             # once, and a message through a good link leaves the burst state good
-            self.burst_bad = self.burst_bad & ~np.asarray(sent, dtype=bool)
+            if self._bursting:
+                self.burst_bad = self.burst_bad & ~np.asarray(sent, dtype=bool)
+                self._bursting = bool(self.burst_bad.any())
             return _NO_FAULT
         params = self.model.params(links, seq * self.dt)
         if self.shape == ():
             params = type(params)(*(p[0] for p in params))
         fate = decide(params, self.seed, src_key, dst_key, seq, self.burst_bad)
         self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
+        self._bursting = bool(self.burst_bad.any())
         self.counters["dropped"] += sent & ~fate.delivered
         self.counters["duplicated"] += sent & fate.duplicated
         return fate
@@ -100,7 +111,7 @@ class Uplink:
         """Which message each robot uses at ``tick`` (newest due; -1: none new)."""
         arrivals = self.buffer.arrivals(tick, self.held_seq)
         running = np.asarray(running, dtype=bool)
-        if np.all(running):
+        if running.all():
             self.counters["received"] += arrivals.arrived
             self.counters["late"] += arrivals.late
             return arrivals
@@ -117,17 +128,15 @@ class Uplink:
         shape that broadcasts to it (the engine passes its configuration's
         (robots, depth), an agent its (depth,))."""
         new = np.asarray(new, dtype=bool)
-        msg = np.array(msg, dtype=self.dtype)  # our copy: the noise is added in place
-        # amplitude x 0 where the link carries no noise: msg + ±0 = msg, as with a where
-        components, noise = self.noise.sample_link(self._link_state(src_key, dst_key), seq,
-                                                   scale=np.asarray(noisy, dtype=np.float64))
-        noise = noise.astype(self.dtype, copy=False)
-        for i, component in enumerate(components):
-            msg[component] += noise[i]
+        # our copy, C-ordered whatever the caller's layout (a gather along the robot
+        # axis is robot-major): everything computed from the held state inherits it
+        msg = np.array(msg, dtype=self.dtype, order="C")
+        self._add_noise(msg, seq, np.asarray(noisy, dtype=bool), src_key, dst_key)
         if new.all():  # the usual tick: every robot heard its upstream
             self.held = np.broadcast_to(msg, self.held.shape).copy() if msg.shape != \
                 self.held.shape else msg
-            self.held_tick = np.broadcast_to(seq, self.shape).astype(np.int64)
+            self.held_tick = (np.array(seq, dtype=np.int64) if np.shape(seq) == self.shape
+                              else np.broadcast_to(seq, self.shape).astype(np.int64))
             self.held_seq = self.held_tick.copy()
             self.has_target = np.ones(self.shape, dtype=bool)
             self.kinds, self.params = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
@@ -143,6 +152,25 @@ class Uplink:
                 params_now, np.broadcast_to(params, full)):
             kinds_now, params_now = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
         self.kinds, self.params = kinds_now, params_now
+
+    def _add_noise(self, msg: np.ndarray, seq, noisy: np.ndarray, src_key, dst_key) -> None:
+        """Measurement noise on ``msg`` in place, drawn only for the links that
+        carry it (``noisy``, per robot: not the reference's link)."""
+        if not noisy.any():
+            return
+        link, seq = self._link_state(src_key, dst_key), np.asarray(seq)
+        robots: slice | np.ndarray = slice(None)
+        if not noisy.all():  # the noisy robots' columns only (the last axis)
+            robots = robot_index(noisy)
+            link = link[..., robots]
+            seq = seq[..., robots] if seq.ndim else seq
+        components, noise = self.noise.sample_link(link, seq)
+        noise = noise.astype(self.dtype, copy=False)
+        for i, component in enumerate(components):
+            if msg.ndim == 1:  # one robot (an agent process): a 0-d view
+                msg[component, ...] += noise[i]
+            else:
+                msg[component][..., robots] += noise[i]
 
     def _link_state(self, src_key, dst_key) -> np.ndarray:
         """The random-number state of (seed, link), mixed once per link."""
@@ -160,4 +188,16 @@ class Uplink:
         stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
         self.counters["stale"] += stale
         age = age.astype(self.dtype, copy=False)
-        return target_point(RefState(*self.held), age, self.kinds, self.params, compensate), age
+        return target_point(RefState(*self.held), age, self.kinds, self.params, compensate,
+                            self._hop_chain()), age
+
+    def _hop_chain(self) -> HopChain | None:
+        """The held hops prepared as a HopChain while they are the same for every
+        trial (they then are the very arrays accept() was given), else None."""
+        chain = self._chain
+        if chain is not None and chain.kinds is self.kinds and chain.params is self.params:
+            return chain
+        per_robot = self.kinds.ndim == 1 or (self.kinds.ndim == 2
+                                             and self.shape[-1:] == self.kinds.shape[:1])
+        self._chain = HopChain(self.kinds, self.params) if per_robot else None
+        return self._chain

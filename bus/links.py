@@ -273,12 +273,18 @@ class DeliveryBuffer:
         self.horizon = max(int(horizon), 2)
         self._seq = np.full((self.horizon, *shape), -1, dtype=np.int64)
         self._due = np.full((self.horizon, *shape), self._NEVER, dtype=np.int64)
+        # How many consecutive messages up to ``_last`` went out on every link and
+        # arrive at the next tick: from ``horizon`` on, the buffer holds exactly
+        # those and arrivals() need not look at it (the usual run without faults).
+        self._prompt, self._last = 0, -2
 
     def reset(self, mask: np.ndarray | bool = True) -> None:
         """Forget everything on the links where ``mask`` is true (link changed)."""
         mask = np.broadcast_to(np.asarray(mask, dtype=bool), self._seq.shape[1:])
         self._seq[:, mask] = -1
         self._due[:, mask] = self._NEVER
+        if mask.any():
+            self._prompt = 0
 
     def record(self, seq: int, fate: Fate, dt: float, sent: np.ndarray | bool = True) -> None:
         """Note that message ``seq`` was sent (where ``sent``) with this fate."""
@@ -289,7 +295,11 @@ class DeliveryBuffer:
             ticks = min(int(delay_ticks(fate.delay, dt)), self.horizon - 2)
             self._seq[slot] = seq
             self._due[slot] = seq + ticks + 1 if fate.delivered else self._NEVER
+            prompt = bool(fate.delivered) and ticks == 0
+            self._prompt = self._prompt + 1 if prompt and seq == self._last + 1 else int(prompt)
+            self._last = seq
             return
+        self._prompt, self._last = 0, seq
         ticks = np.minimum(delay_ticks(fate.delay, dt), self.horizon - 2)
         due = np.where(fate.delivered & sent, seq + ticks + 1, self._NEVER)
         self._seq[slot] = np.where(sent, seq, -1)
@@ -297,6 +307,12 @@ class DeliveryBuffer:
 
     def arrivals(self, tick: int, held: np.ndarray) -> Arrivals:
         """Messages due at ``tick``; ``held`` is the seq each receiver holds (-1: none)."""
+        if self._prompt >= self.horizon and tick == self._last + 1:
+            # every slot holds one of the last messages, each due the tick after its
+            # send: the one due now is the last, on every link
+            newest = np.where(np.asarray(held) < self._last, self._last, -1)
+            arrived = np.ones(self._seq.shape[1:], dtype=np.int64)
+            return Arrivals(newest, arrived, (newest < 0).astype(np.int64))
         arrived = (self._due == tick).sum(axis=0)
         # The newest message due is usable if it is newer than the one held (then
         # it is the newest usable one; if not, no message due is newer).

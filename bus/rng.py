@@ -44,16 +44,24 @@ def mix_keys(seed, *keys) -> np.ndarray:
     that draws for many values of the last keys (a link's messages) mixes
     the fixed ones (seed, link) once.
     """
-    with np.errstate(over="ignore"):
-        return extend(_mix(np.asarray(seed, dtype=np.uint64) + _GOLDEN), *keys)
+    seed = np.asarray(seed, dtype=np.uint64)
+    if seed.ndim:  # numpy does not check array integers for overflow: no errstate needed
+        return extend(_mix(seed + _GOLDEN), *keys)
+    with np.errstate(over="ignore"):  # 0-d: numpy scalars, which warn on overflow
+        return extend(_mix(seed + _GOLDEN), *keys)
 
 
 def extend(state, *keys) -> np.ndarray:
     """``state`` (from :func:`mix_keys`) with ``keys`` mixed in, in order."""
     h = np.asarray(state, dtype=np.uint64)
-    with np.errstate(over="ignore"):
+    keys = [np.asarray(key, dtype=np.uint64) for key in keys]
+    if h.ndim or any(key.ndim for key in keys):  # arrays: no overflow checks, no errstate
         for key in keys:
-            h = _mix(h ^ (np.asarray(key, dtype=np.uint64) + _GOLDEN))
+            h = _mix(h ^ (key + _GOLDEN))
+        return h
+    with np.errstate(over="ignore"):  # all 0-d: numpy scalars, which warn on overflow
+        for key in keys:
+            h = _mix(h ^ (key + _GOLDEN))
     return h
 
 

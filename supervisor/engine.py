@@ -200,10 +200,10 @@ class _Engine:
         new = arrivals.newest >= 0
         if not new.any():
             return
-        seq = np.where(new, arrivals.newest, 0)
+        seq = arrivals.newest if new.all() else np.where(new, arrivals.newest, 0)
         if k > 0 and (arrivals.newest == k - 1).all():
             # the usual tick: everyone uses what its upstream published at k - 1
-            msg = self.outbox[(k - 1) % self.horizon][..., links.upstream]
+            msg = np.take(self.outbox[(k - 1) % self.horizon], links.upstream, axis=-1)
         else:
             msg = np.moveaxis(self.outbox[seq % self.horizon, :, self.trial_rows,
                                           links.upstream], -1, 0)
@@ -217,7 +217,7 @@ class _Engine:
                   "omega": tracking.omega, "target_x": target.x, "target_y": target.y,
                   "target_theta": target.theta, "e_l": tracking.e_l,
                   "e_theta": tracking.e_theta, "e_r": tracking.e_r}
-        down = not np.all(running)
+        down = not np.asarray(running).all()
         for name in self.fields:
             value = values[name]
             if down and name not in ("x", "y", "theta"):

@@ -25,7 +25,7 @@ def applied_command(fresh: np.ndarray, v: np.ndarray, omega: np.ndarray,
     ``silent_for``: seconds since the last command (0 if fresh).
     """
     v, omega = clip_command(v, omega, v_max, omega_max)
-    if np.all(fresh):  # every agent spoke this tick (the usual case): nothing to merge
+    if np.asarray(fresh).all():  # every agent spoke this tick (the usual case): nothing to merge
         return v, omega
     hold = np.asarray(silent_for) <= SILENCE_TIMEOUT + 1e-9
     v_out = np.where(fresh, v, np.where(hold, last_v, 0.0))
