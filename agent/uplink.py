@@ -21,14 +21,20 @@ import numpy as np
 
 from agent.controller import target_point
 from agent.formation import HopChain, RefState, robot_index
-from bus.links import Arrivals, DeliveryBuffer, Fate, LinkModel, MeasurementNoise, decide
+from bus.links import (
+    NO_FAULT,
+    Arrivals,
+    DeliveryBuffer,
+    Fate,
+    LinkModel,
+    MeasurementNoise,
+    decide,
+)
 from bus.rng import mix_keys
 
 #: a control tick computed on upstream data older than this counts as stale [s]
 STALE_AFTER = 0.1
 COUNTERS = ("received", "dropped", "late", "stale", "duplicated")
-#: the fate of every message on a link without an active fault (0-d: broadcasts)
-_NO_FAULT = Fate(np.asarray(True), np.asarray(0.0), np.asarray(False), np.asarray(False))
 
 
 class Uplink:
@@ -62,6 +68,7 @@ class Uplink:
         self.counters = {c: np.zeros(shape, dtype=np.int64) for c in COUNTERS}
         self._link_states: dict[tuple[bytes, bytes], np.ndarray] = {}
         self._chain: HopChain | None = None
+        self._noisy_robots: dict[bytes, slice | np.ndarray] = {}
 
     def relink(self, mask: np.ndarray | bool, tick: int, *, forget: bool = False) -> None:
         """The robots in ``mask`` listen to a new upstream from ``tick`` on;
@@ -96,7 +103,7 @@ class Uplink:
             if self._bursting:
                 self.burst_bad = self.burst_bad & ~np.asarray(sent, dtype=bool)
                 self._bursting = bool(self.burst_bad.any())
-            return _NO_FAULT
+            return NO_FAULT
         params = self.model.params(links, seq * self.dt)
         if self.shape == ():
             params = type(params)(*(p[0] for p in params))
@@ -161,7 +168,10 @@ class Uplink:
         link, seq = self._link_state(src_key, dst_key), np.asarray(seq)
         robots: slice | np.ndarray = slice(None)
         if not noisy.all():  # the noisy robots' columns only (the last axis)
-            robots = robot_index(noisy)
+            key = noisy.tobytes()
+            robots = self._noisy_robots.get(key)
+            if robots is None:
+                robots = self._noisy_robots[key] = robot_index(noisy)
             link = link[..., robots]
             seq = seq[..., robots] if seq.ndim else seq
         components, noise = self.noise.sample_link(link, seq)

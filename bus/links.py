@@ -246,6 +246,10 @@ def _any_fault(params: LinkParams) -> bool:
                 or np.any(params.down))
 
 
+#: the fate of every message on a link without an active fault (0-d: broadcasts)
+NO_FAULT = Fate(np.asarray(True), np.asarray(0.0), np.asarray(False), np.asarray(False))
+
+
 def delay_ticks(delay: np.ndarray, dt: float) -> np.ndarray:
     """A delay in seconds as whole ticks (lockstep and engine)."""
     return np.rint(np.asarray(delay) / dt).astype(np.int64)
@@ -292,7 +296,8 @@ class DeliveryBuffer:
         sent = np.broadcast_to(np.asarray(sent, dtype=bool), self._seq.shape[1:])
         if np.ndim(fate.delivered) == 0 and np.ndim(fate.delay) == 0 and sent.all():
             # one fate for every link, all sent (a tick without faults): fill the slot
-            ticks = min(int(delay_ticks(fate.delay, dt)), self.horizon - 2)
+            ticks = 0 if fate is NO_FAULT else min(int(delay_ticks(fate.delay, dt)),
+                                                   self.horizon - 2)
             self._seq[slot] = seq
             self._due[slot] = seq + ticks + 1 if fate.delivered else self._NEVER
             prompt = bool(fate.delivered) and ticks == 0

@@ -36,6 +36,8 @@ from world.kinematics import unicycle_step
 TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
                      "e_l", "e_theta", "e_r")
 ERROR_FIELDS = ("e_l", "e_theta")
+#: ticks of samples gathered before they are written into the (trials, ticks, robots) result
+RECORD_BLOCK = 32
 COUNTER_FIELDS = COUNTERS
 
 
@@ -118,6 +120,11 @@ class _Engine:
         self.depth = max_depth(scenario.phases)
         self.horizon = int(np.ceil(model.max_delay / scenario.dt)) + 3
         self.data = {f: np.zeros((self.B, self.K, self.N), dtype=dtype) for f in fields}
+        # Samples go to a (ticks, trials, robots) block first and into ``data`` every
+        # RECORD_BLOCK ticks: a tick's row of ``data`` is a (trials, robots) slice with
+        # one robot row per trial, a cache line apart; a block's is a run per trial.
+        self._block = {f: np.zeros((min(RECORD_BLOCK, self.K), self.B, self.N), dtype=dtype)
+                       for f in fields}
         self.events: list[tuple[float, str, str]] = []
         self._link_cache: dict[tuple[int, frozenset[str]], _Links] = {}
         self._config_ticks = self._configuration_changes()
@@ -218,11 +225,16 @@ class _Engine:
                   "target_theta": target.theta, "e_l": tracking.e_l,
                   "e_theta": tracking.e_theta, "e_r": tracking.e_r}
         down = not np.asarray(running).all()
+        row = k % RECORD_BLOCK
+        flush = row == RECORD_BLOCK - 1 or k == self.K - 1
         for name in self.fields:
             value = values[name]
             if down and name not in ("x", "y", "theta"):
                 value = np.where(running, value, np.nan)
-            self.data[name][:, k, :] = value
+            block = self._block[name]
+            block[row] = value
+            if flush:
+                self.data[name][:, k - row:k + 1, :] = block[:row + 1].transpose(1, 0, 2)
 
     def _publish(self, k: int, target: RefState, running: np.ndarray | bool) -> None:
         slot = self.outbox[k % self.horizon]
