@@ -28,6 +28,11 @@ LINE = 0
 COLUMN = 1
 #: below this |v| the column spacing has no route to follow: straight behind [m/s]
 COLUMN_V_MIN = 1e-6
+#: a hop level with robots of different kinds gathers each kind's columns from
+#: states of at least this size [bytes per field]; smaller ones (a few hundred
+#: trials) are cheaper with both hops on every robot (measured crossover:
+#: ~600 trials x 4 robots in float32, ~200 in float64)
+GATHER_MIN_BYTES = 8192
 
 
 class RefState(NamedTuple):
@@ -193,18 +198,25 @@ class HopChain:
             else:  # robots of different kinds on the last axis
                 cols, lines = robot_index(column), robot_index(line) if line.any() else None
                 levels.append(("mixed", (cols, param[cols]),
-                               None if lines is None else (lines, param[lines])))
+                               None if lines is None else (lines, param[lines]),
+                               # for small states: both hops on every robot, as the
+                               # identity where l_d = 0 or s = 0 (no gathers)
+                               np.where(column, param, 0.0).astype(param.dtype),
+                               np.where(line, param, 0.0).astype(param.dtype)))
         self.levels = tuple(levels)
 
     def apply(self, state: RefState) -> RefState:
         """The target points of the robots whose upstream is at ``state``."""
-        for how, first, second in self.levels:
+        for how, *level in self.levels:
             if how == "column":
-                state = column_target(state, first)
+                state = column_target(state, level[0])
             elif how == "line":
-                state = line_target(state, first)
+                state = line_target(state, level[0])
+            elif np.asarray(state.x).nbytes <= GATHER_MIN_BYTES:
+                # a column hop with l_d = 0 and a line hop with s = 0 are the identity
+                state = line_target(column_target(state, level[2]), level[3])
             else:
-                state = _hop_columns(state, first, second)
+                state = _hop_columns(state, level[0], level[1])
         return state
 
 

@@ -195,8 +195,9 @@ class Uplink:
                ) -> tuple[RefState, np.ndarray]:
         """Each robot's target point at ``tick`` and the age of its data [s]."""
         age = (tick - self.held_tick) * self.dt
-        stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
-        self.counters["stale"] += stale
+        if age.max() > STALE_AFTER + 1e-9:  # (a tick without stale data skips the masks)
+            stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
+            self.counters["stale"] += stale
         age = age.astype(self.dtype, copy=False)
         return target_point(RefState(*self.held), age, self.kinds, self.params, compensate,
                             self._hop_chain()), age

@@ -1,22 +1,28 @@
 """Throughput of the in-process engine, in robot-steps per second.
 
     .venv/bin/python benchmarks/bench_engine.py [--trials 1000] [--duration 10] [--repeat 3]
-                                                [--profile FILE]
+                                                [--sweep] [--profile FILE]
 
 Measures, in one run and on one core (the numpy thread pools are limited
 to one thread before numpy is imported):
 
 1. the batched engine: ``simulate`` over ``--trials`` seeds of paper
-   scenario 1 (4 robots), recording only e_l and e_θ in float32;
+   scenario 1 (4 robots), recording only e_l and e_θ, in float32 (the
+   engine computes in the batch's dtype) and in float64 (the default);
 2. one 4-robot run with every trajectory field (what ``flexform sim`` does);
 3. a plain scalar Python loop over the same law with ``math``, one
    robot-step at a time (tracking law (2)-(15), hops (22)-(24), delay
    compensation, unicycle step, uniform measurement noise; no link faults,
    no bookkeeping), as the floor a hand-written loop gives;
 
-and prints the figures and the ratios. A robot-step is one robot through
-one control tick. ``--profile FILE`` also writes a cProfile of the batch
-run (read it with ``python -m pstats FILE``).
+and prints the figures, the ratios and how far the float32 batch's e_l and
+e_θ are from the float64 one's. A robot-step is one robot through one
+control tick. Times are the process's CPU time (``time.process_time``,
+best of ``--repeat``), which a machine shared with other jobs disturbs less
+than the wall clock; the wall time of the same best run is shown too.
+``--sweep`` adds the float32 batch at 100, 1,000 and 4,000 trials.
+``--profile FILE`` also writes a cProfile of the batch run (read it with
+``python -m pstats FILE``).
 """
 
 from __future__ import annotations
@@ -154,13 +160,16 @@ def scalar_loop(scenario, ref, ticks: int, seed: int = 0) -> tuple[int, list[flo
 
 # ------------------------------------------------------------------ measurements
 
-def _best(fn, repeat: int) -> tuple[float, object]:
-    best, out = math.inf, None
+def _best(fn, repeat: int) -> tuple[float, float, object]:
+    """(CPU seconds, wall seconds, result) of the run with the least CPU time."""
+    best, wall, out = math.inf, math.inf, None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, w0 = time.process_time(), time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        cpu = time.process_time() - t0
+        if cpu < best:
+            best, wall = cpu, time.perf_counter() - w0
+    return best, wall, out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -169,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=10.0,
                    help="simulated seconds of scenario 1 per run (default 10)")
     p.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
+    p.add_argument("--sweep", action="store_true",
+                   help="also time the float32 batch at 100, 1000 and 4000 trials")
     p.add_argument("--profile", type=Path, help="write a cProfile of the batch run here")
     args = p.parse_args(argv)
 
@@ -182,28 +193,44 @@ def main(argv: list[str] | None = None) -> int:
     N, K = len(scenario.robots), scenario.ticks
     seeds = np.arange(args.trials)
 
-    def batch():
-        return simulate(scenario, seeds, fields=("e_l", "e_theta"), dtype=np.float32)
+    def batch(dtype=np.float32, trials=seeds):
+        return simulate(scenario, trials, fields=("e_l", "e_theta"), dtype=dtype)
 
     simulate(scenario, seeds[:2], fields=("e_l",))  # warm caches and imports
-    t_batch, _ = _best(batch, args.repeat)
-    t_single, _ = _best(lambda: simulate(scenario), args.repeat)
+    t_batch, w_batch, out32 = _best(batch, args.repeat)
+    t_batch64, w_batch64, out64 = _best(lambda: batch(np.float64), args.repeat)
+    t_single, w_single, _ = _best(lambda: simulate(scenario), args.repeat)
     ref = build_reference(scenario)
-    t_scalar, (steps_scalar, _) = _best(lambda: scalar_loop(scenario, ref, K), args.repeat)
+    t_scalar, w_scalar, (steps_scalar, _) = _best(lambda: scalar_loop(scenario, ref, K),
+                                                  args.repeat)
 
     rate_batch = args.trials * N * K / t_batch
+    rate_batch64 = args.trials * N * K / t_batch64
     rate_single = N * K / t_single
     rate_scalar = steps_scalar / t_scalar
     print(f"scenario {scenario.name}, {N} robots, {K} ticks (dt = {scenario.dt} s), "
           f"best of {args.repeat}, numpy {np.__version__}, Python {sys.version.split()[0]}")
-    print(f"{'run':<44}{'wall [s]':>10}{'robot-steps/s':>16}")
-    print(f"{f'batch engine, {args.trials} trials, e_l+e_theta float32':<44}"
-          f"{t_batch:>10.3f}{rate_batch:>16,.0f}")
-    print(f"{'engine, one run, all fields float64':<44}{t_single:>10.3f}{rate_single:>16,.0f}")
-    print(f"{'scalar Python loop (math), one run':<44}{t_scalar:>10.3f}{rate_scalar:>16,.0f}")
+    print(f"{'run':<46}{'cpu [s]':>9}{'wall [s]':>10}{'robot-steps/s':>15}")
+    rows = [(f"batch engine, {args.trials} trials, e_l+e_theta float32", t_batch, w_batch,
+             rate_batch),
+            (f"batch engine, {args.trials} trials, e_l+e_theta float64", t_batch64, w_batch64,
+             rate_batch64),
+            ("engine, one run, all fields float64", t_single, w_single, rate_single),
+            ("scalar Python loop (math), one run", t_scalar, w_scalar, rate_scalar)]
+    if args.sweep:
+        for trials in (100, 1000, 4000):
+            t, w, _ = _best(lambda n=trials: batch(trials=np.arange(n)), args.repeat)
+            rows.append((f"  float32 batch, {trials} trials", t, w, trials * N * K / t))
+    for name, cpu, wall, rate in rows:
+        print(f"{name:<46}{cpu:>9.3f}{wall:>10.3f}{rate:>15,.0f}")
     print(f"batch / scalar loop: {rate_batch / rate_scalar:.1f}x;  "
           f"single run / scalar loop: {rate_single / rate_scalar:.2f}x;  "
-          f"batch / single run: {rate_batch / rate_single:.0f}x")
+          f"batch / single run: {rate_batch / rate_single:.0f}x;  "
+          f"float32 / float64 batch: {rate_batch / rate_batch64:.2f}x")
+    gap = {f: float(np.nanmax(np.abs(out32.data[f].astype(np.float64) - out64.data[f])))
+           for f in ("e_l", "e_theta")}
+    print(f"float32 batch vs float64: max |Δe_l| {gap['e_l']:.1e} m, "
+          f"max |Δe_θ| {gap['e_theta']:.1e} rad")
     print(f"batch vs target {TARGET:,.0f}/s: {rate_batch / TARGET:.2f}x")
 
     if args.profile:
