@@ -84,11 +84,16 @@ def line_target(leader: RefState, offset) -> RefState:
 
 def _arc_offset(arc, curvature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Body-frame displacement (forward, left) and turn after arc length ``arc``
-    along a path of signed curvature κ; continuous through κ = 0."""
+    along a path of signed curvature κ; continuous through κ = 0.
+
+    The chord c = 2 sin(κs/2)/κ points along half the turn h = κs/2:
+    (forward, left) = c (cos h, sin h), with sin h = h sinc(h) (one sine fewer).
+    """
     turn = curvature * arc
     half = 0.5 * turn
-    chord = arc * sinc(half)  # 2 sin(κs/2)/κ, = s when κ = 0
-    return chord * np.cos(half), chord * np.sin(half), turn
+    sinc_half = sinc(half)
+    chord = arc * sinc_half  # 2 sin(κs/2)/κ, = s when κ = 0
+    return chord * np.cos(half), chord * (half * sinc_half), turn
 
 
 def column_target(leader: RefState, spacing) -> RefState:
@@ -179,13 +184,15 @@ class HopChain:
     each level, the robots are split by the hop they take: a level of LINE
     hops with s = 0 is skipped (the identity), a column hop (24) is computed
     only on the columns of the robots that take it, a line hop (22)/(23) only
-    on its robots'. The engine and an agent prepare the chain of their
-    configuration once and apply it every tick.
+    on its robots' (for states below GATHER_MIN_BYTES: both hops on every
+    robot, with l_d = 0 and s = 0, the identity, for the others). The engine
+    and an agent prepare the chain of their configuration once and apply it
+    every tick; the results are bitwise those of the merged form.
     """
 
     def __init__(self, kinds: np.ndarray, params: np.ndarray) -> None:
         self.kinds, self.params = np.asarray(kinds), np.asarray(params)
-        levels: list[tuple[str, object, object]] = []
+        levels: list[tuple] = []  # (how, *what that needs)
         for h in range(self.kinds.shape[-1]):
             kind, param = self.kinds[..., h], self.params[..., h]
             column = kind == COLUMN

@@ -141,7 +141,7 @@ def field_heading(
     )
     dx, dy = x_c - x_cor, y_c - y_cor
     phi_c = np.arctan2(dy, dx)  # (4)
-    r_c = np.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot's overflow guard is ~5x slower
+    r_c = np.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot (overflow guard) is 2-3x slower
     e_r = r_c - r_t  # (5)
     approach = np.arctan(k_d * e_r)
     turn = np.where(v_t >= 0.0, approach + HALF_PI, approach - HALF_PI)  # ±π/2 + atan(k_d e_r)
@@ -179,7 +179,7 @@ def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) -> Sight:
     x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t = _arrays(
         x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t)
     dx, dy = x_t - x_c, y_t - y_c
-    e_l = np.sqrt(dx * dx + dy * dy)  # (10); np.hypot's overflow guard is ~5x slower
+    e_l = np.sqrt(dx * dx + dy * dy)  # (10); np.hypot (overflow guard) is 2-3x slower
     on_target = e_l < LOS_MIN
     if on_target.any():
         safe = np.where(on_target, 1.0, e_l)
