@@ -14,7 +14,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from supervisor.scenario import (
     Scenario,
     ScenarioError,
     load_scenario,
+    read_toml,
 )
 
 #: default "within formation" tolerance on every robot's e_l [m]
@@ -258,16 +258,7 @@ class _Fields:
 def load_spec(path: str | Path) -> ExperimentSpec:
     """Read and validate an experiment spec."""
     path = Path(path)
-    source = str(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"{source}: file not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise SpecError(f"{source}: cannot read: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SpecError(f"{source}: not valid TOML: {err}") from None
-    return parse_spec(raw, path)
+    return parse_spec(read_toml(path, SpecError), path)
 
 
 def parse_spec(raw: Mapping[str, Any], path: Path) -> ExperimentSpec:

@@ -218,16 +218,21 @@ class _Reader:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
+    return parse_scenario(read_toml(path), str(path))
+
+
+def read_toml(path: str | Path, error: type[ScenarioError] = ScenarioError) -> dict[str, Any]:
+    """A TOML file as a dict; a missing, unreadable or malformed file raises
+    ``error`` with one line naming the file."""
     source = str(path)
     try:
-        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ScenarioError(f"{source}: file not found") from None
+        raise error(f"{source}: file not found") from None
     except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{source}: cannot read: {err}") from None
+        raise error(f"{source}: cannot read: {err}") from None
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
-    return parse_scenario(raw, source)
+        raise error(f"{source}: not valid TOML: {err}") from None
 
 
 def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
