@@ -334,13 +334,10 @@ def _finite(value: object, bound: float = 1e5) -> float:
 
 
 def main(scenario: Scenario, robot: str, cfg: BusConfig, mode: str, seed: int | None) -> int:
-    node = Node(cfg)
-    try:
+    with Node(cfg) as node:
         agent = Agent(scenario, robot, node, mode, seed)
         agent.start()
         agent.loop()
-    finally:
-        node.close()
     return 0
 
 

@@ -11,14 +11,11 @@ from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_
 
 def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:
     stop = stop or threading.Event()
-    node = Node(cfg)
-    try:
+    with Node(cfg) as node:
         node.declare_token(node.keys.alive("router", "router"))
         print(f"flexform router: listening on {', '.join(cfg.listen or ())}", flush=True)
         while not stop.wait(0.5):
             pass
-    finally:
-        node.close()
     return 0
 
 

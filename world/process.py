@@ -223,8 +223,7 @@ class World:
 
 
 def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
-    node = Node(cfg)
-    try:
+    with Node(cfg) as node:
         world = World(scenario, node, mode)
         world.start()
         world.wait_for_swarm()
@@ -232,7 +231,6 @@ def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
             world.run_lockstep()
         else:
             world.run_realtime()
-        if mode == "realtime":
             share = world.late_commands / max(world.agent_ticks, 1)
             print(f"flexform world: realtime late commands {world.late_commands} of "
                   f"{world.agent_ticks} ({share:.2%})", file=sys.stderr, flush=True)
@@ -240,8 +238,6 @@ def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
         deadline = time.monotonic() + 5.0
         while world.running and time.monotonic() < deadline:
             world.drain(0.1)
-    finally:
-        node.close()
     return 0
 
 
