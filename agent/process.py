@@ -37,7 +37,7 @@ from bus.codec import (
 )
 from bus.keys import parse_robot_key
 from bus.links import REFERENCE, LinkFault, LinkModel, link_keys
-from bus.node import DELETE, Inbound, Node
+from bus.node import DELETE, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
     add_bus_arguments,
@@ -160,12 +160,9 @@ class Agent:
                 self._on_faults(msg)
 
     def _on_alive(self, item: Inbound) -> None:
-        parsed = item.key.rsplit("/", 1)[-1]
-        if item.kind == DELETE:
-            self.alive.discard(parsed)
-        else:
-            self.alive.add(parsed)
-            self.seen.add(parsed)
+        rid = update_alive(self.alive, item)
+        if item.kind != DELETE:
+            self.seen.add(rid)
 
     def _on_data(self, item: Inbound) -> None:
         assert self.role is not None

@@ -34,6 +34,16 @@ class Inbound:
     arrived: float  #: time.monotonic() at arrival
 
 
+def update_alive(alive: set[str], item: Inbound) -> str:
+    """Apply a liveliness sample (``alive/<role>/<id>``) to a set of ids; returns the id."""
+    process_id = item.key.rsplit("/", 1)[-1]
+    if item.kind == DELETE:
+        alive.discard(process_id)
+    else:
+        alive.add(process_id)
+    return process_id
+
+
 class Node:
     """Session + inbox + subscriptions of one process. Close it (or use ``with``)."""
 

@@ -44,6 +44,21 @@ def _tick(t: float, dt: float) -> int:
     return round(t / dt)
 
 
+def process_fault_ticks(scenario: Scenario) -> list[tuple[int, ProcessFault]]:
+    """(tick, fault) of every agent process fault, with the implied restarts
+    and resumes; the world holds its odometry at these ticks (lockstep)."""
+    out = []
+    for f in scenario.process_faults:
+        if f.target == "world":
+            continue
+        out.append((_tick(f.at, scenario.dt), f))
+        if f.duration is not None:
+            end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
+                               f.at + f.duration)
+            out.append((_tick(end.at, scenario.dt), end))
+    return sorted(out, key=lambda item: item[0])
+
+
 def process_schedule(scenario: Scenario, ticks: int | None = None) -> ProcessSchedule:
     ticks = scenario.ticks if ticks is None else ticks
     ids = scenario.robot_ids

@@ -32,9 +32,10 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import parse_robot_key
-from bus.node import DELETE, Inbound, Node
+from bus.node import Inbound, Node, update_alive
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
 from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
+from supervisor.faults import process_fault_ticks
 from supervisor.reference import build_reference
 from supervisor.scenario import ProcessFault, Scenario, load_scenario
 
@@ -51,21 +52,6 @@ class ProcessControl(Protocol):
     def restart(self, target: str) -> None: ...
     def pause(self, target: str, duration: float) -> None: ...
     def resume(self, target: str) -> None: ...
-
-
-def process_fault_ticks(scenario: Scenario) -> list[tuple[int, ProcessFault]]:
-    """(tick, fault) of every agent process fault, with the implied restarts
-    and resumes; the world holds its odometry at these ticks (lockstep)."""
-    out = []
-    for f in scenario.process_faults:
-        if f.target == "world":
-            continue
-        out.append((round(f.at / scenario.dt), f))
-        if f.duration is not None:
-            end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
-                               f.at + f.duration)
-            out.append((round(end.at / scenario.dt), end))
-    return sorted(out, key=lambda item: item[0])
 
 
 class BusProcessControl:
@@ -144,8 +130,7 @@ class Supervisor:
         elif item.tag == "odom":
             self._on_odom(item)
         elif item.tag == "alive":
-            rid = item.key.rsplit("/", 1)[-1]
-            (self.alive.discard if item.kind == DELETE else self.alive.add)(rid)
+            update_alive(self.alive, item)
         elif item.tag == "faults":
             msg = try_decode(item.payload, self.counters, "faults")
             if isinstance(msg, FaultsMsg):

@@ -29,7 +29,7 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import REF_ID, parse_robot_key
-from bus.node import DELETE, Inbound, Node
+from bus.node import DELETE, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
     add_bus_arguments,
@@ -37,7 +37,8 @@ from bus.session import (
     bus_config_from_args,
     run_until_signal,
 )
-from supervisor.process import PROCESS_WAIT, process_fault_ticks
+from supervisor.faults import process_fault_ticks
+from supervisor.process import PROCESS_WAIT
 from supervisor.scenario import Scenario, load_scenario
 from world.actuation import applied_command
 from world.kinematics import unicycle_step
@@ -94,8 +95,7 @@ class World:
         if item.tag == "cmd":
             self._on_cmd(item)
         elif item.tag == "agents":
-            rid = item.key.rsplit("/", 1)[-1]
-            (self.alive_agents.discard if item.kind == DELETE else self.alive_agents.add)(rid)
+            update_alive(self.alive_agents, item)
         elif item.tag == "supervisor":
             self.supervisor_alive = item.kind != DELETE
         elif item.tag == "ref":
