@@ -26,6 +26,8 @@ from agent.controller import control_step, own_point_if_none
 from agent.hierarchy import Role, hop_arrays, max_depth, roles_without
 from agent.uplink import Uplink
 from bus.codec import (
+    MAX_OMEGA,
+    MAX_SPEED,
     CmdMsg,
     Counters,
     FaultsMsg,
@@ -288,7 +290,7 @@ class Agent:
         target = own_point_if_none(target, self.uplink.has_target, p.x, p.y, p.theta)
         tr = control_step(p.x, p.y, p.theta, target, self.uplink.has_target, self.sc.gains)
         now = time.time()
-        v, omega = (float(np.clip(a, -100.0, 100.0)) for a in (tr.v, tr.omega))
+        v, omega = _finite(tr.v, MAX_SPEED), _finite(tr.omega, MAX_OMEGA)
         state = StateMsg(robot=self.robot, seq=k, t=p.t, stamp=now, x=p.x, y=p.y, theta=p.theta,
                          ref_v=_finite(target.v), ref_omega=_finite(target.omega),
                          target_x=_finite(target.x), target_y=_finite(target.y),
@@ -325,9 +327,10 @@ class Agent:
 
 
 def _finite(value: object, bound: float = 1e5) -> float:
-    """A float the codec accepts: NaN -> 0, clipped to ±bound (never crash on maths)."""
-    v = float(np.asarray(value))
-    return float(np.clip(v, -bound, bound)) if np.isfinite(v) else 0.0
+    """A float the codec accepts: NaN and ±inf -> 0, clipped to ±bound (never
+    crash on maths). Plain ``math``: this runs eight times per tick."""
+    v = float(value)  # type: ignore[arg-type]  (0-d arrays and numpy scalars)
+    return min(max(v, -bound), bound) if math.isfinite(v) else 0.0
 
 
 def main(scenario: Scenario, robot: str, cfg: BusConfig, mode: str, seed: int | None) -> int:

@@ -106,9 +106,25 @@ def _real(name: str, value: Any, bound: float, low: float | None = None) -> floa
     return number
 
 
+@dataclass(frozen=True)
+class _Bounded:
+    """Checker of a real field with fixed bounds (:func:`_real`); its bounds are
+    public so that :func:`_validate` can test a plain float in one comparison."""
+
+    bound: float
+    low: float | None = None
+
+    def __call__(self, name: str, value: Any) -> float:
+        return _real(name, value, self.bound, self.low)
+
+    @property
+    def lowest(self) -> float:
+        return -self.bound if self.low is None else self.low
+
+
 def _bounded(bound: float, low: float | None = None) -> Checker:
     """Checker factory for :func:`_real` with fixed bounds."""
-    return lambda name, value: _real(name, value, bound, low)
+    return _Bounded(bound, low)
 
 
 _position = _bounded(MAX_POSITION)
@@ -229,12 +245,38 @@ class Message:
     SENDER: ClassVar[str | None] = None
     """Name of the field that must match the sender the key implies, if any."""
 
+    #: SPEC split for :func:`_validate` (set per subclass): real fields with their
+    #: bounds, count fields, and the rest with their checkers
+    _REALS: ClassVar[tuple[tuple[str, float, float], ...]] = ()
+    _COUNTS: ClassVar[tuple[str, ...]] = ()
+    _OTHERS: ClassVar[tuple[tuple[str, Checker], ...]] = ()
+    _FIELDS: ClassVar[frozenset[str]] = frozenset()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        spec = cls.__dict__.get("SPEC", cls.SPEC)
+        cls._REALS = tuple((name, check.lowest, check.bound) for name, check in spec.items()
+                           if isinstance(check, _Bounded))
+        cls._COUNTS = tuple(name for name, check in spec.items() if check is _count)
+        cls._OTHERS = tuple((name, check) for name, check in spec.items()
+                            if not isinstance(check, _Bounded) and check is not _count)
+        cls._FIELDS = frozenset(spec)
+
     def __post_init__(self) -> None:
-        # SPEC names every field (a test checks it); iterating it, not
-        # dataclasses.fields(), keeps decoding off the hot path's profile
-        for name, check in self.SPEC.items():
-            object.__setattr__(self, name, check(name, getattr(self, name)))
+        # a frozen dataclass's fields live in its __dict__: normalise them there
+        _validate(type(self), self.__dict__)
         self._check()
+
+    @classmethod
+    def from_fields(cls, fields: dict[str, Any]) -> Message:
+        """The message with exactly these fields (validated; ``fields`` is taken
+        over, not copied): what ``cls(**fields)`` gives, without the dataclass
+        __init__'s per-field object.__setattr__ (the decoder's hot path)."""
+        msg = object.__new__(cls)
+        _validate(cls, fields)
+        msg.__dict__.update(fields)
+        msg._check()
+        return msg
 
     def _check(self) -> None:
         """Cross-field checks; none by default."""
@@ -246,6 +288,26 @@ class Message:
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain values (tuples as lists); the wire map's ``data``."""
         return {name: _to_plain(getattr(self, name)) for name in self.SPEC}
+
+
+def _validate(cls: type[Message], values: dict[str, Any]) -> None:
+    """Check and normalise the fields of ``cls`` in ``values``, in place.
+
+    The common case, a float within bounds or an int count, costs one type
+    test and one chained comparison (NaN and inf fail it); anything else goes
+    to the field's checker, which converts (int -> float) or raises the
+    precise InvalidMessage. So the result is exactly the checkers' result.
+    """
+    for name, low, high in cls._REALS:
+        value = values[name]
+        if type(value) is not float or not low <= value <= high:
+            values[name] = _real(name, value, high, None if low == -high else low)
+    for name in cls._COUNTS:
+        value = values[name]
+        if type(value) is not int or not 0 <= value <= MAX_COUNT:
+            values[name] = _count(name, value)
+    for name, check in cls._OTHERS:
+        values[name] = check(name, values[name])
 
 
 def _to_plain(value: Any) -> Any:
@@ -420,7 +482,10 @@ def encode(msg: Message) -> bytes:
     """Pack a message; raise InvalidMessage("oversize") beyond MAX_PAYLOAD bytes."""
     if not isinstance(msg, Message) or type(msg) not in MESSAGE_TYPES.values():
         raise TypeError(f"not a wire message: {type(msg).__name__}")
-    envelope = {"v": SCHEMA_VERSION, "kind": msg.KIND, "data": msg.to_dict()}
+    # msgpack packs tuples as arrays: the fields go out as they are
+    fields = msg.__dict__
+    envelope = {"v": SCHEMA_VERSION, "kind": msg.KIND,
+                "data": {name: fields[name] for name in msg.SPEC}}
     payload = msgpack.packb(envelope, use_bin_type=True)
     if len(payload) > MAX_PAYLOAD:
         raise InvalidMessage("oversize", f"{msg.KIND} message of {len(payload)} bytes")
@@ -467,14 +532,17 @@ _ENVELOPE = ("v", "kind", "data")
 
 def _body(obj: dict[Any, Any], cls: type[Message]) -> dict[str, Any]:
     """The ``data`` map of the envelope, with exactly the fields of ``cls``."""
-    extra = [repr(key) for key in obj if key not in _ENVELOPE]
-    if extra:
-        raise InvalidMessage("extra_field", f"envelope has {extra[:4]}")
-    if "data" not in obj:
-        raise InvalidMessage("missing_field", "envelope lacks 'data'")
-    body = obj["data"]
+    body = obj.get("data")
+    if len(obj) != len(_ENVELOPE) or body is None:
+        extra = [repr(key) for key in obj if key not in _ENVELOPE]
+        if extra:
+            raise InvalidMessage("extra_field", f"envelope has {extra[:4]}")
+        if "data" not in obj:
+            raise InvalidMessage("missing_field", "envelope lacks 'data'")
     if not isinstance(body, dict):
         raise InvalidMessage("not_map", f"data is a {type(body).__name__}")
+    if len(obj) == len(_ENVELOPE) and body.keys() == cls._FIELDS:
+        return body  # the usual case; otherwise say what is wrong
     missing = [name for name in cls.SPEC if name not in body]
     if missing:
         raise InvalidMessage("missing_field", f"{cls.KIND} lacks {missing}")
@@ -511,7 +579,7 @@ def decode(
     """
     obj = _unpack(_as_bytes(payload))
     cls = _message_class(obj, expected_kind)
-    msg = cls(**_body(obj, cls))
+    msg = cls.from_fields(_body(obj, cls))
     sender = msg.sender()
     if expected_sender is not None and sender is not None and sender != expected_sender:
         detail = f"{cls.KIND} claims {sender!r}, key says {expected_sender!r}"

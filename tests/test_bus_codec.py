@@ -386,3 +386,43 @@ def test_fuzz_bit_flips(msg: Message, data: st.DataObject) -> None:
         index = data.draw(st.integers(0, len(payload) - 1))
         payload[index] ^= 1 << data.draw(st.integers(0, 7))
     check_only_invalid(bytes(payload))
+
+
+# --- the fast validation path equals the field checkers ---------------------------
+
+_FIELD_VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**60, 2**60), st.booleans(),
+    st.sampled_from([0.0, -0.0, 1e6, -1e6, 1e6 + 1e-9, 100.0, 100.0000001, 1e10, 2.0**53,
+                     2**53, 2**53 + 1, -1, "1", None]))
+
+
+def _checker_result(check, name: str, value: Any) -> tuple[str, Any]:
+    try:
+        return "ok", check(name, value)
+    except InvalidMessage as exc:
+        return exc.reason, None
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(_FIELD_VALUES, min_size=16, max_size=16))
+def test_fast_validation_equals_the_field_checkers(values: list[Any]) -> None:
+    """Decoding validates with a one-comparison fast path per number; whatever it
+    accepts, converts or rejects must be what the field's own checker does.
+    (With several bad fields, any one of their reasons may be the one raised.)"""
+    for sample in SAMPLES[:5]:
+        cls = type(sample)
+        numeric = [name for name, *_ in cls._REALS] + list(cls._COUNTS)
+        fields = {**sample.to_dict(), **dict(zip(numeric, values, strict=False))}
+        expected = {name: _checker_result(check, name, fields[name])
+                    for name, check in cls.SPEC.items()}
+        failures = {reason for reason, _ in expected.values() if reason != "ok"}
+        payload = msgpack.packb({"v": 1, "kind": cls.KIND, "data": fields})
+        try:
+            msg = decode(payload, cls.KIND)
+        except InvalidMessage as exc:
+            assert exc.reason in failures, (cls.KIND, fields)
+            continue
+        assert not failures, (cls.KIND, fields)
+        for name, (_, value) in expected.items():
+            got = getattr(msg, name)
+            assert type(got) is type(value) and got == value, (cls.KIND, name)
