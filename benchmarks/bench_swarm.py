@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bus.codec import StateMsg, decode  # noqa: E402
+from bus.codec import StateMsg, decode, encode  # noqa: E402
 from bus.node import Node  # noqa: E402
 from bus.session import BusConfig, free_tcp_port  # noqa: E402
 from supervisor.launch import run_swarm  # noqa: E402
@@ -39,26 +39,26 @@ ECHO = r"""
 import sys, zenoh, time
 from bus.session import BusConfig
 from bus.node import Node
+kind = sys.argv[2]
 cfg = BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench")
 node = Node(cfg)
-raw = sys.argv[2] == "raw"
-if raw:  # idiomatic zenoh-python: a FIFO channel subscriber read in the main thread
-    pub = node.session.declare_publisher("bench/pong", express=True)
-    sub = node.session.declare_subscriber("bench/ping")
+if kind == "raw":  # idiomatic zenoh-python: a FIFO channel subscriber read in the main thread
+    pub = node.session.declare_publisher("bench/raw/pong", express=True)
+    sub = node.session.declare_subscriber("bench/raw/ping")
 else:
     from bus.codec import decode
-    node.subscribe("ping", "bench/ping")
+    node.subscribe("ping", "bench/bus/ping")
 print("ready", flush=True)
-deadline = time.monotonic() + 60
+deadline = time.monotonic() + 120
 while time.monotonic() < deadline:
-    if raw:
+    if kind == "raw":
         sample = sub.try_recv() or sub.recv()
         pub.put(sample.payload.to_bytes())
         continue
     item = node.next(0.2)
     if item is not None:
         msg = decode(item.payload, "state")
-        node.publish("bench/pong", msg)
+        node.publish("bench/bus/pong", msg)
 """
 
 
@@ -73,51 +73,61 @@ def _state(seq: int) -> StateMsg:
                     target_theta=0.3, e_l=0.01, e_theta=0.02, e_r=0.01, upstream="ref")
 
 
-def p1(rounds: int = 1000) -> None:
+def p1(rounds: int = 2000, block: int = 50) -> None:
+    """Both echo processes run at once and the pinger alternates between them
+    in blocks of ``block`` round trips, so load on this 2-core machine hits
+    raw and bus alike (measured one after the other, the ratio swung 1.1-1.4x
+    between identical runs)."""
     port = free_tcp_port()
     router = _router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
-    results = {}
+    echoes = []
+    results: dict[str, list[float]] = {"raw": [], "bus": []}
     try:
         time.sleep(0.7)
         for kind in ("raw", "bus"):
             echo = subprocess.Popen([sys.executable, "-c", ECHO, endpoint, kind], cwd=ROOT,
                                     stdout=subprocess.PIPE, text=True)
+            echoes.append(echo)
             assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
-            node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
-            try:
-                node.subscribe("pong", "bench/pong")
-                time.sleep(0.5)
-                payload = _state(0)
-                rtts = []
-                raw_pub = node.session.declare_publisher("bench/ping", express=True)
-                for i in range(rounds + 50):
-                    t0 = time.perf_counter()
-                    if kind == "raw":
-                        raw_pub.put(b"x" * 180)
-                    else:
-                        node.publish("bench/ping", payload)
-                    item = node.next(2.0)
-                    if item is None:
-                        continue
-                    if kind == "bus":
-                        decode(item.payload, "state")
-                    if i >= 50:
-                        rtts.append((time.perf_counter() - t0) / 2)
-                results[kind] = sorted(rtts)
-            finally:
-                node.close()
-                echo.terminate()
-                echo.wait()
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        try:
+            for kind in ("raw", "bus"):
+                node.subscribe(kind, f"bench/{kind}/pong")
+            raw_pub = node.session.declare_publisher("bench/raw/ping", express=True)
+            raw_payload = encode(_state(0))
+            time.sleep(0.5)
+            for i in range(rounds // block + 2):
+                for kind in ("raw", "bus"):
+                    for _ in range(block):
+                        t0 = time.perf_counter()
+                        if kind == "raw":
+                            raw_pub.put(raw_payload)
+                        else:
+                            node.publish("bench/bus/ping", _state(0))
+                        item = node.next(2.0)
+                        if item is None:
+                            continue
+                        if kind == "bus":
+                            decode(item.payload, "state")
+                        if i >= 2:  # the first blocks warm up
+                            results[kind].append((time.perf_counter() - t0) / 2)
+        finally:
+            node.close()
     finally:
+        for echo in echoes:
+            echo.terminate()
+            echo.wait()
         router.terminate()
         router.wait()
 
     def pct(xs: list[float], q: float) -> float:
+        xs = sorted(xs)
         return xs[min(int(q * len(xs)), len(xs) - 1)] * 1e6
 
     raw, bus = results["raw"], results["bus"]
-    print(f"P1 one-way latency via router, {rounds} round trips (half RTT):")
+    print(f"P1 one-way latency via router, {len(raw)} + {len(bus)} round trips interleaved in "
+          f"blocks of {block} (half RTT; the pinger's receive is the same Node for both):")
     print(f"   raw zenoh   p50 {pct(raw, .5):7.0f} us  p99 {pct(raw, .99):7.0f} us")
     print(f"   bus/ codec  p50 {pct(bus, .5):7.0f} us  p99 {pct(bus, .99):7.0f} us")
     print(f"   ratio bus/raw: p50 {pct(bus, .5) / pct(raw, .5):.2f}x  "

@@ -26,8 +26,12 @@ from bus.keys import REF_ID, ROLES, is_robot_id, is_valid_id
 SCHEMA_VERSION = 1
 """Value of the ``"v"`` field of every message."""
 
-MAX_PAYLOAD = 4096
-"""Largest payload accepted or produced, bytes (checked before unpacking)."""
+MAX_PAYLOAD = 65536
+"""Largest payload accepted or produced, bytes (checked before unpacking):
+room for a truth message of MAX_ROBOTS robots."""
+
+MAX_ROBOTS = 1024
+"""Most robots in one truth message."""
 
 MAX_POSITION = 1e6
 """Largest |coordinate| and |length| (positions, e_l, e_r), m."""
@@ -122,7 +126,7 @@ class _Bounded:
         return -self.bound if self.low is None else self.low
 
 
-def _bounded(bound: float, low: float | None = None) -> Checker:
+def _bounded(bound: float, low: float | None = None) -> _Bounded:
     """Checker factory for :func:`_real` with fixed bounds."""
     return _Bounded(bound, low)
 
@@ -428,6 +432,59 @@ class ClockMsg(Message):
     running: bool
 
 
+def _ids(name: str, value: Any) -> tuple[str, ...]:
+    """At most MAX_ROBOTS robot ids."""
+    return tuple(_robot(name, item) for item in _sequence(name, value, MAX_ROBOTS))
+
+
+def _reals(check: _Bounded) -> Checker:
+    """Checker factory: at most MAX_ROBOTS numbers, each checked by ``check``."""
+    def check_all(name: str, value: Any) -> tuple[float, ...]:
+        items = _sequence(name, value, MAX_ROBOTS)
+        bound, low = check.bound, check.lowest
+        if all(type(v) is float and low <= v <= bound for v in items):
+            return items
+        return tuple(check(name, item) for item in items)
+    return check_all
+
+
+def _flags(name: str, value: Any) -> tuple[bool, ...]:
+    return tuple(_flag(name, item) for item in _sequence(name, value, MAX_ROBOTS))
+
+
+@dataclass(frozen=True)
+class TruthMsg(Message):
+    """Observation plane: at ``tick``, every robot's true pose and the command its
+    agent sent for that tick (``commanded`` false: none; then v = omega = 0).
+
+    One message per tick instead of every odometry and command message: the
+    recorder's view, off the control graph."""
+
+    KIND: ClassVar[str] = "truth"
+    SPEC: ClassVar[dict[str, Checker]] = {
+        "tick": _count, "t": _time, "stamp": _time, "robots": _ids,
+        "x": _reals(_position), "y": _reals(_position), "theta": _reals(_angle),
+        "v": _reals(_speed), "omega": _reals(_omega), "commanded": _flags,
+    }  # fmt: skip
+
+    tick: int
+    t: float
+    stamp: float
+    robots: tuple[str, ...]
+    x: tuple[float, ...]
+    y: tuple[float, ...]
+    theta: tuple[float, ...]
+    v: tuple[float, ...]
+    omega: tuple[float, ...]
+    commanded: tuple[bool, ...]
+
+    def _check(self) -> None:
+        n = len(self.robots)
+        if any(len(getattr(self, name)) != n for name in self.SPEC if name not in (
+                "tick", "t", "stamp", "robots")):
+            raise InvalidMessage("value", "truth arrays differ in length")
+
+
 @dataclass(frozen=True)
 class FaultsMsg(Message):
     """Control plane: revision ``revision`` of the link fault specs (see bus.links)."""
@@ -470,7 +527,8 @@ class StatusMsg(Message):
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    cls.KIND: cls for cls in (StateMsg, OdomMsg, CmdMsg, ClockMsg, FaultsMsg, PlanMsg, StatusMsg)
+    cls.KIND: cls for cls in (StateMsg, OdomMsg, CmdMsg, ClockMsg, TruthMsg, FaultsMsg, PlanMsg,
+                              StatusMsg)
 }
 """Message class by kind."""
 

@@ -13,6 +13,7 @@ actuation  ``robot/<id>/cmd``                     :meth:`Keys.cmd`
 query      ``robot/<id>/status``                  :meth:`Keys.status`
 control    ``ctl/plan``, ``ctl/faults``,          :meth:`Keys.plan`, ...
            ``ctl/clock``
+observe    ``world/truth``                        :meth:`Keys.truth`
 liveness   ``alive/<role>/<id>``                  :meth:`Keys.alive`
 =========  ====================================  ==========================
 
@@ -137,6 +138,11 @@ class Keys:
     def clock(self) -> str:
         """Control plane: the world's tick clock."""
         return f"{self.root}/ctl/clock"
+
+    def truth(self) -> str:
+        """Observation plane: every robot's true pose and command, once per tick
+        (for the supervisor and other observers; no agent listens)."""
+        return f"{self.root}/world/truth"
 
     def alive(self, role: str, process_id: str) -> str:
         """Liveliness token of one process."""

@@ -98,7 +98,7 @@ class Node:
         pub = self._pubs.get(key)
         if pub is None:
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, express=self.cfg.express, congestion_control=zenoh.CongestionControl.BLOCK)
         pub.put(encode(msg))
 
     def declare_token(self, key: str) -> None:

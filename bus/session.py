@@ -48,6 +48,7 @@ ENV_CONNECT = "FLEXFORM_ZENOH_CONNECT"
 ENV_LISTEN = "FLEXFORM_ZENOH_LISTEN"
 ENV_CONFIG = "FLEXFORM_ZENOH_CONFIG"
 ENV_SWARM = "FLEXFORM_SWARM"
+ENV_EXPRESS = "FLEXFORM_EXPRESS"
 
 OPEN_TIMEOUT = 10.0
 """Default deadline of :func:`open_session`, s."""
@@ -98,6 +99,10 @@ class BusConfig:
         A zenoh JSON5 config file to start from.
     swarm : str
         Swarm name, the second chunk of every key (see :class:`bus.keys.Keys`).
+    express : bool
+        Publish with zenoh's express flag (each message flushed on its own).
+        Off by default: zenoh then batches what is queued at the same moment,
+        which measured faster for a lockstep tick (docs/performance.md).
     """
 
     mode: str = "client"
@@ -105,6 +110,7 @@ class BusConfig:
     listen: tuple[str, ...] | None = None
     config_file: str | None = None
     swarm: str = "default"
+    express: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -163,12 +169,17 @@ def _env_list(name: str) -> tuple[str, ...] | None:
     return None if value is None else _split([value])
 
 
+def express_from_env() -> bool:
+    """FLEXFORM_EXPRESS=1 (or true, yes): publish with zenoh's express flag."""
+    return os.environ.get(ENV_EXPRESS, "").strip().lower() in ("1", "true", "yes")
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add ``--mode --connect --listen --config --swarm`` to ``parser``.
+    """Add ``--mode --connect --listen --config --swarm --express`` to ``parser``.
 
     Defaults come from FLEXFORM_ZENOH_MODE, FLEXFORM_ZENOH_CONNECT,
-    FLEXFORM_ZENOH_LISTEN (comma separated), FLEXFORM_ZENOH_CONFIG and
-    FLEXFORM_SWARM, read now. Returns the parser.
+    FLEXFORM_ZENOH_LISTEN (comma separated), FLEXFORM_ZENOH_CONFIG,
+    FLEXFORM_SWARM and FLEXFORM_EXPRESS, read now. Returns the parser.
     """
     group = parser.add_argument_group("bus")
     group.add_argument(
@@ -193,6 +204,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParse
         "--swarm", default=os.environ.get(ENV_SWARM, "default"),
         help=f"swarm name, the key prefix flexform/<swarm>/ (env {ENV_SWARM})",
     )  # fmt: skip
+    group.add_argument(
+        "--express", action="store_true",
+        default=express_from_env(),
+        help=f"flush every message on its own (zenoh express; env {ENV_EXPRESS}=1): "
+        "lower latency when idle, more CPU per message",
+    )  # fmt: skip
     return parser
 
 
@@ -200,7 +217,7 @@ def bus_config_from_args(ns: argparse.Namespace) -> BusConfig:
     """Build a BusConfig from the namespace :func:`add_bus_arguments` fills."""
     return BusConfig(
         mode=ns.mode, connect=ns.connect, listen=ns.listen, config_file=ns.config,
-        swarm=ns.swarm,
+        swarm=ns.swarm, express=ns.express,
     )  # fmt: skip
 
 

@@ -25,7 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from bus.node import Node
-from bus.session import TIME_MODES, BusConfig, free_tcp_port, install_signal_handlers
+from bus.session import (
+    TIME_MODES,
+    BusConfig,
+    express_from_env,
+    free_tcp_port,
+    install_signal_handlers,
+)
 from supervisor.engine import EngineResult
 from supervisor.process import Supervisor, finish_recording, live_recorder
 from supervisor.scenario import Scenario, load_scenario, to_toml
@@ -158,7 +164,8 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
     result = None
     try:
         procs.spawn("router")
-        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm), open_timeout=20)
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm,
+                              express=express_from_env()), open_timeout=20)
         try:
             sup = Supervisor(scenario, node, procs, progress, recorder)
             sup.start()

@@ -21,13 +21,12 @@ import numpy as np
 
 from bus.codec import (
     ClockMsg,
-    CmdMsg,
     Counters,
     FaultsMsg,
-    OdomMsg,
     PlanMsg,
     StateMsg,
     StatusMsg,
+    TruthMsg,
     decode,
     try_decode,
 )
@@ -39,7 +38,7 @@ from supervisor.faults import process_fault_ticks
 from supervisor.reference import build_reference
 from supervisor.scenario import ProcessFault, Scenario, load_scenario
 
-#: what the recorder takes from a robot's state message (the pose comes from odometry)
+#: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
 #: how long to wait for a restarted agent's token, and for a kill to show [s]
 PROCESS_WAIT = 20.0
@@ -112,8 +111,7 @@ class Supervisor:
         k = self.node.keys
         self.node.subscribe("clock", k.clock())
         self.node.subscribe("state", k.all_states())
-        self.node.subscribe("cmd", k.all_cmds())
-        self.node.subscribe("odom", k.all_odoms())
+        self.node.subscribe("truth", k.truth())
         self.node.subscribe("faults", k.faults())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
         self.node.declare_token(k.alive("supervisor", "supervisor"))
@@ -125,10 +123,10 @@ class Supervisor:
                 self._on_clock(msg)
         elif item.tag == "state":
             self._on_state(item)
-        elif item.tag == "cmd":
-            self._on_cmd(item)
-        elif item.tag == "odom":
-            self._on_odom(item)
+        elif item.tag == "truth":
+            msg = try_decode(item.payload, self.counters, "truth")
+            if isinstance(msg, TruthMsg):
+                self._on_truth(msg)
         elif item.tag == "alive":
             update_alive(self.alive, item)
         elif item.tag == "faults":
@@ -154,24 +152,20 @@ class Supervisor:
             self.recorder.log_target(msg.t, msg.robot, msg.target_x, msg.target_y,
                                      msg.target_theta, msg.e_l, msg.e_theta, msg.e_r)
 
-    def _on_odom(self, item: Inbound) -> None:
-        """Ground truth, also of robots whose agent is silent (safe stop shows)."""
-        rid = self._sender(item)
-        msg = try_decode(item.payload, self.counters, "odom", rid) if rid else None
-        if isinstance(msg, OdomMsg) and 0 <= msg.tick < self.sc.ticks:
-            i = self.index[msg.robot]
-            for name in ("x", "y", "theta"):
-                self.data[name][0, msg.tick, i] = getattr(msg, name)
-            if self.recorder is not None:
-                self.recorder.log_truth(msg.t, msg.robot, msg.x, msg.y, msg.theta)
-
-    def _on_cmd(self, item: Inbound) -> None:
-        rid = self._sender(item)
-        msg = try_decode(item.payload, self.counters, "cmd", rid) if rid else None
-        if isinstance(msg, CmdMsg) and 0 <= msg.tick < self.sc.ticks:
-            i = self.index[msg.robot]
-            self.data["v"][0, msg.tick, i] = msg.v
-            self.data["omega"][0, msg.tick, i] = msg.omega
+    def _on_truth(self, msg: TruthMsg) -> None:
+        """Ground truth from the world, also of robots whose agent is silent (a
+        safe stop shows), and what each agent commanded for the tick."""
+        if not 0 <= msg.tick < self.sc.ticks or msg.robots != self.ids:
+            self.counters.reject("robots")
+            return
+        k, d = msg.tick, self.data
+        d["x"][0, k], d["y"][0, k], d["theta"][0, k] = msg.x, msg.y, msg.theta
+        commanded = np.array(msg.commanded)
+        d["v"][0, k] = np.where(commanded, msg.v, np.nan)
+        d["omega"][0, k] = np.where(commanded, msg.omega, np.nan)
+        if self.recorder is not None:
+            for i, rid in enumerate(self.ids):
+                self.recorder.log_truth(msg.t, rid, msg.x[i], msg.y[i], msg.theta[i])
 
     def _on_clock(self, msg: ClockMsg) -> None:
         if not msg.running:
@@ -244,10 +238,13 @@ class Supervisor:
             item = self.node.next(0.5)
             if item is not None:
                 self.handle(item)
+        # each subscription has its own zenoh thread, so the last tick's states
+        # and truth may come after the clock's end
         deadline = time.monotonic() + stop_after
-        while time.monotonic() < deadline and np.isnan(self.data["e_l"][0, -1]).any():
+        last = (self.data["e_l"][0, -1], self.data["x"][0, -1])
+        while time.monotonic() < deadline and any(np.isnan(a).any() for a in last):
             item = self.node.next(0.05)
-            if item is not None and item.tag in ("state", "cmd"):
+            if item is not None and item.tag in ("state", "truth"):
                 self.handle(item)
 
     def stop_swarm(self) -> None:

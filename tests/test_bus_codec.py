@@ -24,6 +24,7 @@ from bus.codec import (
     PlanMsg,
     StateMsg,
     StatusMsg,
+    TruthMsg,
     decode,
     encode,
     try_decode,
@@ -46,6 +47,8 @@ SAMPLES: list[Message] = [
     FaultsMsg(revision=0),
     PlanMsg(command="phase", args={"phase": 1, "at": 12.5, "name": "wedge", "none": None}),
     PlanMsg(command="start"),
+    TruthMsg(tick=5, t=0.5, stamp=1.75e9, robots=("1", "2"), x=(0.0, 1.5), y=(-1.0, 2.0),
+             theta=(0.1, -3.0), v=(0.4, 0.0), omega=(-0.2, 0.0), commanded=(True, False)),
     StatusMsg(robot="3", role="agent", data_keys=("flexform/default/robot/1/state",),
               counters={"received": 10, "rejected": 1, "rejected.sender": 1}, phase=1,
               upstream="1"),
@@ -143,7 +146,8 @@ def test_oversize_rejected_before_unpacking(monkeypatch: pytest.MonkeyPatch) -> 
 
 
 def test_oversize_encode_rejected() -> None:
-    big = FaultsMsg(revision=1, links=tuple({"src": str(i), "pad": "x" * 40} for i in range(200)))
+    pad = "x" * 250  # 256 links of ~270 bytes: over MAX_PAYLOAD
+    big = FaultsMsg(revision=1, links=tuple({"src": str(i), "pad": pad} for i in range(256)))
     with pytest.raises(InvalidMessage, match="oversize"):
         encode(big)
 
@@ -274,7 +278,7 @@ def test_cmd_and_odom_ranges() -> None:
         (SAMPLES[1], {"upstream": "1"}),  # the reference has no upstream
         (SAMPLES[2], {"robot": "ref"}),  # reserved id is no robot
         (SAMPLES[7], {"command": "explode"}),
-        (SAMPLES[9], {"role": "king"}),
+        (SAMPLES[-1], {"role": "king"}),
     ],
 )
 def test_bad_values_rejected(msg: Message, changes: dict[str, Any]) -> None:
@@ -290,7 +294,7 @@ def test_faults_links_checked() -> None:
 
 
 def test_status_fields_checked() -> None:
-    status = SAMPLES[9]
+    status = SAMPLES[-1]
     assert reason(wire(status, data_keys="flexform/default/robot/1/state")) == "type"
     assert reason(wire(status, data_keys=[1])) == "type"
     assert reason(wire(status, counters={"received": -1})) == "range"
@@ -426,3 +430,33 @@ def test_fast_validation_equals_the_field_checkers(values: list[Any]) -> None:
         for name, (_, value) in expected.items():
             got = getattr(msg, name)
             assert type(got) is type(value) and got == value, (cls.KIND, name)
+
+
+# --- the truth message --------------------------------------------------------------
+
+TRUTH = next(m for m in SAMPLES if isinstance(m, TruthMsg))
+
+
+@pytest.mark.parametrize("changes, reason", [
+    ({"x": [0.0]}, "value"),  # arrays of different lengths
+    ({"theta": [0.1, math.nan]}, "nonfinite"),
+    ({"v": [0.4, math.inf]}, "nonfinite"),
+    ({"omega": [0.0, 101.0]}, "range"),
+    ({"robots": ["1", "ref"]}, "value"),  # the reference is not a robot
+    ({"commanded": [True, 1]}, "type"),
+    ({"y": "12"}, "type"),
+    ({"robots": [str(i) for i in range(1025)]}, "range"),
+])  # fmt: skip
+def test_truth_rejects(changes: dict[str, Any], reason: str) -> None:
+    payload = msgpack.packb(envelope(TRUTH, data=edit(TRUTH.to_dict(), changes)))
+    with pytest.raises(InvalidMessage) as err:
+        decode(payload, "truth")
+    assert err.value.reason == reason
+
+
+def test_truth_of_a_thousand_robots_fits_the_payload_cap() -> None:
+    n = 1024
+    msg = TruthMsg(tick=1, t=0.01, stamp=1.75e9, robots=tuple(f"r{i}" for i in range(n)),
+                   x=(-123456.789,) * n, y=(1e5 + 0.1,) * n, theta=(-3.14159,) * n,
+                   v=(0.123456789,) * n, omega=(-0.987654321,) * n, commanded=(True,) * n)
+    assert decode(encode(msg), "truth") == msg

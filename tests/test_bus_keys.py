@@ -50,6 +50,7 @@ def test_wildcards() -> None:
     assert keys.all_states() == "flexform/s1/robot/*/state"
     assert keys.all_cmds() == "flexform/s1/robot/*/cmd"
     assert keys.all_odoms() == "flexform/s1/robot/*/odom"
+    assert keys.truth() == "flexform/s1/world/truth"
 
 
 @pytest.mark.parametrize("swarm", ["", "a/b", "a b", "*", "**", "a$*", "x" * 65, "é", 3])

@@ -239,8 +239,9 @@ def test_bad_input_on_every_key_is_counted_and_harmless(tmp_path):
     run = SwarmRun(scenario, tmp_path / "run", swarm="bad")
     node = run.observer()
     keys = node.keys
+    # (the truth key is the supervisor's: what it records must stay the engine's)
     targets = [(keys.reference(), "ref"), (keys.plan(), "x"), (keys.faults(), "x"),
-               (keys.clock(), "x")]
+               (keys.clock(), "x"), (keys.truth(), "x")]
     for rid in scenario.robot_ids:
         targets += [(keys.state(rid), rid), (keys.odom(rid), rid), (keys.cmd(rid), rid)]
     stop = threading.Event()

@@ -3,6 +3,8 @@
 Integrates every robot's unicycle kinematics (1), publishes each robot's
 odometry on that robot's own key and the clock, and applies the commands
 it hears, with the safe stop of world/actuation.py for silent agents.
+Once a tick, before it steps, it publishes the ground truth for observers
+(every pose and the commands heard for the tick, one message).
 
 - lockstep: tick k = publish clock and odometry, wait for the command of
   every live agent and for the supervisor's reference of tick k (the
@@ -26,6 +28,7 @@ from bus.codec import (
     PlanMsg,
     StateMsg,
     StatusMsg,
+    TruthMsg,
     try_decode,
 )
 from bus.keys import REF_ID, parse_robot_key
@@ -157,6 +160,17 @@ class World:
                 robot=rid, tick=k, t=t, stamp=now, x=float(self.x[i]), y=float(self.y[i]),
                 theta=float(self.theta[i])))
 
+    def publish_truth(self, k: int) -> None:
+        """For observers: the poses of tick k and the commands heard for it."""
+        fresh = self.fresh
+        self.node.publish(self.node.keys.truth(), TruthMsg(
+            tick=k, t=k * self.sc.dt, stamp=time.time(), robots=self.ids,
+            x=tuple(self.x.tolist()), y=tuple(self.y.tolist()),
+            theta=tuple(self.theta.tolist()),
+            v=tuple(np.where(fresh, self.cmd_v, 0.0).tolist()),
+            omega=tuple(np.where(fresh, self.cmd_omega, 0.0).tolist()),
+            commanded=tuple(fresh.tolist())))
+
     def step(self, k: int) -> None:
         t = k * self.sc.dt
         self.last_heard = np.where(self.fresh, t, self.last_heard)
@@ -187,6 +201,7 @@ class World:
                 self.drain(max(deadline - time.monotonic(), 0.0))
                 expected &= {self.index[r] for r in self.alive_agents if r in self.index}
             self.fresh &= self.cmd_tick == k
+            self.publish_truth(k)
             self.step(k)
         self.publish(self.sc.ticks, running=False)
 
@@ -212,6 +227,7 @@ class World:
             while (remaining := wake - time.monotonic()) > 0 and self.running:
                 self.drain(remaining)
             self._count_late(k)
+            self.publish_truth(k)
             self.step(k)
         self.publish(self.sc.ticks, running=False)
 
@@ -228,7 +244,12 @@ def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
         world.start()
         world.wait_for_swarm()
         if mode == "lockstep":
+            started = time.perf_counter()
             world.run_lockstep()
+            wall = time.perf_counter() - started
+            print(f"flexform world: lockstep {world.sc.ticks} ticks in {wall:.2f} s "
+                  f"({world.sc.ticks * world.sc.dt / wall:.2f} sim s per wall s)",
+                  file=sys.stderr, flush=True)
         else:
             world.run_realtime()
             share = world.late_commands / max(world.agent_ticks, 1)
