@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -134,20 +135,101 @@ def p1(rounds: int = 2000, block: int = 50) -> None:
           f"p99 {pct(bus, .99) / pct(raw, .99):.2f}x")
 
 
-def p2(duration: float = 20.0) -> None:
-    """Lockstep speed, and the same run with the supervisor logging to Rerun live."""
-    scenario = with_duration(load_scenario(SCENARIO1), duration)
-    walls = {}
-    for live in (False, True):
-        with tempfile.TemporaryDirectory() as tmp:
+FLOOR = r"""
+import sys, time, zenoh
+from bus.session import BusConfig
+from bus.node import Node
+node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
+pub = node.session.declare_publisher(f"bench/floor/cmd/{sys.argv[2]}")
+sub = node.session.declare_subscriber(f"bench/floor/odom/{sys.argv[2]}")
+print("ready", flush=True)
+deadline = time.monotonic() + 300
+while time.monotonic() < deadline:
+    sample = sub.try_recv() or sub.recv()
+    pub.put(sample.payload.to_bytes())
+"""
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its waited-for children so far [s]."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _run_measured(scenario, mode: str, swarm: str, **kwargs) -> dict[str, float]:
+    """One swarm run: wall time, CPU time of every process of it, the world's
+    own loop figures (lockstep loop seconds; realtime late share)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        cpu0, t0 = _cpu_seconds(), time.perf_counter()
+        run_swarm(scenario, mode, out, quiet=True, swarm=swarm, **kwargs)
+        figures = {"wall": time.perf_counter() - t0, "cpu": _cpu_seconds() - cpu0}
+        log = (out / "logs" / "world.log").read_text(errors="replace")
+    if found := re.search(r"lockstep (\d+) ticks in ([\d.]+) s", log):
+        figures["loop"] = float(found.group(2))
+    if found := re.search(r"late commands (\d+) of (\d+) \(([\d.]+)%\)", log):
+        figures["late"] = float(found.group(3))
+    return figures
+
+
+def p2_floor(n: int = 4, ticks: int = 2000) -> float:
+    """The same tick with no work: a world that puts n odometry-sized messages and
+    waits for n echoes, n echo processes, one router; raw zenoh-python."""
+    port = free_tcp_port()
+    router = _router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    echoes = []
+    try:
+        time.sleep(0.7)
+        for i in range(n):
+            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR, endpoint, str(i)],
+                                           cwd=ROOT, stdout=subprocess.PIPE, text=True))
+        for echo in echoes:
+            assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        try:
+            node.subscribe("cmd", "bench/floor/cmd/*")
+            pubs = [node.session.declare_publisher(f"bench/floor/odom/{i}") for i in range(n)]
+            time.sleep(0.5)
+            payload = encode(_state(0))[:100]
             t0 = time.perf_counter()
-            run_swarm(scenario, "lockstep", Path(tmp) / "run", quiet=True,
-                      swarm=f"benchp2{int(live)}", live_recording=live)
-            walls[live] = time.perf_counter() - t0
-    print(f"P2 lockstep, 4 robots, {duration:g} s simulated: {walls[False]:.1f} s wall incl. "
-          f"start-up and outputs -> {duration / walls[False]:.1f} sim s per wall s")
-    print(f"P6 the same with live Rerun logging in the supervisor: {walls[True]:.1f} s wall -> "
-          f"{duration / walls[True]:.1f} sim s per wall s (ratio {walls[True] / walls[False]:.2f})")
+            for _ in range(ticks):
+                for pub in pubs:
+                    pub.put(payload)
+                for _ in range(n):
+                    node.next(2.0)
+            return (time.perf_counter() - t0) / ticks
+        finally:
+            node.close()
+    finally:
+        for echo in echoes:
+            echo.kill()
+            echo.wait()
+        router.terminate()
+        router.wait()
+
+
+def p2(duration: float = 20.0) -> None:
+    """Lockstep speed against the zero-work floor, and with live Rerun logging."""
+    scenario = with_duration(load_scenario(SCENARIO1), duration)
+    ticks, n = scenario.ticks, len(scenario.robot_ids)
+    floor = p2_floor(n)
+    runs = {live: _run_measured(scenario, "lockstep", f"benchp2{int(live)}",
+                                live_recording=live) for live in (False, True)}
+    plain, live = runs[False], runs[True]
+    loop = plain["loop"] / ticks
+    print(f"P2 lockstep, {n} robots, {duration:g} s simulated ({ticks} ticks):")
+    print(f"   loop {plain['loop']:.2f} s = {loop * 1e3:.2f} ms per tick -> "
+          f"{duration / plain['loop']:.1f} sim s per wall s "
+          f"({duration / plain['wall']:.1f} incl. start-up and outputs, {plain['wall']:.1f} s)")
+    print(f"   CPU of all processes {plain['cpu']:.1f} s incl. start-up and outputs = "
+          f"{plain['cpu'] / ticks * 1e3:.2f} ms per tick (2 cores: {2 * loop * 1e3:.2f} ms)")
+    print(f"   floor, raw zenoh, no work ({n} echo processes + world loop through one router): "
+          f"{floor * 1e3:.2f} ms per tick -> {0.01 / floor:.1f} sim s per wall s "
+          f"(ours / floor {loop / floor:.1f}x)")
+    print(f"P6 the same with live Rerun logging in the supervisor: loop {live['loop']:.2f} s "
+          f"(ratio {live['loop'] / plain['loop']:.2f}), wall {live['wall']:.1f} s")
 
 
 def chain_scenario(n: int, duration: float) -> dict:
@@ -169,22 +251,20 @@ def chain_scenario(n: int, duration: float) -> dict:
 
 
 def p4(sizes: list[int], duration: float = 10.0) -> None:
-    print(f"P4 realtime at 100 Hz, {duration:g} s per size: late commands (missed their tick)")
+    print(f"P4 realtime at 100 Hz, {duration:g} s per size: late commands (missed their "
+          "tick), CPU per robot-tick of all processes, and the N that CPU allows on 2 cores")
     for n in sizes:
         scenario = parse_scenario(chain_scenario(n, duration), f"chain{n}")
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "run"
-            t0 = time.perf_counter()
-            try:
-                run_swarm(scenario, "realtime", out, quiet=True, swarm=f"benchp4n{n}")
-            except Exception as err:  # report and go on with the next size
-                print(f"   N = {n:4d}: failed: {err}")
-                continue
-            wall = time.perf_counter() - t0
-            log = (out / "logs" / "world.log").read_text(errors="replace")
-            found = re.search(r"late commands (\d+) of (\d+) \(([\d.]+)%\)", log)
-            share = found.group(3) + "%" if found else "n/a"
-            print(f"   N = {n:4d}: late {share:>7}  ({wall:.0f} s wall incl. start-up)")
+        try:
+            run = _run_measured(scenario, "realtime", f"benchp4n{n}")
+        except Exception as err:  # report and go on with the next size
+            print(f"   N = {n:4d}: failed: {err}")
+            continue
+        per_robot_tick = run["cpu"] / (n * scenario.ticks)
+        late = f"{run['late']:.2f}%" if "late" in run else "n/a"
+        print(f"   N = {n:4d}: late {late:>7}  CPU {per_robot_tick * 1e6:5.0f} us per robot-tick "
+              f"(2 cores / 100 Hz -> at most {2 / (100 * per_robot_tick):.0f} robots; "
+              f"{run['wall']:.0f} s wall incl. start-up)")
 
 
 def p5(repeats: int = 3) -> None:

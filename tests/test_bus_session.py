@@ -18,6 +18,7 @@ import zenoh
 
 from bus.codec import StateMsg, decode, encode
 from bus.keys import Keys
+from bus.node import Node
 from bus.session import (
     DEFAULT_ENDPOINT,
     PEER_LISTEN,
@@ -34,7 +35,7 @@ from bus.session import (
 
 ENV_NAMES = (
     "FLEXFORM_ZENOH_MODE", "FLEXFORM_ZENOH_CONNECT", "FLEXFORM_ZENOH_LISTEN",
-    "FLEXFORM_ZENOH_CONFIG", "FLEXFORM_SWARM",
+    "FLEXFORM_ZENOH_CONFIG", "FLEXFORM_SWARM", "FLEXFORM_EXPRESS",
 )  # fmt: skip
 
 
@@ -165,6 +166,33 @@ def test_flags_env_defaults_and_override(clean_env: pytest.MonkeyPatch) -> None:
     cfg = parse(["--listen", "tcp/127.0.0.1:9000", "--mode", "client"])
     assert cfg.listen == ("tcp/127.0.0.1:9000",)  # replaces the env default, not appended
     assert cfg.mode == "client" and cfg.connect == (DEFAULT_ENDPOINT,)
+
+
+@pytest.mark.parametrize(("env", "argv", "express"), [
+    (None, [], False), ("1", [], True), ("true", [], True), ("0", [], False),
+    (None, ["--express"], True),
+])  # fmt: skip
+def test_express_flag_and_env(clean_env: pytest.MonkeyPatch, env: str | None,
+                              argv: list[str], express: bool) -> None:
+    if env is not None:
+        clean_env.setenv("FLEXFORM_EXPRESS", env)
+    assert parse(argv).express is express
+
+
+def test_node_publishes_with_the_configured_express_flag(router: str) -> None:
+    """Both settings deliver (zenoh does not report the flag back)."""
+    for express in (False, True):
+        cfg = BusConfig(connect=(router,), swarm="t2", express=express)
+        with Node(cfg, open_timeout=5.0) as sender, Node(cfg, open_timeout=5.0) as receiver:
+            receiver.subscribe("ref", sender.keys.reference())
+            msg = StateMsg.reference(seq=1, t=0.1, stamp=time.time(), x=1.0, y=2.0, theta=0.5,
+                                     ref_v=0.3, ref_omega=0.1)  # fmt: skip
+            item = None
+            for _ in range(50):
+                sender.publish(sender.keys.reference(), msg)
+                if (item := receiver.next(0.1)) is not None:
+                    break
+            assert item is not None and decode(item.payload, "state", "ref") == msg
 
 
 # --- real zenoh -------------------------------------------------------------------------
