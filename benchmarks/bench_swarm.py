@@ -14,6 +14,8 @@ Not a test: it prints figures; nothing asserts on them.
 from __future__ import annotations
 
 import argparse
+import math
+import queue
 import re
 import resource
 import statistics
@@ -26,8 +28,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bus.codec import StateMsg, decode, encode  # noqa: E402
-from bus.node import Node  # noqa: E402
+from agent.process import Agent  # noqa: E402
+from bus.codec import OdomMsg, StateMsg, decode, encode  # noqa: E402
+from bus.keys import Keys  # noqa: E402
+from bus.node import Inbound, Node  # noqa: E402
 from bus.session import BusConfig, free_tcp_port  # noqa: E402
 from supervisor.launch import run_swarm  # noqa: E402
 from supervisor.scenario import load_scenario, parse_scenario  # noqa: E402
@@ -133,6 +137,71 @@ def p1(rounds: int = 2000, block: int = 50) -> None:
     print(f"   bus/ codec  p50 {pct(bus, .5):7.0f} us  p99 {pct(bus, .99):7.0f} us")
     print(f"   ratio bus/raw: p50 {pct(bus, .5) / pct(raw, .5):.2f}x  "
           f"p99 {pct(bus, .99) / pct(raw, .99):.2f}x")
+
+
+RECEIVER = r"""
+import resource, sys, time
+from bus.session import BusConfig
+from bus.node import Node
+node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
+channel = sys.argv[2] == "channel"
+if channel:
+    sub = node.session.declare_subscriber("bench/rx")
+else:
+    node.subscribe("rx", "bench/rx")
+print("ready", flush=True)
+usage = resource.getrusage(resource.RUSAGE_SELF)
+cpu0, n = usage.ru_utime + usage.ru_stime, 0
+deadline = time.monotonic() + 30
+while n < int(sys.argv[3]) and time.monotonic() < deadline:
+    if channel:
+        sub.try_recv() or sub.recv()
+        n += 1
+    elif node.next(1.0) is not None:
+        n += 1
+usage = resource.getrusage(resource.RUSAGE_SELF)
+print((usage.ru_utime + usage.ru_stime - cpu0) / max(n, 1), flush=True)
+node.close()
+"""
+
+
+def p1_receive_cost(count: int = 4000, rate: float = 2000.0) -> None:
+    """CPU a process spends per received message: a Node subscription (zenoh's
+    callback thread -> inbox -> main thread) against a FIFO channel read in the
+    main thread, at ``rate`` messages per second (zenoh's idle threads included)."""
+    port = free_tcp_port()
+    router = _router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    costs = {}
+    try:
+        time.sleep(0.7)
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        try:
+            pub = node.session.declare_publisher("bench/rx")
+            payload = encode(_state(0))
+            for kind in ("node", "channel", "node", "channel"):
+                receiver = subprocess.Popen(
+                    [sys.executable, "-c", RECEIVER, endpoint, kind, str(count)], cwd=ROOT,
+                    stdout=subprocess.PIPE, text=True)
+                assert receiver.stdout is not None
+                assert receiver.stdout.readline().strip() == "ready"
+                time.sleep(0.5)
+                t0 = time.perf_counter()
+                for i in range(count + 200):
+                    pub.put(payload)
+                    while time.perf_counter() < t0 + (i + 1) / rate:
+                        pass
+                out, _ = receiver.communicate(timeout=30)
+                costs.setdefault(kind, []).append(float(out.strip()) * 1e6)
+        finally:
+            node.close()
+    finally:
+        router.terminate()
+        router.wait()
+    node_us, channel_us = min(costs["node"]), min(costs["channel"])
+    print(f"   CPU per received message at {rate:g}/s (best of 2): Node subscription "
+          f"{node_us:.0f} us, FIFO channel in the main thread {channel_us:.0f} us "
+          f"({node_us / channel_us:.1f}x)")
 
 
 FLOOR = r"""
@@ -250,21 +319,97 @@ def chain_scenario(n: int, duration: float) -> dict:
             "phases": [{"start": 0.0, "subgroups": groups}]}
 
 
-def p4(sizes: list[int], duration: float = 10.0) -> None:
+def p4(sizes: list[int], duration: float = 10.0, short: float = 0.5) -> None:
+    """Late share at each size, and the CPU one more robot-tick costs: a run of
+    ``short`` seconds is subtracted from the full one, so start-up and the
+    outputs cancel."""
     print(f"P4 realtime at 100 Hz, {duration:g} s per size: late commands (missed their "
-          "tick), CPU per robot-tick of all processes, and the N that CPU allows on 2 cores")
+          "tick); CPU per robot-tick of all processes (a full run minus a "
+          f"{short:g} s run) and the N that allows on 2 cores at 100 Hz")
     for n in sizes:
-        scenario = parse_scenario(chain_scenario(n, duration), f"chain{n}")
-        try:
-            run = _run_measured(scenario, "realtime", f"benchp4n{n}")
-        except Exception as err:  # report and go on with the next size
-            print(f"   N = {n:4d}: failed: {err}")
+        runs = {}
+        for length in (short, duration):
+            scenario = parse_scenario(chain_scenario(n, length), f"chain{n}")
+            try:
+                runs[length] = (scenario.ticks,
+                                _run_measured(scenario, "realtime", f"benchp4n{n}"))
+            except Exception as err:  # report and go on with the next size
+                print(f"   N = {n:4d}: failed: {err}")
+                break
+        if len(runs) < 2:
             continue
-        per_robot_tick = run["cpu"] / (n * scenario.ticks)
-        late = f"{run['late']:.2f}%" if "late" in run else "n/a"
-        print(f"   N = {n:4d}: late {late:>7}  CPU {per_robot_tick * 1e6:5.0f} us per robot-tick "
-              f"(2 cores / 100 Hz -> at most {2 / (100 * per_robot_tick):.0f} robots; "
-              f"{run['wall']:.0f} s wall incl. start-up)")
+        (ticks0, brief), (ticks, full) = runs[short], runs[duration]
+        per_robot_tick = (full["cpu"] - brief["cpu"]) / (n * (ticks - ticks0))
+        late = f"{full['late']:.2f}%" if "late" in full else "n/a"
+        print(f"   N = {n:4d}: late {late:>7}  CPU {per_robot_tick * 1e6:5.0f} us per "
+              f"robot-tick -> at most {2 / (100 * per_robot_tick):.0f} robots "
+              f"({full['wall']:.0f} s wall incl. start-up)")
+
+
+class _OfflineNode:
+    """What an Agent needs of a Node, without a bus: an inbox, and publish
+    encodes (so the codec's cost is counted) and drops."""
+
+    def __init__(self) -> None:
+        self.keys = Keys("bench")
+        self.inbox: queue.Queue = queue.Queue()
+        self.subs: dict[str, str] = {}
+
+    def subscribe(self, tag: str, key: str) -> None:
+        self.subs[tag] = key
+
+    def unsubscribe(self, tag: str) -> None:
+        self.subs.pop(tag, None)
+
+    def subscriptions(self) -> dict[str, str]:
+        return dict(self.subs)
+
+    def watch_liveliness(self, *args: object) -> None: ...
+    def serve(self, *args: object) -> None: ...
+    def declare_token(self, *args: object) -> None: ...
+
+    def next(self, timeout: float | None) -> Inbound | None:
+        try:
+            return self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def publish(self, key: str, msg) -> None:
+        encode(msg)
+
+
+def agent_step_cost(ticks: int = 1000, repeats: int = 5) -> None:
+    """One lockstep agent (robot 2 of paper scenario 1, noise on) fed odometry and
+    its leader's state in-process: decode, link model, noise, law, encode; no bus.
+    Best of ``repeats``. Bounds P4 from below: no messaging is cheaper than free."""
+    scenario = load_scenario(SCENARIO1)
+    node = _OfflineNode()
+    agent = Agent(scenario, "2", node, "lockstep")  # type: ignore[arg-type]
+    agent.start()
+    state_key, odom_key = node.keys.state("1"), node.keys.odom("2")
+    start = 0
+    best = math.inf
+    for _ in range(repeats):
+        payloads = []
+        for k in range(start, start + ticks):
+            leader = encode(StateMsg(robot="1", seq=k - 1, t=max(k - 1, 0) * 0.01,
+                                     stamp=time.time(), x=0.003 * k, y=0.0, theta=0.0,
+                                     ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0,
+                                     target_theta=0.0, e_l=0.0, e_theta=0.0, e_r=0.0,
+                                     upstream="ref")) if k > 0 else None
+            odom = encode(OdomMsg(robot="2", tick=k, t=k * 0.01, stamp=time.time(),
+                                  x=-1.0 + 0.003 * k, y=1.0, theta=0.0))
+            payloads.append((leader, odom))
+        t0 = time.perf_counter()
+        for leader, odom in payloads:
+            if leader is not None:
+                node.inbox.put(Inbound("data", state_key, leader, "put", time.monotonic()))
+            agent.handle(Inbound("odom", odom_key, odom, "put", time.monotonic()))
+        best = min(best, (time.perf_counter() - t0) / ticks)
+        start += ticks
+    print(f"   one agent's tick without a bus (decode, link model, noise, law, encode): "
+          f"{best * 1e6:.0f} us -> even with free messaging 2 cores hold at most "
+          f"{2 / (100 * best):.0f} agents at 100 Hz")
 
 
 def p5(repeats: int = 3) -> None:
@@ -315,10 +460,12 @@ def main() -> None:
         p5()
     if "P1" in only:
         p1()
+        p1_receive_cost()
     if "P2" in only:
         p2()
     if "P4" in only:
         p4([int(s) for s in args.sizes.split(",")])
+        agent_step_cost()
 
 
 if __name__ == "__main__":
