@@ -38,6 +38,16 @@ def _figure(size: tuple[float, float]):
     return fig
 
 
+#: most robots named one by one in a legend; a larger swarm gets none (its
+#: colours still tell robots apart, and a legend of 32 columns collapses the axes)
+MAX_LEGEND = 12
+
+
+def _legend(ax: Any, n: int, **kwargs: Any) -> None:
+    if n <= MAX_LEGEND:
+        ax.legend(fontsize=8, **kwargs)
+
+
 def _colours(n: int) -> list:
     from matplotlib import colormaps
 
@@ -119,7 +129,7 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
     ax.set_ylabel("y [m]")
     ax.set_title(f"{result.scenario.name}: routes (seed {int(result.seeds[trial])})")
     ax.grid(True, lw=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _legend(ax, len(result.ids), loc="best")
     fig.savefig(path)
     return path
 
@@ -153,6 +163,6 @@ def plot_errors(result: Any, path: str | Path, trial: int = 0,
     ax_th.set_xlabel("t [s]")
     ax_l.set_title(f"{result.scenario.name}: tracking errors (seed {int(result.seeds[trial])}); "
                    "dashed: changes, green: settled windows", fontsize=9)
-    ax_l.legend(loc="upper right", fontsize=8, ncol=len(ids))
+    _legend(ax_l, len(ids), loc="upper right", ncol=min(len(ids), 6))
     fig.savefig(path)
     return path

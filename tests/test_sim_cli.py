@@ -154,3 +154,33 @@ def test_write_run_with_missing_samples(tmp_path):
     back = read_trajectory(paths["trajectory"])
     np.testing.assert_array_equal(back.data["e_l"], result.data["e_l"])  # NaN == NaN here
     assert paths["routes"].stat().st_size > 0 and paths["errors"].stat().st_size > 0
+
+
+def test_figures_of_a_large_swarm_draw_without_warnings(tmp_path):
+    """32 robots: no legend of 32 columns collapsing the axes (it warned before)."""
+    import warnings
+
+    from supervisor.plots import plot_errors, plot_routes
+    from supervisor.scenario import parse_scenario
+
+    n = 32
+    robots = [{"id": str(i + 1), "start": [-2.0 * (i // 4), float(i % 4), 0.0]} for i in range(n)]
+    groups = []
+    for g in range(n // 4):
+        ids = [str(4 * g + j + 1) for j in range(4)]
+        group = {"leader": ids[0], "members": [{"robot": r, "offset": off} for r, off in
+                                               zip(ids[1:], (1.0, -1.0, -2.0), strict=True)]}
+        if g:
+            group |= {"follows": str(4 * g - 3), "spacing": 2.0}
+        groups.append(group)
+    scenario = parse_scenario({
+        "name": "chain32", "duration": 0.5, "dt": 0.01, "seed": 1, "robots": robots,
+        "reference": {"start": [0.0, 0.0, 0.0], "segments": [{"until": 0.5, "v": 0.3,
+                                                                "omega": 0.0}]},
+        "phases": [{"start": 0.0, "subgroups": groups}]}, "chain32")
+    result = simulate(scenario, [1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for plot, name in ((plot_routes, "routes.png"), (plot_errors, "errors.png")):
+            path = plot(result, tmp_path / name)
+            assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
