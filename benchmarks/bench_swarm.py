@@ -50,6 +50,12 @@ node = Node(cfg)
 if kind == "raw":  # idiomatic zenoh-python: a FIFO channel subscriber read in the main thread
     pub = node.session.declare_publisher("bench/raw/pong", express=True)
     sub = node.session.declare_subscriber("bench/raw/ping")
+elif kind == "inbox":  # raw bytes, but a callback -> queue -> main thread, as a Node does
+    import queue
+    pub = node.session.declare_publisher("bench/inbox/pong", express=True)
+    inbox = queue.Queue()
+    sub = node.session.declare_subscriber(
+        "bench/inbox/ping", lambda sample: inbox.put(sample.payload.to_bytes()))
 else:
     from bus.codec import decode
     node.subscribe("ping", "bench/bus/ping")
@@ -59,6 +65,12 @@ while time.monotonic() < deadline:
     if kind == "raw":
         sample = sub.try_recv() or sub.recv()
         pub.put(sample.payload.to_bytes())
+        continue
+    if kind == "inbox":
+        try:
+            pub.put(inbox.get(timeout=0.2))
+        except queue.Empty:
+            pass
         continue
     item = node.next(0.2)
     if item is not None:
@@ -87,27 +99,29 @@ def p1(rounds: int = 2000, block: int = 50) -> None:
     router = _router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
     echoes = []
-    results: dict[str, list[float]] = {"raw": [], "bus": []}
+    kinds = ("raw", "inbox", "bus")
+    results: dict[str, list[float]] = {kind: [] for kind in kinds}
     try:
         time.sleep(0.7)
-        for kind in ("raw", "bus"):
+        for kind in kinds:
             echo = subprocess.Popen([sys.executable, "-c", ECHO, endpoint, kind], cwd=ROOT,
                                     stdout=subprocess.PIPE, text=True)
             echoes.append(echo)
             assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
         node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
         try:
-            for kind in ("raw", "bus"):
+            for kind in kinds:
                 node.subscribe(kind, f"bench/{kind}/pong")
-            raw_pub = node.session.declare_publisher("bench/raw/ping", express=True)
+            raw_pubs = {kind: node.session.declare_publisher(f"bench/{kind}/ping", express=True)
+                        for kind in ("raw", "inbox")}
             raw_payload = encode(_state(0))
             time.sleep(0.5)
             for i in range(rounds // block + 2):
-                for kind in ("raw", "bus"):
+                for kind in kinds:
                     for _ in range(block):
                         t0 = time.perf_counter()
-                        if kind == "raw":
-                            raw_pub.put(raw_payload)
+                        if kind != "bus":
+                            raw_pubs[kind].put(raw_payload)
                         else:
                             node.publish("bench/bus/ping", _state(0))
                         item = node.next(2.0)
@@ -130,13 +144,18 @@ def p1(rounds: int = 2000, block: int = 50) -> None:
         xs = sorted(xs)
         return xs[min(int(q * len(xs)), len(xs) - 1)] * 1e6
 
-    raw, bus = results["raw"], results["bus"]
-    print(f"P1 one-way latency via router, {len(raw)} + {len(bus)} round trips interleaved in "
-          f"blocks of {block} (half RTT; the pinger's receive is the same Node for both):")
-    print(f"   raw zenoh   p50 {pct(raw, .5):7.0f} us  p99 {pct(raw, .99):7.0f} us")
-    print(f"   bus/ codec  p50 {pct(bus, .5):7.0f} us  p99 {pct(bus, .99):7.0f} us")
-    print(f"   ratio bus/raw: p50 {pct(bus, .5) / pct(raw, .5):.2f}x  "
-          f"p99 {pct(bus, .99) / pct(raw, .99):.2f}x")
+    raw, inbox, bus = results["raw"], results["inbox"], results["bus"]
+    print(f"P1 one-way latency via router, {len(raw)} round trips per echo, interleaved in "
+          f"blocks of {block} (half RTT; the pinger's receive is the same Node for all):")
+    print(f"   raw zenoh, FIFO channel       p50 {pct(raw, .5):7.0f} us  "
+          f"p99 {pct(raw, .99):7.0f} us")
+    print(f"   raw zenoh, callback -> queue  p50 {pct(inbox, .5):7.0f} us  "
+          f"p99 {pct(inbox, .99):7.0f} us   (bytes, no codec: a Node's hand-off alone)")
+    print(f"   bus/ (Node + codec)           p50 {pct(bus, .5):7.0f} us  "
+          f"p99 {pct(bus, .99):7.0f} us")
+    print(f"   ratio bus/raw channel: p50 {pct(bus, .5) / pct(raw, .5):.2f}x  "
+          f"p99 {pct(bus, .99) / pct(raw, .99):.2f}x;  bus/raw callback->queue: "
+          f"p50 {pct(bus, .5) / pct(inbox, .5):.2f}x  p99 {pct(bus, .99) / pct(inbox, .99):.2f}x")
 
 
 RECEIVER = r"""
