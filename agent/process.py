@@ -47,7 +47,7 @@ from bus.session import (
     bus_config_from_args,
     run_until_signal,
 )
-from supervisor.scenario import Scenario, load_scenario
+from supervisor.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
 LOCKSTEP_WAIT = 2.0
@@ -186,7 +186,9 @@ class Agent:
 
     def _on_plan(self, msg: PlanMsg) -> None:
         target = msg.args.get("robot")
-        if msg.command == "stop":
+        if msg.command == "start":
+            check_start_plan(msg.args, self.sc)  # a wrong scenario file ends the process
+        elif msg.command == "stop":
             self.running = False
         elif msg.command == "kill" and target == self.robot:
             os._exit(137)  # a crash: no clean-up, the token goes when the socket closes
@@ -359,5 +361,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"flexform agent: error: robot {args.robot!r} is not in {args.scenario} "
               f"(robots: {', '.join(scenario.robot_ids)})", file=sys.stderr)
         return 2
-    return run_until_signal(lambda: main(scenario, args.robot, bus_config_from_args(args),
-                                         args.time_mode, args.seed))
+    def work() -> int:
+        try:
+            return main(scenario, args.robot, bus_config_from_args(args), args.time_mode,
+                        args.seed)
+        except ScenarioMismatchError as err:
+            print(f"flexform agent: error: {err}", file=sys.stderr, flush=True)
+            return 2
+    return run_until_signal(work)

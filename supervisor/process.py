@@ -31,12 +31,12 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import parse_robot_key
-from bus.node import Inbound, Node, update_alive
+from bus.node import DELETE, Inbound, Node, update_alive
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
 from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
 from supervisor.faults import process_fault_ticks
 from supervisor.reference import build_reference
-from supervisor.scenario import ProcessFault, Scenario, load_scenario
+from supervisor.scenario import ProcessFault, Scenario, load_scenario, start_plan_args
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
@@ -99,6 +99,7 @@ class Supervisor:
         self.events: list[tuple[float, str, str]] = []
         self.worst_e_l = np.zeros(N)
         self._schedule = self._process_schedule()
+        self.plan = start_plan_args(scenario)
         self._resume_at: dict[int, list[str]] = {}
 
     def _process_schedule(self) -> dict[int, list[ProcessFault]]:
@@ -114,7 +115,15 @@ class Supervisor:
         self.node.subscribe("truth", k.truth())
         self.node.subscribe("faults", k.faults())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
+        self.node.watch_liveliness("world", k.all_alive("world"))
         self.node.declare_token(k.alive("supervisor", "supervisor"))
+        self.announce()
+
+    def announce(self) -> None:
+        """The plan and the fault schedule on ``ctl/plan``; every agent and world
+        checks it is running the same scenario (sent again whenever one appears,
+        so late and restarted processes hear it too)."""
+        self.node.publish(self.node.keys.plan(), PlanMsg(command="start", args=self.plan))
 
     def handle(self, item: Inbound) -> None:
         if item.tag == "clock":
@@ -128,7 +137,12 @@ class Supervisor:
             if isinstance(msg, TruthMsg):
                 self._on_truth(msg)
         elif item.tag == "alive":
-            update_alive(self.alive, item)
+            rid = update_alive(self.alive, item)
+            if rid in self.alive:
+                self.announce()
+        elif item.tag == "world":
+            if item.kind != DELETE:
+                self.announce()
         elif item.tag == "faults":
             msg = try_decode(item.payload, self.counters, "faults")
             if isinstance(msg, FaultsMsg):

@@ -7,6 +7,7 @@ line naming the file, the field and the reason.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 import tomllib
@@ -537,3 +538,45 @@ def to_toml(scenario: Scenario) -> str:
         if pf.duration is not None:
             out.append(_kv("duration", pf.duration))
     return "\n".join(out) + "\n"
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A short fingerprint of everything in the scenario (its canonical TOML):
+    processes started from different files disagree on it."""
+    return hashlib.sha256(to_toml(scenario).encode("utf-8")).hexdigest()[:16]
+
+
+def start_plan_args(scenario: Scenario) -> dict[str, Any]:
+    """What the supervisor announces on ``ctl/plan`` (command "start"): the
+    scenario's digest, robots, phases and fault schedule (plain values)."""
+    return {
+        "scenario": scenario.name, "digest": scenario_digest(scenario),
+        "duration": scenario.duration, "dt": scenario.dt, "seed": scenario.seed,
+        "robots": list(scenario.robot_ids),
+        "phases": [{"name": p.name, "start": p.start,
+                    "leaders": [g.leader for g in p.subgroups]} for p in scenario.phases],
+        "link_faults": [f.to_dict() for f in scenario.link_faults],
+        "process_faults": [{"action": f.action, "target": f.target, "at": f.at,
+                            **({"duration": f.duration} if f.duration is not None else {})}
+                           for f in scenario.process_faults],
+    }  # fmt: skip
+
+
+class ScenarioMismatchError(RuntimeError):
+    """This process and the supervisor were started from different scenarios."""
+
+
+def check_start_plan(args: Mapping[str, Any], scenario: Scenario) -> None:
+    """Raise ScenarioMismatchError if a start plan is not for ``scenario``."""
+    reason = plan_mismatch(args, scenario)
+    if reason is not None:
+        raise ScenarioMismatchError(reason)
+
+
+def plan_mismatch(args: Mapping[str, Any], scenario: Scenario) -> str | None:
+    """None if a start plan's scenario is ``scenario``, else a one-line reason."""
+    theirs, ours = args.get("digest"), scenario_digest(scenario)
+    if theirs == ours:
+        return None
+    return (f"the supervisor runs scenario {args.get('scenario')!r} (digest {theirs}), this "
+            f"process {scenario.name!r} (digest {ours}): start every process from the same file")

@@ -372,3 +372,33 @@ def test_cli_subprocess_exit_2_without_traceback(tmp_path, kind):
     assert len(lines) == 1, proc.stderr
     assert "Traceback" not in proc.stderr and str(path) in lines[0]
     assert proc.stdout == ""
+
+
+def test_start_plan_round_trips_and_tells_scenarios_apart():
+    """The supervisor's start plan passes the codec; its digest is the same for a
+    scenario and its TOML read back (what the launcher hands its children), and
+    differs for any change."""
+    import tomllib
+
+    from bus.codec import PlanMsg, decode, encode
+    from supervisor.scenario import (
+        ScenarioMismatchError,
+        check_start_plan,
+        parse_scenario,
+        scenario_digest,
+        start_plan_args,
+        to_toml,
+    )
+    from supervisor.sim import with_duration
+
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        scenario = load_scenario(path)
+        plan = decode(encode(PlanMsg(command="start", args=start_plan_args(scenario))), "plan")
+        assert plan.args["robots"] == list(scenario.robot_ids)
+        assert len(plan.args["link_faults"]) == len(scenario.link_faults)
+        check_start_plan(plan.args, scenario)
+        reread = parse_scenario(tomllib.loads(to_toml(scenario)), "reread")
+        assert scenario_digest(reread) == scenario_digest(scenario)
+        other = with_duration(scenario, scenario.duration + 1.0)
+        with pytest.raises(ScenarioMismatchError, match="same file"):
+            check_start_plan(plan.args, other)

@@ -294,3 +294,50 @@ def test_lost_subgroup_leader_downstream_reattaches_and_returns(tmp_path):
     result = run.join()
     late = result.t > 28.0
     assert np.nanmax(result.data["e_l"][0, late, 1:]) < 0.15
+
+
+@pytest.mark.parametrize("role", ["agent", "world"])
+def test_a_process_started_from_another_scenario_stops_with_one_line(tmp_path, role):
+    """The supervisor announces its scenario's digest on ctl/plan; an agent or a
+    world loaded from a different file says so and exits 2 (in compose, a stale
+    mount is an easy mistake), while the right digest changes nothing."""
+    from bus.codec import PlanMsg
+    from bus.node import Node
+    from bus.session import BusConfig, free_tcp_port, session_scope
+    from supervisor.scenario import start_plan_args
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    scenario = load_scenario(SCENARIO1)
+    swarm = f"mismatch{role}"
+    argv = [sys.executable, "-m", "supervisor.cli", role, "--scenario", str(SCENARIO1),
+            "--connect", endpoint, "--swarm", swarm]
+    if role == "agent":
+        argv += ["--robot", "2"]
+    with session_scope(BusConfig(mode="router", listen=(endpoint,), swarm=swarm), timeout=5.0):
+        proc = subprocess.Popen(argv, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        try:
+            with Node(BusConfig(connect=(endpoint,), swarm=swarm)) as node:
+                node.watch_liveliness("alive", node.keys.all_alive())
+                assert wait_until(lambda: node.next(0.1) is not None, timeout=30)
+                right = start_plan_args(scenario)
+                for _ in range(5):  # the right plan: the process stays
+                    node.publish(node.keys.plan(), PlanMsg(command="start", args=right))
+                    time.sleep(0.1)
+                assert proc.poll() is None
+                other = with_duration(scenario, 12.0)
+                wrong = start_plan_args(other)
+                assert wrong["digest"] != right["digest"]
+
+                def gone() -> bool:
+                    node.publish(node.keys.plan(), PlanMsg(command="start", args=wrong))
+                    return proc.poll() is not None
+                assert wait_until(gone, timeout=20)
+            err = proc.stderr.read() if proc.stderr else ""
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+    assert proc.returncode == 2, err
+    lines = [line for line in err.splitlines() if "error" in line]
+    assert len(lines) == 1 and f"flexform {role}: error: the supervisor runs scenario" in lines[0]
+    assert wrong["digest"] in lines[0] and right["digest"] in lines[0]

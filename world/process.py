@@ -42,7 +42,7 @@ from bus.session import (
 )
 from supervisor.faults import process_fault_ticks
 from supervisor.process import PROCESS_WAIT
-from supervisor.scenario import Scenario, load_scenario
+from supervisor.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
 from world.actuation import applied_command
 from world.kinematics import unicycle_step
 
@@ -109,6 +109,8 @@ class World:
             msg = try_decode(item.payload, self.counters, "plan")
             if isinstance(msg, PlanMsg) and msg.command == "stop":
                 self.running = False
+            elif isinstance(msg, PlanMsg) and msg.command == "start":
+                check_start_plan(msg.args, self.sc)  # a wrong scenario file ends the world
 
     def _on_cmd(self, item: Inbound) -> None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)
@@ -278,6 +280,9 @@ def _run(args: argparse.Namespace) -> int:
     def work() -> int:
         try:
             return main(scenario, bus_config_from_args(args), args.time_mode)
+        except ScenarioMismatchError as err:
+            print(f"flexform world: error: {err}", file=sys.stderr, flush=True)
+            return 2
         except RuntimeError as err:
             print(f"flexform world: error: {err}", file=sys.stderr)
             return 1
