@@ -26,7 +26,10 @@ from agent.controller import control_step, own_point_if_none
 from agent.hierarchy import Role, hop_arrays, max_depth, roles_without
 from agent.uplink import Uplink
 from bus.codec import (
+    MAX_ANGLE,
+    MAX_HEADING,
     MAX_OMEGA,
+    MAX_POSITION,
     MAX_SPEED,
     CmdMsg,
     Counters,
@@ -294,10 +297,11 @@ class Agent:
         now = time.time()
         v, omega = _finite(tr.v, MAX_SPEED), _finite(tr.omega, MAX_OMEGA)
         state = StateMsg(robot=self.robot, seq=k, t=p.t, stamp=now, x=p.x, y=p.y, theta=p.theta,
-                         ref_v=_finite(target.v), ref_omega=_finite(target.omega),
+                         ref_v=_finite(target.v, MAX_SPEED),
+                         ref_omega=_finite(target.omega, MAX_OMEGA),
                          target_x=_finite(target.x), target_y=_finite(target.y),
-                         target_theta=_finite(target.theta), e_l=_finite(tr.e_l),
-                         e_theta=_finite(tr.e_theta), e_r=_finite(tr.e_r),
+                         target_theta=_finite(target.theta, MAX_HEADING), e_l=_finite(tr.e_l),
+                         e_theta=_finite(tr.e_theta, MAX_ANGLE), e_r=_finite(tr.e_r),
                          upstream=self.role.upstream if self.role else "")
         self.node.publish(self.keys.state(self.robot), state)
         self.node.publish(self.keys.cmd(self.robot),
@@ -328,9 +332,10 @@ class Agent:
             self.handle(odoms[-1])
 
 
-def _finite(value: object, bound: float = 1e5) -> float:
-    """A float the codec accepts: NaN and ±inf -> 0, clipped to ±bound (never
-    crash on maths). Plain ``math``: this runs eight times per tick."""
+def _finite(value: object, bound: float = MAX_POSITION) -> float:
+    """A float the codec accepts: NaN and ±inf -> 0, clipped to ±bound (the
+    codec's limit for the field: never crash on maths). Plain ``math``: this
+    runs eight times per tick."""
     v = float(value)  # type: ignore[arg-type]  (0-d arrays and numpy scalars)
     return min(max(v, -bound), bound) if math.isfinite(v) else 0.0
 

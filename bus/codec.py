@@ -43,7 +43,12 @@ MAX_OMEGA = 100.0
 """Largest |angular velocity|, rad/s."""
 
 MAX_ANGLE = 1e3
-"""Largest |angle| (headings are not required to be wrapped), rad."""
+"""Largest |angle| of an error or other wrapped angle, rad."""
+
+MAX_HEADING = 1e9
+"""Largest |heading| (theta, target_theta), rad: the world integrates headings
+without wrapping them (the engine does the same), so a robot that keeps
+turning at 1 rad/s passes 1e3 rad after 17 minutes."""
 
 MAX_TIME = 1e10
 """Largest simulated time or wall-clock stamp, s (times are >= 0)."""
@@ -135,6 +140,7 @@ _position = _bounded(MAX_POSITION)
 _speed = _bounded(MAX_SPEED)
 _omega = _bounded(MAX_OMEGA)
 _angle = _bounded(MAX_ANGLE)
+_heading = _bounded(MAX_HEADING)
 _time = _bounded(MAX_TIME, low=0.0)
 
 
@@ -337,9 +343,9 @@ class StateMsg(Message):
     SENDER: ClassVar[str | None] = "robot"
     SPEC: ClassVar[dict[str, Checker]] = {
         "robot": _sender, "seq": _count, "t": _time, "stamp": _time,
-        "x": _position, "y": _position, "theta": _angle,
+        "x": _position, "y": _position, "theta": _heading,
         "ref_v": _speed, "ref_omega": _omega,
-        "target_x": _position, "target_y": _position, "target_theta": _angle,
+        "target_x": _position, "target_y": _position, "target_theta": _heading,
         "e_l": _position, "e_theta": _angle, "e_r": _position,
         "upstream": _upstream,
     }  # fmt: skip
@@ -388,7 +394,7 @@ class OdomMsg(Message):
     SENDER: ClassVar[str | None] = "robot"
     SPEC: ClassVar[dict[str, Checker]] = {
         "robot": _robot, "tick": _count, "t": _time, "stamp": _time,
-        "x": _position, "y": _position, "theta": _angle,
+        "x": _position, "y": _position, "theta": _heading,
     }  # fmt: skip
 
     robot: str
@@ -454,8 +460,10 @@ def _flags(name: str, value: Any) -> tuple[bool, ...]:
 
 @dataclass(frozen=True)
 class TruthMsg(Message):
-    """Observation plane: at ``tick``, every robot's true pose and the command its
-    agent sent for that tick (``commanded`` false: none; then v = omega = 0).
+    """Observation plane: at ``tick``, every robot's true pose and the command the
+    world heard from its agent during the tick (lockstep: the agent's command of
+    that tick; realtime: the newest that arrived; ``commanded`` false: none, then
+    v = omega = 0).
 
     One message per tick instead of every odometry and command message: the
     recorder's view, off the control graph."""
@@ -463,7 +471,7 @@ class TruthMsg(Message):
     KIND: ClassVar[str] = "truth"
     SPEC: ClassVar[dict[str, Checker]] = {
         "tick": _count, "t": _time, "stamp": _time, "robots": _ids,
-        "x": _reals(_position), "y": _reals(_position), "theta": _reals(_angle),
+        "x": _reals(_position), "y": _reals(_position), "theta": _reals(_heading),
         "v": _reals(_speed), "omega": _reals(_omega), "commanded": _flags,
     }  # fmt: skip
 

@@ -247,7 +247,9 @@ def test_non_finite_in_plan_args_rejected() -> None:
         ("target_y", -2e6),
         ("ref_v", 100.5),
         ("ref_omega", -101),
-        ("theta", 1001.0),
+        ("theta", 1e9 + 1e3),
+        ("target_theta", -2e9),
+        ("e_theta", 1001.0),
         ("e_theta", -1e4),
         ("seq", -1),
         ("seq", 2**53 + 1),
@@ -460,3 +462,25 @@ def test_truth_of_a_thousand_robots_fits_the_payload_cap() -> None:
                    x=(-123456.789,) * n, y=(1e5 + 0.1,) * n, theta=(-3.14159,) * n,
                    v=(0.123456789,) * n, omega=(-0.987654321,) * n, commanded=(True,) * n)
     assert decode(encode(msg), "truth") == msg
+
+
+def test_headings_are_not_wrapped_so_long_turns_stay_valid() -> None:
+    """The world integrates θ without wrapping (as the engine does): a robot
+    circling at 1 rad/s for an hour has θ = 3600 rad, and its odometry,
+    state and truth must still pass."""
+    odom = OdomMsg(robot="1", tick=360000, t=3600.0, stamp=1.75e9, x=0.0, y=0.0, theta=3600.0)
+    assert decode(encode(odom), "odom", "1") == odom
+    state = dataclasses.replace(STATE, theta=-3600.0, target_theta=3600.5)
+    assert decode(encode(state), "state", "2") == state
+    truth = dataclasses.replace(TRUTH, theta=(3600.0, -3600.0))
+    assert decode(encode(truth), "truth") == truth
+
+
+def test_agent_outputs_are_clipped_to_the_codec_limits() -> None:
+    from agent.process import _finite
+    from bus.codec import MAX_ANGLE, MAX_HEADING, MAX_POSITION, MAX_SPEED
+
+    assert _finite(math.nan) == 0.0 and _finite(-math.inf, MAX_SPEED) == 0.0
+    assert _finite(1e12, MAX_HEADING) == MAX_HEADING
+    assert _finite(-1e12) == -MAX_POSITION
+    assert _finite(250.0, MAX_SPEED) == MAX_SPEED and _finite(-7.0, MAX_ANGLE) == -7.0
