@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -24,6 +25,8 @@ from bus.codec import (
     ClockMsg,
     CmdMsg,
     Counters,
+    InvalidMessage,
+    Message,
     OdomMsg,
     PlanMsg,
     StateMsg,
@@ -75,6 +78,7 @@ class World:
         self.counters = Counters()
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick
+        self.unpublishable = 0  # odometry or truth the codec could not carry
         self.running = True
 
     def start(self) -> None:
@@ -89,7 +93,7 @@ class World:
 
     def status(self) -> StatusMsg:
         counters = {**self.counters.as_dict(), "agent_ticks": self.agent_ticks,
-                    "late_commands": self.late_commands}
+                    "late_commands": self.late_commands, "unpublishable": self.unpublishable}
         return StatusMsg(robot="world", role="world", data_keys=(), counters=counters, phase=0,
                          upstream="")
 
@@ -158,20 +162,33 @@ class World:
         t, now = k * self.sc.dt, time.time()
         keys = self.node.keys
         for i, rid in enumerate(self.ids):
-            self.node.publish(keys.odom(rid), OdomMsg(
+            self._send(keys.odom(rid), lambda i=i, rid=rid: OdomMsg(
                 robot=rid, tick=k, t=t, stamp=now, x=float(self.x[i]), y=float(self.y[i]),
                 theta=float(self.theta[i])))
 
     def publish_truth(self, k: int) -> None:
         """For observers: the poses of tick k and the commands heard for it."""
         fresh = self.fresh
-        self.node.publish(self.node.keys.truth(), TruthMsg(
+        self._send(self.node.keys.truth(), lambda: TruthMsg(
             tick=k, t=k * self.sc.dt, stamp=time.time(), robots=self.ids,
             x=tuple(self.x.tolist()), y=tuple(self.y.tolist()),
             theta=tuple(self.theta.tolist()),
             v=tuple(np.where(fresh, self.cmd_v, 0.0).tolist()),
             omega=tuple(np.where(fresh, self.cmd_omega, 0.0).tolist()),
             commanded=tuple(fresh.tolist())))
+
+    def _send(self, key: str, make: Callable[[], Message]) -> None:
+        """Publish ``make()``; a state the codec cannot carry (a robot driven
+        beyond MAX_POSITION) is counted and skipped, never a crash."""
+        try:
+            msg = make()
+        except InvalidMessage as err:
+            self.unpublishable += 1
+            if self.unpublishable == 1:
+                print(f"flexform world: warning: not published ({err}); counting any more "
+                      "as 'unpublishable' in the status", file=sys.stderr, flush=True)
+            return
+        self.node.publish(key, msg)
 
     def step(self, k: int) -> None:
         t = k * self.sc.dt
