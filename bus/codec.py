@@ -257,7 +257,7 @@ class Message:
 
     #: SPEC split for :func:`_validate` (set per subclass): real fields with their
     #: bounds, count fields, and the rest with their checkers
-    _REALS: ClassVar[tuple[tuple[str, float, float], ...]] = ()
+    _REALS: ClassVar[tuple[tuple[str, float, float, _Bounded], ...]] = ()
     _COUNTS: ClassVar[tuple[str, ...]] = ()
     _OTHERS: ClassVar[tuple[tuple[str, Checker], ...]] = ()
     _FIELDS: ClassVar[frozenset[str]] = frozenset()
@@ -265,8 +265,8 @@ class Message:
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         spec = cls.__dict__.get("SPEC", cls.SPEC)
-        cls._REALS = tuple((name, check.lowest, check.bound) for name, check in spec.items()
-                           if isinstance(check, _Bounded))
+        cls._REALS = tuple((name, check.lowest, check.bound, check)
+                           for name, check in spec.items() if isinstance(check, _Bounded))
         cls._COUNTS = tuple(name for name, check in spec.items() if check is _count)
         cls._OTHERS = tuple((name, check) for name, check in spec.items()
                             if not isinstance(check, _Bounded) and check is not _count)
@@ -308,10 +308,10 @@ def _validate(cls: type[Message], values: dict[str, Any]) -> None:
     to the field's checker, which converts (int -> float) or raises the
     precise InvalidMessage. So the result is exactly the checkers' result.
     """
-    for name, low, high in cls._REALS:
+    for name, low, high, check in cls._REALS:
         value = values[name]
         if type(value) is not float or not low <= value <= high:
-            values[name] = _real(name, value, high, None if low == -high else low)
+            values[name] = check(name, value)
     for name in cls._COUNTS:
         value = values[name]
         if type(value) is not int or not 0 <= value <= MAX_COUNT:
@@ -474,6 +474,7 @@ class TruthMsg(Message):
         "x": _reals(_position), "y": _reals(_position), "theta": _reals(_heading),
         "v": _reals(_speed), "omega": _reals(_omega), "commanded": _flags,
     }  # fmt: skip
+    PER_ROBOT: ClassVar[tuple[str, ...]] = ("x", "y", "theta", "v", "omega", "commanded")
 
     tick: int
     t: float
@@ -488,8 +489,7 @@ class TruthMsg(Message):
 
     def _check(self) -> None:
         n = len(self.robots)
-        if any(len(getattr(self, name)) != n for name in self.SPEC if name not in (
-                "tick", "t", "stamp", "robots")):
+        if any(len(getattr(self, name)) != n for name in self.PER_ROBOT):
             raise InvalidMessage("value", "truth arrays differ in length")
 
 

@@ -567,16 +567,9 @@ class ScenarioMismatchError(RuntimeError):
 
 
 def check_start_plan(args: Mapping[str, Any], scenario: Scenario) -> None:
-    """Raise ScenarioMismatchError if a start plan is not for ``scenario``."""
-    reason = plan_mismatch(args, scenario)
-    if reason is not None:
-        raise ScenarioMismatchError(reason)
-
-
-def plan_mismatch(args: Mapping[str, Any], scenario: Scenario) -> str | None:
-    """None if a start plan's scenario is ``scenario``, else a one-line reason."""
+    """Raise ScenarioMismatchError (one line) if a start plan is not for ``scenario``."""
     theirs, ours = args.get("digest"), scenario_digest(scenario)
-    if theirs == ours:
-        return None
-    return (f"the supervisor runs scenario {args.get('scenario')!r} (digest {theirs}), this "
+    if theirs != ours:
+        raise ScenarioMismatchError(
+            f"the supervisor runs scenario {args.get('scenario')!r} (digest {theirs}), this "
             f"process {scenario.name!r} (digest {ours}): start every process from the same file")
