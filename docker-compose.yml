@@ -134,7 +134,7 @@ services:
 
   # The rerun web viewer, opt-in: `--profile viewer`. It serves the viewer on
   # http://127.0.0.1:9090 and a gRPC proxy on 127.0.0.1:9876, the fixed ports
-  # of the supervisor's `--viewer web` (supervisor/rerun_log.py), which reuses
+  # of the supervisor's `--viewer web` (recording/rerun_log.py), which reuses
   # a server that already listens there. Start it before the swarm:
   #   docker compose -p flexform --profile viewer up -d --wait viewer
   #   FLEXFORM_VIEWER=web docker compose -p flexform up --attach supervisor --exit-code-from supervisor

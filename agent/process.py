@@ -6,7 +6,7 @@ It also hears its odometry, the control plane and the agents' liveliness
 tokens (to skip over lost robots). Modes:
 
 - lockstep: at tick k it waits for exactly the upstream message the link
-  model says is due by k (agent/uplink.py), then computes;
+  model says is due by k (model/uplink.py), then computes;
 - realtime: it acts on the newest message whose (wall-clock) delay is over.
 """
 
@@ -22,9 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.controller import control_step, own_point_if_none
-from agent.hierarchy import Role, hop_arrays, max_depth, roles_without
-from agent.uplink import Uplink
 from bus.codec import (
     MAX_ANGLE,
     MAX_HEADING,
@@ -41,7 +38,6 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import parse_robot_key
-from bus.links import REFERENCE, LinkFault, LinkModel, link_keys
 from bus.node import DELETE, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
@@ -50,7 +46,11 @@ from bus.session import (
     bus_config_from_args,
     run_until_signal,
 )
-from supervisor.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
+from model.controller import control_step, own_point_if_none
+from model.hierarchy import Role, hop_arrays, max_depth, roles_without
+from model.links import REFERENCE, LinkFault, LinkModel, link_keys
+from model.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
+from model.uplink import Uplink
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
 LOCKSTEP_WAIT = 2.0

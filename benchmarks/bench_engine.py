@@ -184,10 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))  # a script run from anywhere in the checkout
-    from supervisor.engine import simulate
-    from supervisor.reference import build_reference
-    from supervisor.scenario import load_scenario
-    from supervisor.sim import with_duration
+    from engine.simulate import simulate
+    from model.reference import build_reference
+    from model.scenario import load_scenario, with_duration
 
     scenario = with_duration(load_scenario(SCENARIO), args.duration)
     N, K = len(scenario.robots), scenario.ticks

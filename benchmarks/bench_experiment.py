@@ -10,7 +10,7 @@ its wall time includes starting worker processes and writing results.csv.
 The engine runs a grid point's seeds as one batch, so trials per minute grow
 with the seeds per point until the batch's arithmetic, not the per-tick
 Python overhead, dominates. The swarm figure is one lockstep trial of real
-processes (``supervisor.launch.run_swarm``), start-up included, when that
+processes (``launcher.local.run_swarm``), start-up included, when that
 function exists.
 
 Not a test: it prints figures; nothing asserts on them.
@@ -59,8 +59,8 @@ def _case(text: str) -> tuple[int, int, int]:
 
 
 def bench_engine(cases: list[tuple[int, int, int]], duration: float) -> list[dict]:
-    from supervisor.experiment import run_experiment
-    from supervisor.experiment_spec import load_spec
+    from experiment.run import run_experiment
+    from experiment.spec import load_spec
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,13 +78,13 @@ def bench_engine(cases: list[tuple[int, int, int]], duration: float) -> list[dic
 
 
 def bench_swarm(duration: float) -> dict | None:
-    from supervisor.experiment import swarm_runner
+    from experiment.run import swarm_runner
 
     run_swarm, why = swarm_runner()
     if run_swarm is None:
         print(f"swarm: skipped ({why})")
         return None
-    from supervisor.experiment_spec import load_spec
+    from experiment.spec import load_spec
 
     with tempfile.TemporaryDirectory() as tmp:
         spec = load_spec(_spec(Path(tmp), 1, 1, duration))

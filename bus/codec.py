@@ -227,7 +227,7 @@ def _sequence(name: str, value: Any, limit: int) -> tuple[Any, ...]:
 
 
 def _links(name: str, value: Any) -> tuple[dict[str, Any], ...]:
-    """Link fault specs: at most MAX_LINKS str-keyed maps (content checked by bus.links)."""
+    """Link fault specs: at most MAX_LINKS str-keyed maps (content checked by model.links)."""
     return tuple(_str_map(name, item, 1) for item in _sequence(name, value, MAX_LINKS))
 
 
@@ -495,7 +495,7 @@ class TruthMsg(Message):
 
 @dataclass(frozen=True)
 class FaultsMsg(Message):
-    """Control plane: revision ``revision`` of the link fault specs (see bus.links)."""
+    """Control plane: revision ``revision`` of the link fault specs (see model.links)."""
 
     KIND: ClassVar[str] = "faults"
     SPEC: ClassVar[dict[str, Checker]] = {"revision": _count, "links": _links}

@@ -10,11 +10,8 @@ the same outputs as ``flexform sim``.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -32,16 +29,13 @@ from bus.codec import (
 )
 from bus.keys import parse_robot_key
 from bus.node import DELETE, Inbound, Node, update_alive
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
-from supervisor.engine import TRAJECTORY_FIELDS, EngineResult
-from supervisor.faults import process_fault_ticks
-from supervisor.reference import build_reference
-from supervisor.scenario import ProcessFault, Scenario, load_scenario, start_plan_args
+from model.faults import PROCESS_WAIT, process_fault_ticks
+from model.reference import build_reference
+from model.result import TRAJECTORY_FIELDS, EngineResult
+from model.scenario import ProcessFault, Scenario, start_plan_args
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
-#: how long to wait for a restarted agent's token, and for a kill to show [s]
-PROCESS_WAIT = 20.0
 
 
 class ProcessControl(Protocol):
@@ -80,7 +74,7 @@ class Supervisor:
     def __init__(self, scenario: Scenario, node: Node, procs: ProcessControl | None = None,
                  progress: Callable[[Supervisor], None] | None = None,
                  recorder: Any = None) -> None:
-        """``recorder``: a live supervisor.rerun_log.Recorder (None: the run is
+        """``recorder``: a live recording.rerun_log.Recorder (None: the run is
         logged to Rerun from the recorded arrays at the end, off the loop)."""
         self.sc, self.node = scenario, node
         self.recorder = recorder
@@ -286,96 +280,3 @@ class Supervisor:
                  for c in names}
         t = np.arange(self.sc.ticks) * self.sc.dt
         return EngineResult(self.sc, np.array([self.sc.seed]), t, self.data, table, self.events)
-
-
-def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
-                  live: bool = False) -> Any:
-    """A live Rerun recorder for a viewer (it also writes out_dir/run.rrd), or None.
-    ``live``: stream into the file during the run even without a viewer."""
-    if viewer == "none" and not (live and out_dir is not None):
-        return None
-    from supervisor.rerun_log import Recorder
-    rrd = None if out_dir is None else Path(out_dir) / "run.rrd"
-    if rrd is not None:
-        rrd.parent.mkdir(parents=True, exist_ok=True)
-    recorder = Recorder(rrd_path=rrd, viewer=viewer, robot_ids=scenario.robot_ids)
-    recorder.log_blueprint()
-    if recorder.web_url:
-        print(f"flexform: Rerun web viewer at {recorder.web_url}", file=sys.stderr, flush=True)
-    return recorder
-
-
-def hold_viewer(recorder: Any) -> None:
-    """Keep a web viewer we serve up until the user is done, then stop it, so
-    no process outlives the run (a native spawned viewer is the user's window)."""
-    if recorder is None or not getattr(recorder, "web_url", None):
-        return
-    try:
-        if sys.stdin.isatty():
-            print(f"flexform: the run is over; the web viewer stays at {recorder.web_url} "
-                  f"until you press Enter", file=sys.stderr, flush=True)
-            sys.stdin.readline()
-    except (KeyboardInterrupt, SystemExit):
-        pass
-    finally:
-        recorder.stop_viewer()
-
-
-def finish_recording(result: EngineResult, out_dir: Path | None, recorder: Any) -> None:
-    """Outputs of a recorded run: the files of ``flexform sim`` and run.rrd."""
-    if recorder is not None:
-        recorder.close()
-        hold_viewer(recorder)
-    if out_dir is None:
-        return
-    from supervisor.output import write_run
-    write_run(result, out_dir)
-    if recorder is None:
-        from supervisor.rerun_log import save_run
-        save_run(result, out_dir)
-
-
-def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None, viewer: str = "none") -> int:
-    recorder = live_recorder(scenario, out_dir, viewer)
-    node = Node(cfg)
-    result = None
-    try:
-        sup = Supervisor(scenario, node, recorder=recorder)
-        sup.start()
-        try:
-            sup.loop()
-        finally:
-            counters = sup.query_counters() if sup.done else {}
-            sup.stop_swarm()
-            result = sup.result(counters)
-    finally:
-        node.close()
-        if result is not None:
-            finish_recording(result, out_dir, recorder)
-        elif recorder is not None:
-            recorder.close(stop_viewer=True)
-    if out_dir is not None:
-        print(f"flexform supervisor: wrote {out_dir}", file=sys.stderr)
-    from supervisor.launch import summary
-    text, ok = summary(result, "realtime")
-    print(text, flush=True)
-    return 0 if ok else 1
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("supervisor", help="run the supervisor process",
-                       description="Publishes the formation reference, carries out the fault "
-                                   "schedule, observes and records the run.")
-    p.add_argument("--scenario", required=True, help="scenario TOML file")
-    p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
-    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
-                   help="stream the run live to a Rerun viewer (default: none, the file "
-                        "run.rrd is written at the end)")
-    add_bus_arguments(p)
-    p.set_defaults(func=_run)
-
-
-def _run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-    return run_until_signal(
-        lambda: main(scenario, bus_config_from_args(args), args.out, args.viewer), 130)

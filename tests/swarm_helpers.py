@@ -9,9 +9,9 @@ from pathlib import Path
 
 from bus.node import Node
 from bus.session import BusConfig, free_tcp_port
-from supervisor.engine import EngineResult
-from supervisor.launch import run_swarm
-from supervisor.scenario import Scenario
+from launcher.local import run_swarm
+from model.result import EngineResult
+from model.scenario import Scenario
 
 
 class SwarmRun:

@@ -1,7 +1,7 @@
 """Closed loop on the paper's two scenarios with the paper's 2% noise.
 
 The formation must settle after every change (settled windows, see
-supervisor/metrics.py) and a batch of seeds must give, seed for seed, what
+model/metrics.py) and a batch of seeds must give, seed for seed, what
 single runs give.
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supervisor.engine import simulate
-from supervisor.metrics import batch_metrics, compute_metrics
-from supervisor.scenario import load_scenario
+from engine.simulate import simulate
+from model.metrics import batch_metrics, compute_metrics
+from model.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -3,7 +3,7 @@
 own `config -q` runs only where they are installed).
 
 Every service's command is parsed with the real CLI parser
-(``supervisor.cli.build_parser().parse_args``), so a renamed flag or
+(``cli.main.build_parser().parse_args``), so a renamed flag or
 subcommand breaks this test, not the demo.
 """
 
@@ -21,8 +21,8 @@ import pytest
 
 yaml = pytest.importorskip("yaml")
 
-from supervisor.cli import build_parser  # noqa: E402
-from supervisor.scenario import load_scenario  # noqa: E402
+from cli.main import build_parser  # noqa: E402
+from model.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "docker-compose.yml"
@@ -216,7 +216,7 @@ def test_startup_order_and_restart_policies(config):
 
 
 def test_viewer_service():
-    from supervisor.rerun_log import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
+    from recording.rerun_log import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
     cfg = merged(BASE)
     viewer = cfg["services"]["viewer"]

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supervisor import cli
-from supervisor.experiment import run_experiment, swarm_runner
-from supervisor.experiment_metrics import metric_columns, recovery_times
-from supervisor.experiment_spec import burst_params, load_spec
-from supervisor.experiment_store import PARAM_COLUMNS, columns
+from cli import main as cli_main
+from experiment.metrics import metric_columns, recovery_times
+from experiment.run import run_experiment, swarm_runner
+from experiment.spec import burst_params, load_spec
+from experiment.store import PARAM_COLUMNS, columns
 
 REPO = Path(__file__).resolve().parents[1]
 BASE = REPO / "scenarios" / "paper-scenario1-delta.toml"
@@ -87,7 +87,7 @@ def test_resume_after_sigkill_gives_the_same_rows(small_sweep, tmp_path):
     out = tmp_path / "out"
     results = out / "results.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "supervisor.cli", "experiment", str(spec_path), "--out",
+        [sys.executable, "-m", "cli", "experiment", str(spec_path), "--out",
          str(out), "--jobs", "1", "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
@@ -162,7 +162,7 @@ BAD_SPECS = [
 @pytest.mark.parametrize(("extra", "field"), BAD_SPECS, ids=[f for _, f in BAD_SPECS])
 def test_bad_spec_one_line_error_naming_the_field(tmp_path, capsys, extra, field):
     spec = write_spec(tmp_path, f'base = "{BASE}"\n' + extra)
-    assert cli.main(["experiment", str(spec), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert cli_main.main(["experiment", str(spec), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f": {field}: " in err, err
 
@@ -174,7 +174,7 @@ def test_bad_spec_one_line_error_naming_the_field(tmp_path, capsys, extra, field
 ])
 def test_bad_top_level_fields(tmp_path, capsys, text, field):
     spec = write_spec(tmp_path, text.format(base=BASE))
-    assert cli.main(["experiment", str(spec), "--quiet"]) == 2
+    assert cli_main.main(["experiment", str(spec), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f": {field}: " in err, err
 

@@ -8,7 +8,7 @@ import numpy as np
 import oracle
 import pytest
 
-from agent.formation import (
+from model.formation import (
     COLUMN,
     LINE,
     RefState,
@@ -18,8 +18,8 @@ from agent.formation import (
     line_target,
     predict,
 )
-from agent.law import centre_of_rotation, wrap
-from world.kinematics import unicycle_step
+from model.kinematics import unicycle_step
+from model.law import centre_of_rotation, wrap
 
 
 def fields_close(a: RefState, b: RefState, tol: float) -> list[str]:

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.formation import COLUMN, LINE, RefState, apply_hops, as_ref, column_target, line_target
-from agent.hierarchy import Role, hop_arrays, max_depth, natural_roles, roles_without
-from agent.law import wrap
-from bus.links import REFERENCE
-from supervisor.scenario import load_scenario
+from model.formation import COLUMN, LINE, RefState, apply_hops, as_ref, column_target, line_target
+from model.hierarchy import Role, hop_arrays, max_depth, natural_roles, roles_without
+from model.law import wrap
+from model.links import REFERENCE
+from model.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

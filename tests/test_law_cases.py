@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.law import (
+from model.kinematics import unicycle_step
+from model.law import (
     at_rest_control,
     centre_of_rotation,
     field_heading,
@@ -17,8 +18,7 @@ from agent.law import (
     track,
     wrap,
 )
-from agent.params import OMEGA_MIN, REST_HOLD_RADIUS, Gains
-from world.kinematics import unicycle_step
+from model.params import OMEGA_MIN, REST_HOLD_RADIUS, Gains
 
 GAINS = Gains()
 PI = math.pi

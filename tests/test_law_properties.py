@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agent.law import line_of_sight, lyapunov, lyapunov_rate_bound, track, wrap
-from agent.params import Gains
-from world.kinematics import unicycle_step
+from model.kinematics import unicycle_step
+from model.law import line_of_sight, lyapunov, lyapunov_rate_bound, track, wrap
+from model.params import Gains
 
 GAINS = Gains()
 PROFILE = settings(derandomize=True, max_examples=200, deadline=None)

@@ -1,5 +1,5 @@
 """Link fault model: counter-based randomness, fault combination, per-message fate,
-the lockstep delivery rule and measurement noise (bus/rng.py, bus/links.py)."""
+the lockstep delivery rule and measurement noise (model/rng.py, model/links.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import zlib
 import numpy as np
 import pytest
 
-from bus.links import (
+from model.links import (
     DeliveryBuffer,
     Fate,
     FaultSpecError,
@@ -20,12 +20,12 @@ from bus.links import (
     delay_ticks,
     link_keys,
 )
-from bus.rng import stable_id, uniform
+from model.rng import stable_id, uniform
 
 SEED = 1234
 
 
-# ------------------------------------------------------------ bus.rng
+# ------------------------------------------------------------ model.rng
 
 def test_uniform_is_a_pure_function_of_its_inputs():
     a = uniform(SEED, 7, 9, np.arange(1000), 3)

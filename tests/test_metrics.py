@@ -1,4 +1,4 @@
-"""Metrics of a run (supervisor/metrics.py): definitions on made-up errors,
+"""Metrics of a run (model/metrics.py): definitions on made-up errors,
 the batched version against the per-trial one, NaN samples, real runs."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supervisor.engine import COUNTER_FIELDS, EngineResult, simulate
-from supervisor.metrics import (
+from engine.simulate import simulate
+from model.metrics import (
     ROBOT_STATS,
     SETTLE_THRESHOLD,
     TRANSIENT,
@@ -19,8 +19,8 @@ from supervisor.metrics import (
     compute_metrics,
     settled_windows,
 )
-from supervisor.scenario import load_scenario
-from supervisor.sim import with_duration
+from model.result import COUNTER_FIELDS, EngineResult
+from model.scenario import load_scenario, with_duration
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 S1 = SCENARIOS / "paper-scenario1-delta.toml"

@@ -1,4 +1,4 @@
-"""Every validation rule of supervisor/scenario.py, one case each.
+"""Every validation rule of model/scenario.py, one case each.
 
 Each case breaks a valid scenario in one way, writes it as TOML and loads
 it: the error must be a single line that names the file and the field.
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from supervisor.cli import main
-from supervisor.scenario import ScenarioError, load_scenario
+from cli.main import main
+from model.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -364,7 +364,7 @@ def test_cli_subprocess_exit_2_without_traceback(tmp_path, kind):
         path.write_text("duration = [\n", encoding="utf-8")
     elif kind == "invalid":
         path.write_text(to_toml(setter("robots[2].id", "a")()), encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "supervisor.cli", "sim", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "cli", "sim", str(path), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
@@ -381,15 +381,15 @@ def test_start_plan_round_trips_and_tells_scenarios_apart():
     import tomllib
 
     from bus.codec import PlanMsg, decode, encode
-    from supervisor.scenario import (
+    from model.scenario import (
         ScenarioMismatchError,
         check_start_plan,
         parse_scenario,
         scenario_digest,
         start_plan_args,
         to_toml,
+        with_duration,
     )
-    from supervisor.sim import with_duration
 
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         scenario = load_scenario(path)

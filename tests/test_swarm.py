@@ -20,11 +20,10 @@ import pytest
 from swarm_helpers import SwarmRun, wait_until
 
 from bus.codec import StatusMsg, decode
-from bus.links import LinkFault
-from supervisor.engine import simulate
-from supervisor.metrics import compute_metrics
-from supervisor.scenario import ProcessFault, load_scenario
-from supervisor.sim import with_duration
+from engine.simulate import simulate
+from model.links import LinkFault
+from model.metrics import compute_metrics
+from model.scenario import ProcessFault, load_scenario, with_duration
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,7 +60,7 @@ def test_lockstep_converges_and_equals_engine(tmp_path):
     _assert_same(result, simulate(scenario))
     assert (tmp_path / "run" / "trajectory.csv").exists()
     # the swarm's recording has the same entity tree as flexform sim's
-    from supervisor.rerun_log import expected_entities, recording_entities, verify_rrd
+    from recording.rerun_log import expected_entities, recording_entities, verify_rrd
     rrd = tmp_path / "run" / "run.rrd"
     verify_rrd(rrd)
     missing = expected_entities(scenario.robot_ids) - set(recording_entities(rrd))
@@ -185,7 +184,7 @@ def _children_of_swarm(tag: str) -> list[int]:
             cmd = Path(f"/proc/{entry}/cmdline").read_bytes().decode(errors="replace")
         except OSError:
             continue
-        if tag in cmd and "supervisor.cli" in cmd and int(entry) != os.getpid():
+        if tag in cmd and "cli.main" in cmd and int(entry) != os.getpid():
             pids.append(int(entry))
     return pids
 
@@ -194,7 +193,7 @@ def _children_of_swarm(tag: str) -> list[int]:
 def test_up_leaves_no_child_behind(tmp_path, interrupt):
     tag = f"orphans{os.getpid()}{int(interrupt)}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "supervisor.cli", "up", str(SCENARIO1), "--duration", "4",
+        [sys.executable, "-m", "cli", "up", str(SCENARIO1), "--duration", "4",
          "--out", str(tmp_path / "run"), "--quiet", "--swarm", tag],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     if interrupt:
@@ -304,12 +303,12 @@ def test_a_process_started_from_another_scenario_stops_with_one_line(tmp_path, r
     from bus.codec import PlanMsg
     from bus.node import Node
     from bus.session import BusConfig, free_tcp_port, session_scope
-    from supervisor.scenario import start_plan_args
+    from model.scenario import start_plan_args
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     scenario = load_scenario(SCENARIO1)
     swarm = f"mismatch{role}"
-    argv = [sys.executable, "-m", "supervisor.cli", role, "--scenario", str(SCENARIO1),
+    argv = [sys.executable, "-m", "cli", role, "--scenario", str(SCENARIO1),
             "--connect", endpoint, "--swarm", swarm]
     if role == "agent":
         argv += ["--robot", "2"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from bus.codec import OdomMsg, TruthMsg, decode, encode
 from bus.keys import Keys
-from supervisor.scenario import load_scenario
+from model.scenario import load_scenario
 from world.process import World
 
 SCENARIO1 = Path(__file__).resolve().parents[1] / "scenarios" / "paper-scenario1-delta.toml"

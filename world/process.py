@@ -2,7 +2,7 @@
 
 Integrates every robot's unicycle kinematics (1), publishes each robot's
 odometry on that robot's own key and the clock, and applies the commands
-it hears, with the safe stop of world/actuation.py for silent agents.
+it hears, with the safe stop of model/actuation.py for silent agents.
 Once a tick, before it steps, it publishes the ground truth for observers
 (every pose and the commands heard for the tick, one message).
 
@@ -43,11 +43,10 @@ from bus.session import (
     bus_config_from_args,
     run_until_signal,
 )
-from supervisor.faults import process_fault_ticks
-from supervisor.process import PROCESS_WAIT
-from supervisor.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
-from world.actuation import applied_command
-from world.kinematics import unicycle_step
+from model.actuation import applied_command
+from model.faults import PROCESS_WAIT, process_fault_ticks
+from model.kinematics import unicycle_step
+from model.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
 
 #: lockstep: how long to wait for a live agent's command before giving up on it [s]
 COMMAND_WAIT = 2.0

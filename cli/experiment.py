@@ -1,0 +1,66 @@
+"""``flexform experiment``: a resumable fault-injection sweep (experiment/)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from experiment.run import DEFAULT_OUT_ROOT, MODES, run_experiment
+from experiment.spec import SpecError, load_spec
+
+
+def main(config: argparse.Namespace) -> int:
+    if config.regenerate_docs:
+        from experiment.docs import regenerate_docs
+        if config.spec is not None:
+            raise SpecError("--regenerate-docs runs every spec under --specs; give no SPEC")
+        regenerate_docs(Path(config.specs), Path(config.out or DEFAULT_OUT_ROOT),
+                        Path(config.docs), jobs=config.jobs, quiet=config.quiet)
+        return 0
+    if config.spec is None:
+        raise SpecError("SPEC: missing (an experiment spec .toml, or --regenerate-docs)")
+    spec = load_spec(config.spec)
+    out = Path(config.out) if config.out else DEFAULT_OUT_ROOT / spec.name
+    summary = run_experiment(spec, out, jobs=config.jobs, mode=config.mode, quiet=config.quiet,
+                             swarm_subset=config.swarm_subset)
+    if not config.quiet:
+        print(f"{spec.name}: {summary.trials} trials ({summary.ran} run now, "
+              f"{summary.skipped} already done) in {summary.seconds:.1f} s; swarm: "
+              f"{summary.swarm}; report: {summary.report}", file=sys.stderr)
+    return 0
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "experiment", help="fault-injection sweep over a grid (resumable)",
+        description="Run an experiment spec (scenarios/experiments/README.md): a grid of link "
+                    "and process faults x seeds, in the batched engine, with resume; write "
+                    "results.csv, figures and report.md.")
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the experiment spec")
+    p.add_argument("--out", help="output directory (default runs/experiments/<name>; with "
+                                 "--regenerate-docs the root of the runs)")
+    p.add_argument("--jobs", type=_positive, default=1,
+                   help="worker processes for engine batches (default 1)")
+    p.add_argument("--mode", choices=MODES, default="engine",
+                   help="engine: every trial in the in-process engine, plus the spec's swarm "
+                        "subset as real processes; swarm: every trial as real processes")
+    p.add_argument("--swarm-subset", type=_positive, default=None, metavar="N",
+                   help="override the spec's swarm_subset (0: no swarm runs)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--regenerate-docs", action="store_true",
+                   help="run every spec under --specs and rewrite docs/experiments.md")
+    p.add_argument("--specs", default="scenarios/experiments",
+                   help="folder of specs for --regenerate-docs")
+    p.add_argument("--docs", default="docs", help="docs folder for --regenerate-docs")
+    p.set_defaults(func=main)

@@ -1,0 +1,69 @@
+"""``flexform faults set|clear``: change link faults on a running swarm.
+
+Publishes a :class:`~bus.codec.FaultsMsg` on ``ctl/faults``. Every agent
+applies it on its receiving side on top of the scenario's schedule; times
+in a runtime fault (``start``, ``end``) count from the moment the agent
+receives it. ``clear`` removes every runtime fault.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+from bus.codec import FaultsMsg
+from bus.node import Node
+from bus.session import add_bus_arguments, bus_config_from_args
+from model.links import FaultSpecError, LinkFault
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("faults", help="set or clear link faults on a running swarm",
+                       description="Set or clear link faults on a running swarm (applied by "
+                                   "the receiving agents from the moment they hear it).")
+    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    s = actions.add_parser("set", help="add a link fault")
+    s.add_argument("--link", default="*->*", help="directed link 'src->dst', * for any "
+                                                   "(default *->*)")
+    s.add_argument("--drop", type=float, default=0.0, help="drop probability 0..1")
+    s.add_argument("--latency", type=float, default=0.0, help="added delay [s]")
+    s.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter [s]")
+    s.add_argument("--duplicate", type=float, default=0.0, help="duplication probability")
+    s.add_argument("--reorder", type=float, default=0.0, help="reordering probability")
+    s.add_argument("--down", action="store_true", help="link down (drop everything)")
+    s.add_argument("--for", dest="duration", type=float, default=None,
+                   help="seconds until the fault ends by itself (default: until cleared)")
+    s.add_argument("--revision", type=int, default=None, help=argparse.SUPPRESS)
+    add_bus_arguments(s)
+    s.set_defaults(func=_run)
+    c = actions.add_parser("clear", help="remove every runtime link fault")
+    add_bus_arguments(c)
+    c.set_defaults(func=_run)
+
+
+def fault_from_args(args: argparse.Namespace) -> LinkFault:
+    end = math.inf if args.duration is None else args.duration
+    return LinkFault(link=args.link, drop=args.drop, latency=args.latency, jitter=args.jitter,
+                     duplicate=args.duplicate, reorder=args.reorder, down=args.down, end=end)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from cli.main import UsageError
+
+    links: tuple[dict, ...] = ()
+    if args.action == "set":
+        try:
+            links = (fault_from_args(args).to_dict(),)
+        except FaultSpecError as err:
+            raise UsageError(str(err)) from None
+    revision = int(time.time() * 1000)
+    node = Node(bus_config_from_args(args), open_timeout=5.0)
+    try:
+        node.publish(node.keys.faults(), FaultsMsg(revision=revision, links=links))
+        time.sleep(0.3)  # let the router pass it on before the session closes
+    finally:
+        node.close()
+    what = f"{len(links)} fault(s)" if links else "cleared"
+    print(f"flexform faults: revision {revision} published ({what})")
+    return 0

@@ -1,0 +1,64 @@
+"""``flexform supervisor``: the supervisor process with its recording.
+
+The process (supervisor/process.py) publishes the reference, carries out the
+fault schedule and records samples; this command wires it to a bus, a live
+Rerun recorder and the run's output files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bus.node import Node
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
+from cli.summary import summary
+from model.scenario import Scenario, load_scenario
+from recording.live import finish_recording, live_recorder
+from supervisor.process import Supervisor
+
+
+def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None, viewer: str = "none") -> int:
+    recorder = live_recorder(scenario, out_dir, viewer)
+    node = Node(cfg)
+    result = None
+    try:
+        sup = Supervisor(scenario, node, recorder=recorder)
+        sup.start()
+        try:
+            sup.loop()
+        finally:
+            counters = sup.query_counters() if sup.done else {}
+            sup.stop_swarm()
+            result = sup.result(counters)
+    finally:
+        node.close()
+        if result is not None:
+            finish_recording(result, out_dir, recorder)
+        elif recorder is not None:
+            recorder.close(stop_viewer=True)
+    if out_dir is not None:
+        print(f"flexform supervisor: wrote {out_dir}", file=sys.stderr)
+    text, ok = summary(result, "realtime")
+    print(text, flush=True)
+    return 0 if ok else 1
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("supervisor", help="run the supervisor process",
+                       description="Publishes the formation reference, carries out the fault "
+                                   "schedule, observes and records the run.")
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
+    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
+                   help="stream the run live to a Rerun viewer (default: none, the file "
+                        "run.rrd is written at the end)")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    return run_until_signal(
+        lambda: main(scenario, bus_config_from_args(args), args.out, args.viewer), 130)

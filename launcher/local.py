@@ -1,0 +1,185 @@
+"""The local swarm: every part its own OS process, children of this one.
+
+Starts a Zenoh router, the world and one agent process per robot as
+children, runs the supervisor in this process (it owns the children, so it
+can kill, pause and restart them on schedule), shows a live progress line,
+writes the run's outputs and a summary, and exits non-zero when the
+formation did not converge. Ctrl-C or SIGTERM stops every child and still
+writes what was recorded; children also die with this process
+(PR_SET_PDEATHSIG), so none is left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bus.node import Node
+from bus.session import (
+    TIME_MODES,
+    BusConfig,
+    express_from_env,
+    free_tcp_port,
+)
+from model.result import EngineResult
+from model.scenario import Scenario, to_toml
+from recording.live import finish_recording, live_recorder
+from supervisor.process import Supervisor
+
+MODES = TIME_MODES
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the launcher dies, even by SIGKILL."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class LocalProcesses:
+    """Children of this process: spawn, signal, reap. Also the ProcessControl
+    the supervisor uses for the scenario's process faults."""
+
+    def __init__(self, scenario_file: Path, endpoint: str, mode: str, log_dir: Path,
+                 swarm: str) -> None:
+        self.scenario_file, self.endpoint, self.mode = scenario_file, endpoint, mode
+        self.log_dir, self.swarm = log_dir, swarm
+        self.children: dict[str, subprocess.Popen] = {}
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def _argv(self, name: str) -> list[str]:
+        base = [sys.executable, "-m", "cli"]
+        bus = ["--connect", self.endpoint, "--swarm", self.swarm]
+        if name == "router":
+            return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm]
+        common = ["--scenario", str(self.scenario_file), "--time-mode", self.mode, *bus]
+        if name == "world":
+            return [*base, "world", *common]
+        return [*base, "agent", "--robot", name, *common]
+
+    def spawn(self, name: str) -> None:
+        log = (self.log_dir / f"{'agent-' + name if name not in ('router', 'world') else name}"
+               f".log").open("ab")
+        self.children[name] = subprocess.Popen(
+            self._argv(name), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent)
+        log.close()
+
+    # ProcessControl
+    def kill(self, target: str) -> None:
+        child = self.children.get(target)
+        if child is not None and child.poll() is None:
+            child.kill()
+            child.wait()
+
+    def restart(self, target: str) -> None:
+        self.kill(target)
+        self.spawn(target)
+
+    def pause(self, target: str, duration: float) -> None:
+        child = self.children.get(target)
+        if child is not None and child.poll() is None:
+            child.send_signal(signal.SIGSTOP)
+
+    def resume(self, target: str) -> None:
+        child = self.children.get(target)
+        if child is not None and child.poll() is None:
+            child.send_signal(signal.SIGCONT)
+
+    def stop_all(self, grace: float = 5.0) -> None:
+        """SIGCONT + SIGTERM everyone, wait, then SIGKILL what is left."""
+        for child in self.children.values():
+            if child.poll() is None:
+                child.send_signal(signal.SIGCONT)
+                child.terminate()
+        deadline = time.monotonic() + grace
+        for child in self.children.values():
+            try:
+                child.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+
+
+class Progress:
+    """One status line, redrawn at most every ``every`` seconds."""
+
+    def __init__(self, quiet: bool, every: float = 0.5) -> None:
+        self.quiet, self.every, self.last = quiet, every, 0.0
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, sup: Supervisor) -> None:
+        now = time.monotonic()
+        if self.quiet or now - self.last < self.every:
+            return
+        self.last = now
+        t = sup.tick * sup.sc.dt
+        worst = int(np.argmax(sup.worst_e_l))
+        faults = [f.link for f in sup.sc.link_faults if f.active(t)]
+        procs = [f"{e[1]} {e[2]}" for e in sup.events[-1:]] if sup.events else []
+        line = (f"t {t:6.2f}/{sup.sc.duration:.2f} s | worst e_l {sup.worst_e_l[worst]:.3f} m "
+                f"(robot {sup.ids[worst]}) | agents {len(sup.alive)}/{len(sup.ids)} | faults: "
+                f"{', '.join(faults + procs) or 'none'}")
+        print(("\r" + line.ljust(110)) if self.tty else line, end="" if self.tty else "\n",
+              file=sys.stderr, flush=True)
+
+    def end(self) -> None:
+        if self.tty and not self.quiet:
+            print(file=sys.stderr)
+
+
+def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None = None,
+              quiet: bool = True, *, swarm: str = "default",
+              endpoint: str | None = None, viewer: str = "none",
+              live_recording: bool = False) -> EngineResult:
+    """Run ``scenario`` as a real swarm of processes; return what was recorded.
+
+    Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
+    to ``out_dir`` (a temporary folder if None).
+    """
+    import tempfile
+
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="flexform-"))
+    out.mkdir(parents=True, exist_ok=True)
+    scenario_file = out / "scenario.toml"
+    scenario_file.write_text(to_toml(scenario), encoding="utf-8")
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
+    procs = LocalProcesses(scenario_file, endpoint, mode, out / "logs", swarm)
+    progress = Progress(quiet)
+    recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
+                             live_recording)
+    result = None
+    try:
+        procs.spawn("router")
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm,
+                              express=express_from_env()), open_timeout=20)
+        try:
+            sup = Supervisor(scenario, node, procs, progress, recorder)
+            sup.start()
+            procs.spawn("world")
+            for rid in scenario.robot_ids:
+                procs.spawn(rid)
+            try:
+                sup.loop()
+            finally:
+                progress.end()
+                counters = sup.query_counters(timeout=1.0) if sup.done else {}
+                sup.stop_swarm()
+                result = sup.result(counters)
+        finally:
+            node.close()
+    finally:
+        procs.stop_all()
+        if result is not None:
+            finish_recording(result, out if out_dir is not None else None, recorder)
+        elif recorder is not None:
+            recorder.close(stop_viewer=True)
+    return result

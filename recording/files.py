@@ -1,0 +1,129 @@
+"""What a run leaves on disk: trajectory.csv, metrics.json, routes.png, errors.png.
+
+``trajectory.csv`` has one row per robot per sample, ordered by sample then
+robot, with the columns :data:`CSV_COLUMNS`. Floats are written with
+``repr`` (the shortest text that reads back to the same float), because
+runs are compared with each other to 1e-6 and better; a value the run did
+not record is ``nan``. ``metrics.json`` holds
+:func:`model.metrics.compute_metrics` of the chosen trial and, for a
+batch of more than one trial, a ``"trials"`` list with every trial's metrics.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from model.metrics import compute_metrics
+from model.result import TRAJECTORY_FIELDS
+from recording.plots import plot_errors, plot_routes
+
+CSV_COLUMNS = ("t", "robot", *TRAJECTORY_FIELDS)
+FILES = {"trajectory": "trajectory.csv", "metrics": "metrics.json", "routes": "routes.png",
+         "errors": "errors.png"}
+
+
+def write_run(result: Any, out_dir: str | Path, trial: int = 0) -> dict[str, Path]:
+    """Write the four files of ``trial`` into ``out_dir`` (created if needed).
+
+    Returns {"trajectory", "metrics", "routes", "errors"} -> path.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {key: out / name for key, name in FILES.items()}
+    write_trajectory(result, paths["trajectory"], trial)
+    write_metrics(result, paths["metrics"], trial)
+    plot_routes(result, paths["routes"], trial)
+    plot_errors(result, paths["errors"], trial)
+    return paths
+
+
+def write_trajectory(result: Any, path: str | Path, trial: int = 0) -> Path:
+    t = np.asarray(result.t, dtype=float).tolist()
+    K, ids = len(t), result.ids
+    columns = []
+    for name in TRAJECTORY_FIELDS:
+        if name in result.data:
+            values = np.asarray(result.data[name][trial], dtype=float)
+        else:
+            values = np.full((K, len(ids)), np.nan)
+        columns.append([[repr(v) for v in row] for row in values.tolist()])
+    path = Path(path)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(CSV_COLUMNS)
+        for k in range(K):
+            tk = repr(t[k])
+            for i, rid in enumerate(ids):
+                writer.writerow([tk, rid, *(col[k][i] for col in columns)])
+    return path
+
+
+def _json_ready(value: Any) -> Any:
+    """NaN/inf as null: JSON has no such numbers."""
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def run_metrics(result: Any, trial: int = 0) -> dict:
+    """metrics.json's content: the trial's metrics, plus all trials of a batch."""
+    metrics = compute_metrics(result, trial)
+    n = len(result.seeds)
+    if n > 1:
+        metrics["trials"] = [compute_metrics(result, b) for b in range(n)]
+    return metrics
+
+
+def write_metrics(result: Any, path: str | Path, trial: int = 0) -> Path:
+    path = Path(path)
+    path.write_text(json.dumps(_json_ready(run_metrics(result, trial)), indent=2,
+                               allow_nan=False) + "\n", encoding="utf-8")
+    return path
+
+
+@dataclass
+class Trajectory:
+    """A trajectory.csv read back: ``data[field]`` has shape (1, K, robots),
+    like a one-trial :class:`~engine.simulate.EngineResult`."""
+
+    ids: tuple[str, ...]
+    t: np.ndarray
+    data: dict[str, np.ndarray]
+
+
+def read_trajectory(path: str | Path) -> Trajectory:
+    """Read a trajectory.csv written by :func:`write_run`."""
+    with Path(path).open(newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        if tuple(header) != CSV_COLUMNS:
+            raise ValueError(f"{path}: expected columns {', '.join(CSV_COLUMNS)}, got "
+                             f"{', '.join(header)}")
+        rows = list(reader)
+    ids: list[str] = []
+    for row in rows:
+        if row[1] in ids:
+            break
+        ids.append(row[1])
+    N = len(ids)
+    if N == 0 or len(rows) % N:
+        raise ValueError(f"{path}: {len(rows)} rows is not a whole number of samples of "
+                         f"{N} robots")
+    K = len(rows) // N
+    if any(rows[k * N + i][1] != rid for k in range(K) for i, rid in enumerate(ids)):
+        raise ValueError(f"{path}: rows are not ordered by sample, then robot")
+    values = np.array([[float(v) for v in row[2:]] for row in rows]).reshape(K, N, -1)
+    t = np.array([float(rows[k * N][0]) for k in range(K)])
+    data = {name: values[None, :, :, j] for j, name in enumerate(TRAJECTORY_FIELDS)}
+    return Trajectory(tuple(ids), t, data)

@@ -1,0 +1,61 @@
+"""Recording a swarm run: a live Rerun recorder, and the files of a finished run.
+
+Used by the supervisor command and by ``flexform up``; the supervisor process
+itself only hands samples to whatever recorder it is given.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from model.result import EngineResult
+from model.scenario import Scenario
+
+
+def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
+                  live: bool = False) -> Any:
+    """A live Rerun recorder for a viewer (it also writes out_dir/run.rrd), or None.
+    ``live``: stream into the file during the run even without a viewer."""
+    if viewer == "none" and not (live and out_dir is not None):
+        return None
+    from recording.rerun_log import Recorder
+    rrd = None if out_dir is None else Path(out_dir) / "run.rrd"
+    if rrd is not None:
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+    recorder = Recorder(rrd_path=rrd, viewer=viewer, robot_ids=scenario.robot_ids)
+    recorder.log_blueprint()
+    if recorder.web_url:
+        print(f"flexform: Rerun web viewer at {recorder.web_url}", file=sys.stderr, flush=True)
+    return recorder
+
+
+def hold_viewer(recorder: Any) -> None:
+    """Keep a web viewer we serve up until the user is done, then stop it, so
+    no process outlives the run (a native spawned viewer is the user's window)."""
+    if recorder is None or not getattr(recorder, "web_url", None):
+        return
+    try:
+        if sys.stdin.isatty():
+            print(f"flexform: the run is over; the web viewer stays at {recorder.web_url} "
+                  f"until you press Enter", file=sys.stderr, flush=True)
+            sys.stdin.readline()
+    except (KeyboardInterrupt, SystemExit):
+        pass
+    finally:
+        recorder.stop_viewer()
+
+
+def finish_recording(result: EngineResult, out_dir: Path | None, recorder: Any) -> None:
+    """Outputs of a recorded run: the files of ``flexform sim`` and run.rrd."""
+    if recorder is not None:
+        recorder.close()
+        hold_viewer(recorder)
+    if out_dir is None:
+        return
+    from recording.files import write_run
+    write_run(result, out_dir)
+    if recorder is None:
+        from recording.rerun_log import save_run
+        save_run(result, out_dir)

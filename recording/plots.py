@@ -1,0 +1,168 @@
+"""Figures of a run in the style of the paper's Figs. 7-10.
+
+- :func:`plot_routes`: the route of every robot and, dashed, of the
+  formation reference, with the formation drawn at a few instants (each robot
+  joined to the robot it hears from, a heading triangle per robot) (Figs. 7-8).
+- :func:`plot_errors`: each robot's distance error e_l and orientation
+  error e_θ against time, two panels, with the changes of the reference's
+  motion or of the formation marked and the settled windows shaded
+  (Figs. 9-10).
+
+matplotlib draws with its Agg canvas, chosen inside each function (no
+pyplot, no global backend switch, nothing at import).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from model.metrics import TRANSIENT, change_times, run_end, settled_windows
+
+#: how many instants the route figure draws the formation at (at least)
+SHAPE_INSTANTS = 6
+#: figure size [in] and resolution [dpi]
+ROUTES_SIZE = (7.5, 6.5)
+ERRORS_SIZE = (9.0, 6.5)
+DPI = 120
+
+
+def _figure(size: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+#: most robots named one by one in a legend; a larger swarm gets none (its
+#: colours still tell robots apart, and a legend of 32 columns collapses the axes)
+MAX_LEGEND = 12
+
+
+def _legend(ax: Any, n: int, **kwargs: Any) -> None:
+    if n <= MAX_LEGEND:
+        ax.legend(fontsize=8, **kwargs)
+
+
+def _colours(n: int) -> list:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10"]
+    return [cmap(i % 10) for i in range(n)]
+
+
+def shape_instants(t: np.ndarray, changes: list[float], n: int = SHAPE_INSTANTS) -> list[int]:
+    """Sample indices to draw the formation at: the start, just before each
+    change, the end, and midpoints of the longest gaps until there are n."""
+    if t.size == 0:
+        return []
+    marks = {0, t.size - 1}
+    for c in changes:
+        marks.add(int(np.clip(np.searchsorted(t, c - 1e-9) - 1, 0, t.size - 1)))
+    picks = sorted(marks)
+    while len(picks) < min(n, t.size):
+        gaps = np.diff(picks)
+        g = int(np.argmax(gaps))
+        if gaps[g] < 2:
+            break
+        picks.insert(g + 1, picks[g] + int(gaps[g]) // 2)
+    return picks
+
+
+def formation_edges(scenario: Any, t: float) -> list[tuple[str, str]]:
+    """(robot, upstream robot) pairs of the formation at time t: members to
+    their subgroup leader, follower leaders to the preceding leader (Fig. 4)."""
+    phase = scenario.phases[scenario.phase_at(t)]
+    edges = []
+    for group in phase.subgroups:
+        if group.follows is not None:
+            edges.append((group.leader, group.follows))
+        edges.extend((m.robot, group.leader) for m in group.members)
+    return edges
+
+
+def _triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:
+    """Vertices of a heading triangle centred on (x, y), pointing along θ."""
+    body = np.array([[1.0, 0.0], [-0.6, 0.5], [-0.6, -0.5]]) * size
+    c, s = np.cos(theta), np.sin(theta)
+    return body @ np.array([[c, s], [-s, c]]) + (x, y)
+
+
+def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
+    """Routes of all robots and the reference; formation shape at a few instants."""
+    from matplotlib.patches import Polygon
+
+    from model.reference import build_reference
+
+    path = Path(path)
+    ids = result.ids
+    x, y, theta = (np.asarray(result.data[f][trial], dtype=float) for f in ("x", "y", "theta"))
+    ref = build_reference(result.scenario)
+    t = np.asarray(result.t, dtype=float)
+    fig = _figure(ROUTES_SIZE)
+    ax = fig.add_subplot()
+    ax.plot(ref.x[:t.size], ref.y[:t.size], "k--", lw=1.0, label="reference")
+    colours = _colours(len(ids))
+    index = {rid: i for i, rid in enumerate(ids)}
+    for i, rid in enumerate(ids):
+        ax.plot(x[:, i], y[:, i], color=colours[i], lw=1.2, label=f"robot {rid}")
+    span = np.nanmax([np.nanmax(x) - np.nanmin(x), np.nanmax(y) - np.nanmin(y), 1.0])
+    size = 0.025 * span
+    for k in shape_instants(t, change_times(result)):
+        ok = ~(np.isnan(x[k]) | np.isnan(y[k]) | np.isnan(theta[k]))
+        for a, b in formation_edges(result.scenario, float(t[k])):
+            i, j = index[a], index[b]
+            if ok[i] and ok[j]:
+                ax.plot([x[k, i], x[k, j]], [y[k, i], y[k, j]], color="0.35", lw=0.8)
+        for i in np.flatnonzero(ok):
+            ax.add_patch(Polygon(_triangle(x[k, i], y[k, i], theta[k, i], size), closed=True,
+                                 facecolor=colours[i], edgecolor="k", lw=0.5, zorder=3))
+        ax.plot(ref.x[k], ref.y[k], "k+", ms=6)
+        ax.annotate(f"{t[k]:.0f} s", (ref.x[k], ref.y[k]), textcoords="offset points",
+                    xytext=(4, 4), fontsize=7, color="0.2")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{result.scenario.name}: routes (seed {int(result.seeds[trial])})")
+    ax.grid(True, lw=0.3)
+    _legend(ax, len(result.ids), loc="best")
+    fig.savefig(path)
+    return path
+
+
+def plot_errors(result: Any, path: str | Path, trial: int = 0,
+                transient: float = TRANSIENT) -> Path:
+    """Distance and orientation errors of every robot against time."""
+    path = Path(path)
+    ids = result.ids
+    t = np.asarray(result.t, dtype=float)
+    e_l = np.asarray(result.data["e_l"][trial], dtype=float)
+    e_th = np.asarray(result.data["e_theta"][trial], dtype=float)
+    changes = change_times(result)
+    windows = settled_windows(changes, run_end(result), transient)
+    fig = _figure(ERRORS_SIZE)
+    ax_l, ax_th = fig.subplots(2, 1, sharex=True)
+    colours = _colours(len(ids))
+    for i, rid in enumerate(ids):
+        ax_l.plot(t, e_l[:, i], color=colours[i], lw=1.0, label=f"robot {rid}")
+        ax_th.plot(t, e_th[:, i], color=colours[i], lw=1.0, label=f"robot {rid}")
+    for ax in (ax_l, ax_th):
+        for c in changes:
+            ax.axvline(c, color="0.3", ls="--", lw=0.8)
+        for a, b in windows:
+            ax.axvspan(a, b, color="tab:green", alpha=0.12, lw=0)
+        ax.grid(True, lw=0.3)
+    ax_l.set_yscale("log")
+    ax_l.set_ylim(1e-3, max(10.0, float(np.nanmax(e_l, initial=1.0)) * 1.5))
+    ax_l.set_ylabel("distance error $e_l$ [m]")
+    ax_th.set_ylabel(r"orientation error $e_\theta$ [rad]")
+    ax_th.set_xlabel("t [s]")
+    ax_l.set_title(f"{result.scenario.name}: tracking errors (seed {int(result.seeds[trial])}); "
+                   "dashed: changes, green: settled windows", fontsize=9)
+    _legend(ax_l, len(ids), loc="upper right", ncol=min(len(ids), 6))
+    fig.savefig(path)
+    return path
