@@ -15,28 +15,28 @@
 
 services:
   world:
-    command: ["world", "--scenario", "scenarios/compose-demo-faults.toml", "--time-mode", "realtime",
+    command: ["world", "scenarios/compose-demo-faults.toml", "--time-mode", "realtime",
               "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
 
   supervisor:
-    command: ["supervisor", "--scenario", "scenarios/compose-demo-faults.toml",
+    command: ["supervisor", "scenarios/compose-demo-faults.toml",
               "--out", "runs/${FLEXFORM_RUN:-compose-demo-faults}", "--viewer", "${FLEXFORM_VIEWER:-none}",
               "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
 
   robot1:
-    command: ["agent", "--robot", "1", "--scenario", "scenarios/compose-demo-faults.toml",
+    command: ["agent", "--robot", "1", "scenarios/compose-demo-faults.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
 
   robot2:
-    command: ["agent", "--robot", "2", "--scenario", "scenarios/compose-demo-faults.toml",
+    command: ["agent", "--robot", "2", "scenarios/compose-demo-faults.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
 
   robot3:
-    command: ["agent", "--robot", "3", "--scenario", "scenarios/compose-demo-faults.toml",
+    command: ["agent", "--robot", "3", "scenarios/compose-demo-faults.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     # explicit here too: the kill at 21 s relies on it
     restart: on-failure
 
   robot4:
-    command: ["agent", "--robot", "4", "--scenario", "scenarios/compose-demo-faults.toml",
+    command: ["agent", "--robot", "4", "scenarios/compose-demo-faults.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]

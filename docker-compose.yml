@@ -62,7 +62,7 @@ services:
 
   world:
     <<: *flexform
-    command: ["world", "--scenario", "scenarios/compose-demo.toml", "--time-mode", "realtime",
+    command: ["world", "scenarios/compose-demo.toml", "--time-mode", "realtime",
               "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     depends_on:
       router:
@@ -73,7 +73,7 @@ services:
     # prints a per-robot summary and exits 0 when the formation converged.
     # FLEXFORM_VIEWER=web streams the run live into the viewer service below
     # (docs/docker.md, "Rerun viewer")
-    command: ["supervisor", "--scenario", "scenarios/compose-demo.toml",
+    command: ["supervisor", "scenarios/compose-demo.toml",
               "--out", "runs/${FLEXFORM_RUN:-compose-demo}", "--viewer", "${FLEXFORM_VIEWER:-none}",
               "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     volumes:
@@ -98,7 +98,7 @@ services:
   # memory). The "stop" at the end of the run is a clean exit 0: no restart.
   robot1:
     <<: *flexform
-    command: ["agent", "--robot", "1", "--scenario", "scenarios/compose-demo.toml",
+    command: ["agent", "--robot", "1", "scenarios/compose-demo.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     restart: on-failure
     depends_on:
@@ -107,7 +107,7 @@ services:
 
   robot2:
     <<: *flexform
-    command: ["agent", "--robot", "2", "--scenario", "scenarios/compose-demo.toml",
+    command: ["agent", "--robot", "2", "scenarios/compose-demo.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     restart: on-failure
     depends_on:
@@ -116,7 +116,7 @@ services:
 
   robot3:
     <<: *flexform
-    command: ["agent", "--robot", "3", "--scenario", "scenarios/compose-demo.toml",
+    command: ["agent", "--robot", "3", "scenarios/compose-demo.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     restart: on-failure
     depends_on:
@@ -125,7 +125,7 @@ services:
 
   robot4:
     <<: *flexform
-    command: ["agent", "--robot", "4", "--scenario", "scenarios/compose-demo.toml",
+    command: ["agent", "--robot", "4", "scenarios/compose-demo.toml",
               "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     restart: on-failure
     depends_on:

@@ -353,7 +353,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="One robot's agent: hears only its upstream over Zenoh, "
                                    "tracks its formation point with the vector-field law.")
     p.add_argument("--robot", required=True, help="robot id (from the scenario)")
-    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     add_time_mode_argument(p)
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     add_bus_arguments(p)

@@ -90,7 +90,7 @@ def bench_swarm(duration: float) -> dict | None:
         spec = load_spec(_spec(Path(tmp), 1, 1, duration))
         scenario = spec.scenario(spec.points()[0])
         started = time.perf_counter()
-        run_swarm(scenario, mode="lockstep", out_dir=Path(tmp) / "swarm", quiet=True)
+        run_swarm(scenario, time_mode="lockstep", out_dir=Path(tmp) / "swarm", quiet=True)
         wall = time.perf_counter() - started
     return {"case": f"1 lockstep trial, {duration:g} s simulated", "trials": 1, "wall": wall,
             "per_min": 60 / wall}

@@ -444,7 +444,7 @@ def p5(repeats: int = 3) -> None:
             for i in range(repeats):
                 t0 = time.perf_counter()
                 agent = subprocess.Popen(
-                    [*CLI, "agent", "--robot", "1", "--scenario", str(SCENARIO1), "--connect",
+                    [*CLI, "agent", "--robot", "1", str(SCENARIO1), "--connect",
                      endpoint, "--swarm", "bench"], cwd=ROOT, stdout=subprocess.DEVNULL)
                 while True:
                     item = node.next(10.0)

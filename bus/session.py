@@ -34,7 +34,7 @@ import zenoh
 
 from bus.keys import Keys
 
-MODES = ("peer", "client", "router")
+ZENOH_MODES = ("peer", "client", "router")
 """Zenoh session modes."""
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -113,8 +113,8 @@ class BusConfig:
     express: bool = False
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.mode not in ZENOH_MODES:
+            raise ValueError(f"mode must be one of {ZENOH_MODES}, got {self.mode!r}")
         router = self.mode == "router"
         connect = _endpoints(self.connect, () if router else (DEFAULT_ENDPOINT,), listen=False)
         listen = _endpoints(self.listen, (DEFAULT_ENDPOINT,) if router else (), listen=True)
@@ -183,7 +183,7 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParse
     """
     group = parser.add_argument_group("bus")
     group.add_argument(
-        "--mode", choices=MODES, default=os.environ.get(ENV_MODE, "client"),
+        "--mode", choices=ZENOH_MODES, default=os.environ.get(ENV_MODE, "client"),
         help=f"zenoh session mode (env {ENV_MODE}; default client)",
     )  # fmt: skip
     group.add_argument(
@@ -350,7 +350,8 @@ def add_time_mode_argument(parser: argparse.ArgumentParser) -> None:
     """``--time-mode lockstep|realtime`` (``--mode`` is zenoh's session mode)."""
     parser.add_argument(
         "--time-mode", choices=TIME_MODES, default="lockstep", dest="time_mode",
-        help="lockstep (deterministic, default) or realtime",
+        help="lockstep: deterministic, as fast as the bus allows (default); realtime: the "
+             "world steps on the wall clock",
     )  # fmt: skip
 
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.run import DEFAULT_OUT_ROOT, MODES, run_experiment
+from experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
 from experiment.spec import SpecError, load_spec
 
 
@@ -22,7 +22,7 @@ def main(config: argparse.Namespace) -> int:
         raise SpecError("SPEC: missing (an experiment spec .toml, or --regenerate-docs)")
     spec = load_spec(config.spec)
     out = Path(config.out) if config.out else DEFAULT_OUT_ROOT / spec.name
-    summary = run_experiment(spec, out, jobs=config.jobs, mode=config.mode, quiet=config.quiet,
+    summary = run_experiment(spec, out, jobs=config.jobs, runner=config.runner, quiet=config.quiet,
                              swarm_subset=config.swarm_subset)
     if not config.quiet:
         print(f"{spec.name}: {summary.trials} trials ({summary.ran} run now, "
@@ -52,7 +52,7 @@ def add_parser(subparsers) -> None:
                                  "--regenerate-docs the root of the runs)")
     p.add_argument("--jobs", type=_positive, default=1,
                    help="worker processes for engine batches (default 1)")
-    p.add_argument("--mode", choices=MODES, default="engine",
+    p.add_argument("--runner", choices=RUNNERS, default="engine",
                    help="engine: every trial in the in-process engine, plus the spec's swarm "
                         "subset as real processes; swarm: every trial as real processes")
     p.add_argument("--swarm-subset", type=_positive, default=None, metavar="N",

@@ -49,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("supervisor", help="run the supervisor process",
                        description="Publishes the formation reference, carries out the fault "
                                    "schedule, observes and records the run.")
-    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
     p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "

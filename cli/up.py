@@ -8,9 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from bus.session import install_signal_handlers
+from bus.session import add_time_mode_argument, install_signal_handlers
 from cli.summary import summary
-from launcher.local import MODES, run_swarm
+from launcher.local import run_swarm
 from model.scenario import load_scenario, with_duration
 
 
@@ -20,9 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "OS process on an embedded Zenoh router (127.0.0.1, a free "
                                    "port); record the run into --out.")
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--mode", choices=MODES, default="lockstep",
-                   help="lockstep: deterministic, as fast as the bus allows (default); "
-                        "realtime: the world steps on the wall clock")
+    add_time_mode_argument(p)
     p.add_argument("--out", type=Path, default=Path("runs/up"), help="output folder "
                    "(default runs/up)")
     p.add_argument("--duration", type=float, default=None, help="override the duration [s]")
@@ -50,7 +48,7 @@ def _run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     interrupted = False
     try:
-        result = run_swarm(scenario, args.mode, args.out, args.quiet, swarm=args.swarm,
+        result = run_swarm(scenario, args.time_mode, args.out, args.quiet, swarm=args.swarm,
                            viewer=args.viewer)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
@@ -60,7 +58,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"flexform up: interrupted after {wall:.1f} s; outputs in {args.out}",
               file=sys.stderr)
         return 130 if interrupted else 1
-    text, ok = summary(result, args.mode)
+    text, ok = summary(result, args.time_mode)
     print(text)
     print(f"{scenario.duration:.1f} s simulated in {wall:.1f} s wall "
           f"({scenario.duration / wall:.1f}x); outputs in {args.out}")

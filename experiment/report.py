@@ -53,7 +53,7 @@ def _figure(size: tuple[float, float]):
 
 def _engine_rows(spec: ExperimentSpec, store: ResultsStore) -> dict[int, list[dict]]:
     """This spec's engine rows by grid point (rows of other specs' ids ignored);
-    its swarm rows if there are no engine rows (a ``--mode swarm`` sweep)."""
+    its swarm rows if there are no engine rows (a ``--runner swarm`` sweep)."""
     out: dict[int, list[dict]] = {}
     for mode in ("engine", "swarm"):
         ids = {t.id for t in spec.trials(mode)}

@@ -33,7 +33,8 @@ from experiment.metrics import FIELDS, masked, metric_columns, trial_rows
 from experiment.spec import ExperimentSpec, GridPoint, SpecError, Trial
 from experiment.store import ResultsStore, columns, trace_path
 
-MODES = ("engine", "swarm")
+#: what runs the trials: the in-process engine, or real processes (launcher/local.py)
+RUNNERS = ("engine", "swarm")
 #: where sweeps write unless --out says otherwise
 DEFAULT_OUT_ROOT = Path("runs") / "experiments"
 RESULTS = "results.csv"
@@ -200,14 +201,14 @@ def run_swarm_trials(spec: ExperimentSpec, trials: Sequence[Trial], store: Resul
                      out: Path, progress: Progress) -> int:
     run_swarm, why = swarm_runner()
     if run_swarm is None:
-        raise SpecError(f"--mode swarm: {why}")
+        raise SpecError(f"--runner swarm: {why}")
     ran = 0
     for trial in trials:
         if trial.id in store.done():
             progress.update(1)
             continue
         scenario = spec.scenario(trial.point).replace(seed=trial.seed)
-        result = run_swarm(scenario, mode="lockstep", out_dir=out / "swarm" / trial.id,
+        result = run_swarm(scenario, time_mode="lockstep", out_dir=out / "swarm" / trial.id,
                            quiet=True)
         clean = _clean_scenario(spec, trial.point)
         if clean is not None:
@@ -223,18 +224,18 @@ def run_swarm_trials(spec: ExperimentSpec, trials: Sequence[Trial], store: Resul
 
 # ---------------------------------------------------------------- main
 
-def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, mode: str = "engine",
+def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, runner: str = "engine",
                    quiet: bool = False, swarm_subset: int | None = None,
                    report: bool = True) -> Summary:
     """Run (or resume) a sweep into ``out``; write figures and report.md."""
-    if mode not in MODES:
-        raise SpecError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")
+    if runner not in RUNNERS:
+        raise SpecError(f"--runner: must be one of {', '.join(RUNNERS)}, got {runner!r}")
     started = time.monotonic()
     store = ResultsStore.open(out / RESULTS, columns(metric_columns(spec.base.robot_ids)))
     done = store.done()
     ran = skipped = 0
     swarm_note = "not requested"
-    if mode == "engine":
+    if runner == "engine":
         trials = spec.trials("engine")
         batches = plan(spec, out, done)
         todo = sum(len(b.trials) for b in batches)

@@ -33,8 +33,6 @@ from model.scenario import Scenario, to_toml
 from recording.live import finish_recording, live_recorder
 from supervisor.process import Supervisor
 
-MODES = TIME_MODES
-
 
 def _die_with_parent() -> None:
     """In the child: get SIGTERM when the launcher dies, even by SIGKILL."""
@@ -46,9 +44,9 @@ class LocalProcesses:
     """Children of this process: spawn, signal, reap. Also the ProcessControl
     the supervisor uses for the scenario's process faults."""
 
-    def __init__(self, scenario_file: Path, endpoint: str, mode: str, log_dir: Path,
+    def __init__(self, scenario_file: Path, endpoint: str, time_mode: str, log_dir: Path,
                  swarm: str) -> None:
-        self.scenario_file, self.endpoint, self.mode = scenario_file, endpoint, mode
+        self.scenario_file, self.endpoint, self.time_mode = scenario_file, endpoint, time_mode
         self.log_dir, self.swarm = log_dir, swarm
         self.children: dict[str, subprocess.Popen] = {}
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -58,7 +56,7 @@ class LocalProcesses:
         bus = ["--connect", self.endpoint, "--swarm", self.swarm]
         if name == "router":
             return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm]
-        common = ["--scenario", str(self.scenario_file), "--time-mode", self.mode, *bus]
+        common = [str(self.scenario_file), "--time-mode", self.time_mode, *bus]
         if name == "world":
             return [*base, "world", *common]
         return [*base, "agent", "--robot", name, *common]
@@ -134,7 +132,7 @@ class Progress:
             print(file=sys.stderr)
 
 
-def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None = None,
+def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | None = None,
               quiet: bool = True, *, swarm: str = "default",
               endpoint: str | None = None, viewer: str = "none",
               live_recording: bool = False) -> EngineResult:
@@ -145,14 +143,14 @@ def run_swarm(scenario: Scenario, mode: str = "lockstep", out_dir: Path | None =
     """
     import tempfile
 
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if time_mode not in TIME_MODES:
+        raise ValueError(f"time_mode must be one of {TIME_MODES}, got {time_mode!r}")
     out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="flexform-"))
     out.mkdir(parents=True, exist_ok=True)
     scenario_file = out / "scenario.toml"
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
     endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
-    procs = LocalProcesses(scenario_file, endpoint, mode, out / "logs", swarm)
+    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm)
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)

@@ -308,7 +308,7 @@ def test_a_process_started_from_another_scenario_stops_with_one_line(tmp_path, r
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     scenario = load_scenario(SCENARIO1)
     swarm = f"mismatch{role}"
-    argv = [sys.executable, "-m", "cli", role, "--scenario", str(SCENARIO1),
+    argv = [sys.executable, "-m", "cli", role, str(SCENARIO1),
             "--connect", endpoint, "--swarm", swarm]
     if role == "agent":
         argv += ["--robot", "2"]

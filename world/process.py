@@ -284,7 +284,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("world", help="run the sim-world process",
                        description="The sim-world: integrates the robots' unicycle kinematics, "
                                    "publishes odometry and the clock, applies commands.")
-    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     add_time_mode_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=_run)
