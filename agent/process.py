@@ -16,7 +16,6 @@ import argparse
 import heapq
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass
 
@@ -47,9 +46,10 @@ from bus.session import (
     run_until_signal,
 )
 from model.controller import control_step, own_point_if_none
+from model.errors import UsageError
 from model.hierarchy import Role, hop_arrays, max_depth, roles_without
 from model.links import REFERENCE, LinkFault, LinkModel, link_keys
-from model.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
+from model.scenario import Scenario, check_start_plan, load_scenario
 from model.uplink import Uplink
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
@@ -363,14 +363,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.robot not in scenario.robot_ids:
-        print(f"flexform agent: error: robot {args.robot!r} is not in {args.scenario} "
-              f"(robots: {', '.join(scenario.robot_ids)})", file=sys.stderr)
-        return 2
-    def work() -> int:
-        try:
-            return main(scenario, args.robot, bus_config_from_args(args), args.time_mode,
-                        args.seed)
-        except ScenarioMismatchError as err:
-            print(f"flexform agent: error: {err}", file=sys.stderr, flush=True)
-            return 2
-    return run_until_signal(work)
+        raise UsageError(f"robot {args.robot!r} is not in {args.scenario} "
+                         f"(robots: {', '.join(scenario.robot_ids)})")
+    return run_until_signal(lambda: main(scenario, args.robot, bus_config_from_args(args),
+                                         args.time_mode, args.seed))

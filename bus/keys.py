@@ -39,6 +39,10 @@ MAX_ID_LEN = 64
 ROLES = ("agent", "world", "supervisor", "router")
 """Process roles that hold a liveliness token."""
 
+RESERVED_IDS = frozenset({REF_ID, *ROLES})
+"""Ids no robot may take: the reference's sender id and the process roles
+(process faults name "world" as a target, liveliness keys name the roles)."""
+
 ROBOT_PLANES = ("state", "odom", "cmd", "status")
 """Last chunk of the per-robot keys ``robot/<id>/<plane>``."""
 

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from cli.args import output_dir, whole
 from experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
 from experiment.spec import SpecError, load_spec
 
@@ -31,16 +32,6 @@ def main(config: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "experiment", help="fault-injection sweep over a grid (resumable)",
@@ -48,14 +39,15 @@ def add_parser(subparsers) -> None:
                     "and process faults x seeds, in the batched engine, with resume; write "
                     "results.csv, figures and report.md.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the experiment spec")
-    p.add_argument("--out", help="output directory (default runs/experiments/<name>; with "
-                                 "--regenerate-docs the root of the runs)")
-    p.add_argument("--jobs", type=_positive, default=1,
+    p.add_argument("--out", type=output_dir,
+                   help="output directory (default runs/experiments/<name>; with "
+                        "--regenerate-docs the root of the runs)")
+    p.add_argument("--jobs", type=whole(0), default=1,
                    help="worker processes for engine batches (default 1)")
     p.add_argument("--runner", choices=RUNNERS, default="engine",
                    help="engine: every trial in the in-process engine, plus the spec's swarm "
                         "subset as real processes; swarm: every trial as real processes")
-    p.add_argument("--swarm-subset", type=_positive, default=None, metavar="N",
+    p.add_argument("--swarm-subset", type=whole(0), default=None, metavar="N",
                    help="override the spec's swarm_subset (0: no swarm runs)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--regenerate-docs", action="store_true",

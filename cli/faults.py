@@ -49,7 +49,7 @@ def fault_from_args(args: argparse.Namespace) -> LinkFault:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cli.main import UsageError
+    from model.errors import UsageError
 
     links: tuple[dict, ...] = ()
     if args.action == "set":

@@ -13,6 +13,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from model.errors import RunFailedError, UsageError
+
 #: modules that provide subcommands, in the order --help lists them
 COMMAND_MODULES = (
     "cli.sim",
@@ -25,10 +27,6 @@ COMMAND_MODULES = (
     "cli.experiment",
     "cli.view",
 )
-
-
-class UsageError(Exception):
-    """A problem the user can fix; printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,15 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from model.scenario import ScenarioError
-
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ScenarioError, UsageError) as err:
-        print(f"flexform {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    except (UsageError, RunFailedError) as err:
+        print(f"flexform {args.command}: error: {err}", file=sys.stderr, flush=True)
+        return 2 if isinstance(err, UsageError) else 1
     except KeyboardInterrupt:
         return 130
 

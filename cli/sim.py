@@ -15,7 +15,6 @@ figures are those of the first seed.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cli.args import output_dir, positive_float, whole
 from cli.summary import summary
 from engine.simulate import simulate
 from model.scenario import Scenario, ScenarioError, load_scenario, with_duration
@@ -46,28 +46,6 @@ class SimConfig:
     viewer: str = "none"
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
-
-
-def _whole(low: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
-        return value
-    return parse
-
-
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sim", help="run a scenario in process (batched over seeds) and write its results",
@@ -76,14 +54,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "largest distance and orientation errors in the settled windows (the last "
                     "2 s before each change, from 20 s on).")
     p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (TOML)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+    p.add_argument("--out", type=output_dir, required=True, metavar="DIR",
                    help="output directory (created if needed)")
-    p.add_argument("--seed", type=_whole(0), metavar="N",
+    p.add_argument("--seed", type=whole(0), metavar="N",
                    help="seed of the first trial (default: the scenario's)")
-    p.add_argument("--duration", type=_positive_float, metavar="S",
+    p.add_argument("--duration", type=positive_float, metavar="S",
                    help="run for S seconds instead of the scenario's duration; shorter drops "
                         "what comes after S, longer extends the last reference segment")
-    p.add_argument("--trials", type=_whole(1), default=1, metavar="N",
+    p.add_argument("--trials", type=whole(1), default=1, metavar="N",
                    help="run N seeds (seed, seed+1, ...) as one batch; metrics for each, "
                         "trajectory and figures of the first (default: 1)")
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",

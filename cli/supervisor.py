@@ -13,6 +13,7 @@ from pathlib import Path
 
 from bus.node import Node
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
+from cli.args import output_dir
 from cli.summary import summary
 from model.scenario import Scenario, load_scenario
 from recording.live import finish_recording, live_recorder
@@ -50,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Publishes the formation reference, carries out the fault "
                                    "schedule, observes and records the run.")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    p.add_argument("--out", type=Path, default=None, help="output folder for the recording")
+    p.add_argument("--out", type=output_dir, default=None, help="output folder for the recording")
     p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")

@@ -6,9 +6,9 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
 
 from bus.session import add_time_mode_argument, install_signal_handlers
+from cli.args import output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
 from model.scenario import load_scenario, with_duration
@@ -21,10 +21,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "port); record the run into --out.")
     p.add_argument("scenario", help="scenario TOML file")
     add_time_mode_argument(p)
-    p.add_argument("--out", type=Path, default=Path("runs/up"), help="output folder "
+    p.add_argument("--out", type=output_dir, default="runs/up", help="output folder "
                    "(default runs/up)")
-    p.add_argument("--duration", type=float, default=None, help="override the duration [s]")
-    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="override the duration [s]")
+    p.add_argument("--seed", type=whole(0), default=None, help="override the scenario's seed")
     p.add_argument("--swarm", default=f"up{os.getpid()}", help="swarm name (key prefix)")
     p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
                    help="stream the run live to a Rerun viewer: spawn a native one, connect to "
@@ -35,12 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cli.main import UsageError
 
     install_signal_handlers()
     scenario = load_scenario(args.scenario)
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be > 0, got {args.duration}")
     if args.duration is not None:
         scenario = with_duration(scenario, args.duration)
     if args.seed is not None:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cli.main import UsageError
+from model.errors import UsageError
 from recording.rerun_log import (
     APP_ID,
     RerunToolError,

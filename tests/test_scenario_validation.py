@@ -119,9 +119,9 @@ CASES: list[tuple[str, Callable[[], dict], str, str]] = [
     ("duration nan", setter("duration", math.nan), "duration", "finite"),
     ("duration negative", setter("duration", -5.0), "duration", "> 0"),
     ("duration zero", setter("duration", 0.0), "duration", "> 0"),
-    ("duration too long", setter("duration", 1e6), "duration", "must be in"),
+    ("duration too long", setter("duration", 1e6), "duration", "must be at most 100000 s"),
     ("dt zero", setter("dt", 0.0), "dt", "> 0"),
-    ("dt too large", setter("dt", 2.0), "dt", "must be in"),
+    ("dt too large", setter("dt", 2.0), "dt", "must be at most 1,"),
     ("dt above duration", edit(lambda r: r.update(duration=0.5, dt=0.8)), "dt",
      "must not exceed duration"),
     ("seed negative", setter("seed", -1), "seed", "must be in"),
@@ -176,7 +176,7 @@ CASES: list[tuple[str, Callable[[], dict], str, str]] = [
     ("omega profile t0 missing", setter("reference.segments[1].omega.t0", _DELETE),
      "reference.segments[1].omega.t0", "missing"),
     ("omega profile t0 negative", setter("reference.segments[1].omega.t0", -1.0),
-     "reference.segments[1].omega.t0", "must be in"),
+     "reference.segments[1].omega.t0", "must be at least 0"),
     ("omega profile tanh non-finite", setter("reference.segments[1].omega.tanh", math.inf),
      "reference.segments[1].omega.tanh", "finite"),
     # phases
@@ -185,7 +185,8 @@ CASES: list[tuple[str, Callable[[], dict], str, str]] = [
     ("phase unknown field", setter("phases[0].shape", "delta"), "phases[0].shape",
      "unknown field"),
     ("first phase late", setter("phases[0].start", 1.0), "phases[0].start", "must start at 0"),
-    ("phase start negative", setter("phases[1].start", -1.0), "phases[1].start", "must be in"),
+    ("phase start negative", setter("phases[1].start", -1.0), "phases[1].start",
+     "must be at least 0"),
     ("phases out of order", edit(lambda r: r["phases"].insert(
         2, {**copy.deepcopy(r["phases"][1]), "start": 4.0})), "phases[2].start",
      "out of order"),
@@ -266,7 +267,7 @@ CASES: list[tuple[str, Callable[[], dict], str, str]] = [
     ("process fault target", setter("faults.process[0].target", "z"),
      "faults.process[0].target", "robot id or 'world'"),
     ("process fault at negative", setter("faults.process[0].at", -1.0),
-     "faults.process[0].at", "must be in"),
+     "faults.process[0].at", "must be at least 0"),
     ("process fault duration negative", setter("faults.process[0].duration", -1.0),
      "faults.process[0].duration", "> 0"),
     ("pause without duration", edit(lambda r: r["faults"]["process"][0].update(
@@ -402,3 +403,33 @@ def test_start_plan_round_trips_and_tells_scenarios_apart():
         other = with_duration(scenario, scenario.duration + 1.0)
         with pytest.raises(ScenarioMismatchError, match="same file"):
             check_start_plan(plan.args, other)
+
+
+def test_robot_id_limit_is_the_key_schema_limit():
+    """A scenario robot id of MAX_ID_LEN characters is accepted and is a valid key id;
+    one longer is refused by both (one definition of the limit, bus/keys.py)."""
+    from bus.keys import MAX_ID_LEN, Keys, is_robot_id
+    from model.scenario import parse_scenario
+
+    def renamed(rid: str) -> dict:
+        raw = copy.deepcopy(base())
+        text = json.dumps(raw).replace('"d"', json.dumps(rid))
+        return json.loads(text)
+
+    longest = "r" * MAX_ID_LEN
+    scenario = parse_scenario(renamed(longest), "limit.toml")
+    assert longest in scenario.robot_ids and is_robot_id(longest)
+    assert Keys("s").state(longest).endswith(f"/{longest}/state")
+    with pytest.raises(ScenarioError, match=f"1-{MAX_ID_LEN} characters"):
+        parse_scenario(renamed(longest + "r"), "limit.toml")
+    assert not is_robot_id(longest + "r")
+
+
+@pytest.mark.parametrize("reserved", ["ref", "world", "supervisor", "router", "agent"])
+def test_reserved_ids_are_refused(reserved: str):
+    from model.scenario import parse_scenario
+
+    raw = copy.deepcopy(base())
+    raw["robots"][0]["id"] = reserved
+    with pytest.raises(ScenarioError, match="not one of"):
+        parse_scenario(raw, "reserved.toml")

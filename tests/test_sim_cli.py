@@ -184,3 +184,20 @@ def test_figures_of_a_large_swarm_draw_without_warnings(tmp_path):
         for plot, name in ((plot_routes, "routes.png"), (plot_errors, "errors.png")):
             path = plot(result, tmp_path / name)
             assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("command", ["sim", "up", "experiment"])
+def test_unwritable_out_fails_before_any_work(command: str, capsys) -> None:
+    """--out that cannot be written: one line, exit 2, before a single tick runs."""
+    target = str(S1) if command != "experiment" else "scenarios/experiments/robot-loss.toml"
+    with pytest.raises(SystemExit) as exc:
+        main([command, target, "--out", "/proc/nope"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"flexform {command}: error: argument --out: cannot write")
+
+
+def test_duration_too_long_says_at_most(tmp_path: Path, capsys) -> None:
+    assert main(["sim", str(S1), "--out", str(tmp_path), "--duration", "1e12"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "duration: must be at most 100000 s" in err and len(err.splitlines()) == 1

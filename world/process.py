@@ -44,9 +44,10 @@ from bus.session import (
     run_until_signal,
 )
 from model.actuation import applied_command
+from model.errors import RunFailedError
 from model.faults import PROCESS_WAIT, process_fault_ticks
 from model.kinematics import unicycle_step
-from model.scenario import Scenario, ScenarioMismatchError, check_start_plan, load_scenario
+from model.scenario import Scenario, check_start_plan, load_scenario
 
 #: lockstep: how long to wait for a live agent's command before giving up on it [s]
 COMMAND_WAIT = 2.0
@@ -145,7 +146,7 @@ class World:
                 return
             self.drain(0.05)
         missing = sorted(set(self.ids) - self.alive_agents)
-        raise RuntimeError(f"swarm incomplete after {START_WAIT:g} s: agents missing "
+        raise RunFailedError(f"swarm incomplete after {START_WAIT:g} s: agents missing "
                            f"{missing}, supervisor {'up' if self.supervisor_alive else 'missing'}")
 
     def publish(self, k: int, running: bool = True) -> None:
@@ -293,13 +294,4 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
 
-    def work() -> int:
-        try:
-            return main(scenario, bus_config_from_args(args), args.time_mode)
-        except ScenarioMismatchError as err:
-            print(f"flexform world: error: {err}", file=sys.stderr, flush=True)
-            return 2
-        except RuntimeError as err:
-            print(f"flexform world: error: {err}", file=sys.stderr)
-            return 1
-    return run_until_signal(work)
+    return run_until_signal(lambda: main(scenario, bus_config_from_args(args), args.time_mode))

@@ -1,0 +1,14 @@
+"""The errors a user can act on, shared by every command.
+
+``flexform`` (cli/main.py) prints any of them as one line,
+``flexform COMMAND: error: ...``, and exits with status 2 for a
+:class:`UsageError` and 1 for a :class:`RunFailedError`; nothing else prints them.
+"""
+
+
+class UsageError(Exception):
+    """A problem the user can fix (a bad flag, file or scenario): exit status 2."""
+
+
+class RunFailedError(RuntimeError):
+    """The run could not go on (a swarm that never came up): exit status 1."""

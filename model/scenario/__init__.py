@@ -1,0 +1,32 @@
+"""Scenario files: the values (types), reading and validation (parse), writing (write).
+
+The names every other module uses are imported here, so ``from model.scenario
+import Scenario, load_scenario`` is the one way in.
+"""
+
+from model.scenario.parse import MAX_DURATION, load_scenario, parse_scenario, with_duration
+from model.scenario.reader import TableReader, bounds_text, read_toml
+from model.scenario.types import (
+    PROCESS_ACTIONS,
+    Control,
+    Limits,
+    Member,
+    OmegaProfile,
+    Phase,
+    ProcessFault,
+    Robot,
+    Scenario,
+    ScenarioError,
+    ScenarioMismatchError,
+    Segment,
+    Subgroup,
+)
+from model.scenario.write import check_start_plan, scenario_digest, start_plan_args, to_toml
+
+__all__ = [
+    "MAX_DURATION", "PROCESS_ACTIONS", "Control", "Limits", "Member", "OmegaProfile", "Phase",
+    "ProcessFault", "Robot", "Scenario", "ScenarioError", "ScenarioMismatchError", "Segment",
+    "Subgroup", "TableReader", "bounds_text", "check_start_plan", "load_scenario",
+    "parse_scenario", "read_toml", "scenario_digest", "start_plan_args", "to_toml",
+    "with_duration",
+]

@@ -1,0 +1,149 @@
+"""Scenario values: robots, formation reference, phases, noise, gains, limits, faults.
+
+Frozen dataclasses, made valid by model/scenario/parse.py; the format is in
+scenarios/README.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from model.errors import UsageError
+from model.links import LinkFault, MeasurementNoise
+from model.params import Gains
+
+PROCESS_ACTIONS = ("kill", "pause", "restart")
+
+
+class ScenarioError(UsageError, ValueError):
+    """A scenario is invalid; ``str(err)`` is one line: 'file: field: reason'."""
+
+
+@dataclass(frozen=True)
+class Robot:
+    id: str
+    start: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class OmegaProfile:
+    """ω(t): a constant, or ``scale · tanh(t - t0)`` (paper scenario 2)."""
+
+    constant: float = 0.0
+    scale: float = 0.0
+    t0: float | None = None
+
+    def __call__(self, t: float) -> float:
+        if self.t0 is None:
+            return self.constant
+        return self.scale * math.tanh(t - self.t0)
+
+    def max_abs(self, t_from: float, t_to: float) -> float:
+        if self.t0 is None:
+            return abs(self.constant)
+        # tanh is monotonic: the largest |ω| is at an end of the interval
+        ends = (math.tanh(t_from - self.t0), math.tanh(t_to - self.t0))
+        return abs(self.scale) * max(abs(e) for e in ends)
+
+
+@dataclass(frozen=True)
+class Segment:
+    until: float
+    v: float
+    omega: OmegaProfile
+
+
+@dataclass(frozen=True)
+class Member:
+    robot: str
+    offset: float  #: signed lateral offset s [m]: > 0 left of the leader
+
+
+@dataclass(frozen=True)
+class Subgroup:
+    leader: str
+    follows: str | None  #: leader of the preceding subgroup; None: tracks the reference
+    spacing: float  #: column spacing l_d behind the preceding subgroup [m]
+    members: tuple[Member, ...]
+
+
+@dataclass(frozen=True)
+class Phase:
+    start: float
+    name: str
+    subgroups: tuple[Subgroup, ...]
+
+
+@dataclass(frozen=True)
+class ProcessFault:
+    """Kill, pause or restart a robot's agent (``robot``) or the world (``"world"``)."""
+
+    action: str
+    target: str
+    at: float
+    duration: float | None = None  #: kill: restart after; pause: resume after [s]
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits the world applies to every command (None: no limit)."""
+
+    v_max: float | None = None  #: largest |v| [m/s]
+    omega_max: float | None = None  #: largest |ω| [rad/s]
+
+
+@dataclass(frozen=True)
+class Control:
+    predict: bool = True  #: move upstream data forward over its age (delay compensation)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    path: str
+    duration: float
+    dt: float
+    seed: int
+    robots: tuple[Robot, ...]
+    reference_start: tuple[float, float, float]
+    segments: tuple[Segment, ...]
+    phases: tuple[Phase, ...]
+    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    gains: Gains = field(default_factory=Gains)
+    limits: Limits = field(default_factory=Limits)
+    control: Control = field(default_factory=Control)
+    link_faults: tuple[LinkFault, ...] = ()
+    process_faults: tuple[ProcessFault, ...] = ()
+    description: str = ""
+
+    @property
+    def robot_ids(self) -> tuple[str, ...]:
+        return tuple(r.id for r in self.robots)
+
+    @property
+    def ticks(self) -> int:
+        return round(self.duration / self.dt)
+
+    def phase_at(self, t: float) -> int:
+        index = 0
+        for i, phase in enumerate(self.phases):
+            if phase.start <= t + 1e-12:
+                index = i
+        return index
+
+    def change_times(self) -> list[float]:
+        """Times the reference's motion or the formation changes (0 excluded)."""
+        times = {p.start for p in self.phases if p.start > 0}
+        times |= {s.until for s in self.segments[:-1]}
+        times |= {s.omega.t0 for s in self.segments if s.omega.t0 is not None}
+        return sorted(t for t in times if 0 < t < self.duration)
+
+    def replace(self, **changes: Any) -> Scenario:
+        from dataclasses import replace
+        return replace(self, **changes)
+
+
+class ScenarioMismatchError(UsageError, RuntimeError):
+    """This process and the supervisor were started from different scenarios."""
