@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -42,6 +42,28 @@ def update_alive(alive: set[str], item: Inbound) -> str:
     else:
         alive.add(process_id)
     return process_id
+
+
+class BusNode(Protocol):
+    """What a process needs of the bus: :class:`Node` over Zenoh, or
+    :class:`bus.memory.MemoryNode` in one process for tests."""
+
+    keys: Keys
+    inbox: queue.Queue[Inbound]
+
+    def subscribe(self, tag: str, key: str) -> None: ...
+    def watch_liveliness(self, tag: str, pattern: str) -> None: ...
+    def unsubscribe(self, tag: str) -> None: ...
+    def subscriptions(self) -> dict[str, str]: ...
+    def next(self, timeout: float | None) -> Inbound | None: ...
+    def drain(self) -> list[Inbound]: ...
+    def requeue(self, items: Iterable[Inbound]) -> None: ...
+    def publish(self, key: str, msg: Message) -> None: ...
+    def declare_token(self, key: str) -> None: ...
+    def undeclare_token(self, key: str) -> None: ...
+    def serve(self, key: str, reply: Callable[[], Message]) -> None: ...
+    def query(self, key: str, timeout: float = 2.0) -> list[bytes]: ...
+    def close(self) -> None: ...
 
 
 class Node:
@@ -93,6 +115,18 @@ class Node:
         except queue.Empty:
             return None
 
+    def drain(self) -> list[Inbound]:
+        """Everything waiting in the inbox now, oldest first."""
+        items = []
+        while (item := self.next(timeout=0)) is not None:
+            items.append(item)
+        return items
+
+    def requeue(self, items: Iterable[Inbound]) -> None:
+        """Put items back, to be taken again after what is waiting now."""
+        for item in items:
+            self.inbox.put(item)
+
     # -- sending
     def publish(self, key: str, msg: Message) -> None:
         pub = self._pubs.get(key)
@@ -117,6 +151,11 @@ class Node:
             except Exception as err:  # never kill the zenoh thread; say why
                 query.reply_err(str(err).encode())
         self._queryables.append(self.session.declare_queryable(key, on_query))
+
+    def query(self, key: str, timeout: float = 2.0) -> list[bytes]:
+        """The payloads of every good reply to a query on ``key`` (errors skipped)."""
+        return [reply.ok.payload.to_bytes()
+                for reply in self.session.get(key, timeout=timeout) if reply.ok is not None]
 
     def close(self) -> None:
         for tag in list(self._subs):

@@ -17,6 +17,7 @@ from cli.args import output_dir
 from cli.summary import summary
 from model.scenario import Scenario, load_scenario
 from recording.live import finish_recording, live_recorder
+from recording.rerun_log import VIEWER_MODES
 from supervisor.process import Supervisor
 
 
@@ -52,7 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "schedule, observes and records the run.")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     p.add_argument("--out", type=output_dir, default=None, help="output folder for the recording")
-    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
+    p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
     add_bus_arguments(p)

@@ -12,6 +12,7 @@ from cli.args import output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
 from model.scenario import load_scenario, with_duration
+from recording.rerun_log import VIEWER_MODES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="override the duration [s]")
     p.add_argument("--seed", type=whole(0), default=None, help="override the scenario's seed")
     p.add_argument("--swarm", default=f"up{os.getpid()}", help="swarm name (key prefix)")
-    p.add_argument("--viewer", choices=("none", "spawn", "connect", "web"), default="none",
+    p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer: spawn a native one, connect to "
                         "a running one, or serve a web viewer on 127.0.0.1 (default: none; "
                         "run.rrd is written at the end either way)")

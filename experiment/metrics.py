@@ -41,7 +41,8 @@ import numpy as np
 from experiment.truth import true_errors
 from model.faults import process_schedule
 from model.metrics import batch_metrics
-from model.result import COUNTER_FIELDS, EngineResult
+from model.result import EngineResult
+from model.uplink import COUNTERS
 
 _TIME_TOL = 1e-9
 FORMATION_STATS = ("rms_e_l", "max_e_l", "settled_max_e_l", "rms_e_theta", "max_e_theta",
@@ -55,7 +56,7 @@ FIELDS = ("e_l", "e_theta", "x", "y", "theta")
 
 def metric_columns(robot_ids: Sequence[str]) -> list[str]:
     robot = [f"{name}_{rid}" for name in ROBOT_COLUMNS for rid in robot_ids]
-    return [*FORMATION_STATS, *robot, *COUNTER_FIELDS]
+    return [*FORMATION_STATS, *robot, *COUNTERS]
 
 
 def running_mask(result) -> np.ndarray:
@@ -173,7 +174,7 @@ def trial_rows(result, settle: float, tolerance: float,
             row[f"max_e_l_{rid}"] = float(per_robot["max_e_l"][b, i])
             row[f"rms_e_true_{rid}"] = float(truth["rms_e_l"][b, i])
             row[f"fault_max_e_l_{rid}"] = float(fault_max[b, i])
-        for c in COUNTER_FIELDS:
+        for c in COUNTERS:
             row[c] = int(np.asarray(result.counters[c])[b].sum())
         rows.append(row)
     return rows

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from model.result import COUNTER_FIELDS
+from model.uplink import COUNTERS
 
 #: start-up transient excluded from max/rms statistics and settled windows [s]
 TRANSIENT = 20.0
@@ -144,7 +144,7 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
             "settle_times": [_none_if_nan(_settle_time(t, e_l, a, b))
                              for a, b in _intervals(changes, end)],
         }
-    counters = {rid: {c: int(result.counters[c][trial, i]) for c in COUNTER_FIELDS
+    counters = {rid: {c: int(result.counters[c][trial, i]) for c in COUNTERS
                       if c in result.counters}
                 for i, rid in enumerate(result.ids)}
     return {

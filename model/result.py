@@ -11,12 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from model.scenario import Scenario
-from model.uplink import COUNTERS
 
+#: what a run records per robot and tick (the keys of EngineResult.data)
 TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
                      "e_l", "e_theta", "e_r")
-ERROR_FIELDS = ("e_l", "e_theta")
-COUNTER_FIELDS = COUNTERS
 
 
 @dataclass

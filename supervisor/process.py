@@ -33,6 +33,7 @@ from model.faults import PROCESS_WAIT, process_fault_ticks
 from model.reference import build_reference
 from model.result import TRAJECTORY_FIELDS, EngineResult
 from model.scenario import ProcessFault, Scenario, start_plan_args
+from model.uplink import COUNTERS
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
@@ -262,11 +263,9 @@ class Supervisor:
         """Every agent's counters, by asking its status queryable."""
         out: dict[str, dict[str, int]] = {}
         for rid in self.ids:
-            for reply in self.node.session.get(self.node.keys.status(rid), timeout=timeout):
-                if reply.ok is None:
-                    continue
+            for payload in self.node.query(self.node.keys.status(rid), timeout=timeout):
                 try:
-                    msg = decode(reply.ok.payload.to_bytes(), "status", rid)
+                    msg = decode(payload, "status", rid)
                 except ValueError:
                     continue
                 if isinstance(msg, StatusMsg):
@@ -275,7 +274,7 @@ class Supervisor:
 
     def result(self, counters: dict[str, dict[str, int]] | None = None) -> EngineResult:
         counters = counters or {}
-        names = ("received", "dropped", "late", "stale", "duplicated")
+        names = COUNTERS
         table = {c: np.array([[counters.get(r, {}).get(c, 0) for r in self.ids]])
                  for c in names}
         t = np.arange(self.sc.ticks) * self.sc.dt

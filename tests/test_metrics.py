@@ -19,8 +19,9 @@ from model.metrics import (
     compute_metrics,
     settled_windows,
 )
-from model.result import COUNTER_FIELDS, EngineResult
+from model.result import EngineResult
 from model.scenario import load_scenario, with_duration
+from model.uplink import COUNTERS
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 S1 = SCENARIOS / "paper-scenario1-delta.toml"
@@ -31,7 +32,7 @@ def made_up(scenario, e_l: np.ndarray, e_theta: np.ndarray | None = None) -> Eng
     """An EngineResult around given error arrays (trials, K, robots)."""
     B, K, N = e_l.shape
     e_theta = np.zeros_like(e_l) if e_theta is None else e_theta
-    counters = {c: np.full((B, N), i, dtype=np.int64) for i, c in enumerate(COUNTER_FIELDS)}
+    counters = {c: np.full((B, N), i, dtype=np.int64) for i, c in enumerate(COUNTERS)}
     return EngineResult(scenario, np.arange(B) + 7, np.arange(K) * scenario.dt,
                         {"e_l": e_l, "e_theta": e_theta}, counters)
 
@@ -100,7 +101,7 @@ def test_json_shape_and_counters():
     for stats in m["robots"].values():
         assert set(stats) == {*ROBOT_STATS, "settle_times"}
         assert len(stats["settle_times"]) == 3
-    assert m["counters"]["3"] == {c: i for i, c in enumerate(COUNTER_FIELDS)}
+    assert m["counters"]["3"] == {c: i for i, c in enumerate(COUNTERS)}
     json.dumps(m, allow_nan=False)
 
 

@@ -1,0 +1,113 @@
+"""The processes' logic on the in-memory bus (bus/memory.py): no Zenoh, one process."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from agent.process import Agent
+from bus.codec import CmdMsg, OdomMsg, StateMsg, StatusMsg, TruthMsg, decode
+from bus.memory import MemoryBus, MemoryNode
+from model.controller import control_step
+from model.formation import RefState
+from model.scenario import load_scenario
+from world.process import World
+
+SCENARIO1 = Path(__file__).resolve().parents[1] / "scenarios" / "paper-scenario1-delta.toml"
+
+
+def _handle_all(process, node: MemoryNode) -> None:
+    while (item := node.next(timeout=0)) is not None:
+        process.handle(item)
+
+
+def _sent(bus: MemoryBus, key: str) -> list[bytes]:
+    return [payload for k, payload in bus.published if k == key]
+
+
+def test_memory_bus_matches_keys_and_liveliness_like_zenoh() -> None:
+    bus = MemoryBus("m")
+    a, b = bus.node(), bus.node()
+    a.declare_token(bus.keys.alive("agent", "1"))
+    b.watch_liveliness("alive", bus.keys.all_alive("agent"))  # sees the token already there
+    b.subscribe("any", "flexform/m/robot/*/cmd")
+    a.publish(bus.keys.cmd("7"), CmdMsg(robot="7", tick=1, stamp=0.0, v=1.0, omega=0.0))
+    a.publish(bus.keys.state("7"), StateMsg.reference(0, 0.0, 0.0, 0, 0, 0, 1, 0))  # no match
+    a.close()  # its token vanishes
+    got = [(i.tag, i.kind) for i in b.drain()]
+    assert got == [("alive", "put"), ("any", "put"), ("alive", "delete")]
+
+
+def test_agent_tracks_its_upstream_and_answers_its_status() -> None:
+    """A lockstep agent for robot 1: one data key (the reference), one state and one
+    command per tick, computed by the law from the held reference message."""
+    scenario = load_scenario(SCENARIO1)
+    bus = MemoryBus("m")
+    agent = Agent(scenario, "1", bus.node(), "lockstep")
+    agent.start()
+    assert agent.data_keys() == (bus.keys.reference(),)
+    driver = bus.node()
+    x, y, theta = scenario.robots[0].start
+    for tick in (0, 1):  # the world's first two ticks; the reference sent at tick 0
+        driver.publish(bus.keys.odom("1"), OdomMsg(robot="1", tick=tick, t=tick * scenario.dt,
+                                                   stamp=0.0, x=x, y=y, theta=theta))
+        if tick == 0:
+            driver.publish(bus.keys.reference(), StateMsg.reference(
+                seq=0, t=0.0, stamp=0.0, x=0.0, y=0.0, theta=0.0, ref_v=0.5, ref_omega=0.0))
+        _handle_all(agent, agent.node)  # type: ignore[arg-type]
+    cmds = [decode(b, "cmd", "1") for b in _sent(bus, bus.keys.cmd("1"))]
+    states = [decode(b, "state", "1") for b in _sent(bus, bus.keys.state("1"))]
+    assert [c.tick for c in cmds] == [0, 1] and [s.seq for s in states] == [0, 1]
+    cmd, state = cmds[1], states[1]
+    assert state.upstream == "ref" and (state.x, state.y) == (x, y)
+    # the reference heard at tick 0, moved on by its age (one tick, prediction on)
+    assert state.ref_v == 0.5 and math.isclose(state.target_x, 0.5 * scenario.dt, abs_tol=1e-12)
+    target = RefState(state.target_x, state.target_y, state.target_theta, state.ref_v,
+                      state.ref_omega)
+    expected = control_step(x, y, theta, target, True, scenario.gains)
+    assert math.isclose(cmd.v, float(expected.v), abs_tol=1e-12)
+    assert math.isclose(cmd.omega, float(expected.omega), abs_tol=1e-12)
+    (status_bytes,) = driver.query(bus.keys.status("1"))
+    status = decode(status_bytes, "status", "1")
+    assert isinstance(status, StatusMsg) and status.data_keys == (bus.keys.reference(),)
+    assert status.counters["received"] == 1
+
+
+def test_agent_drops_and_counts_a_malformed_upstream_message() -> None:
+    scenario = load_scenario(SCENARIO1)
+    bus = MemoryBus("m")
+    agent = Agent(scenario, "1", bus.node(), "lockstep")
+    agent.start()
+    bus.put(bus.keys.reference(), b"\xc1 not msgpack")
+    _handle_all(agent, agent.node)  # type: ignore[arg-type]
+    assert agent.status().counters["rejected"] == 1
+    assert _sent(bus, bus.keys.cmd("1")) == []
+
+
+def test_a_pose_the_codec_cannot_carry_is_counted_not_a_crash(capsys) -> None:
+    bus = MemoryBus("w")
+    world = World(load_scenario(SCENARIO1), bus.node(), "lockstep")
+    world.x[2] = 2e6  # robot 3 driven beyond MAX_POSITION
+    world.publish_odometry(7)
+    world.publish_truth(7)
+    keys = [key for key, _ in bus.published]
+    assert keys == [bus.keys.odom(r) for r in ("1", "2", "4")]  # 3's odometry and the truth
+    assert world.unpublishable == 2 and world.status().counters["unpublishable"] == 2
+    first = bus.published[0][1]
+    assert decode(first, "odom", "1") == OdomMsg(
+        robot="1", tick=7, t=0.07, stamp=decode(first).stamp, x=world.x[0],
+        y=world.y[0], theta=world.theta[0])
+    err = capsys.readouterr().err
+    assert err.count("warning") == 1 and "not published" in err  # said once, then counted
+    world.x[2] = 5.0
+    world.publish_truth(8)
+    truth = decode(bus.published[-1][1], "truth")
+    assert isinstance(truth, TruthMsg) and truth.x[2] == 5.0 and truth.tick == 8
+
+
+@pytest.mark.parametrize("robot", ["9", "ref"])
+def test_agent_refuses_a_robot_not_in_the_scenario(robot: str) -> None:
+    with pytest.raises(ValueError, match="not in scenario"):
+        Agent(load_scenario(SCENARIO1), robot, MemoryBus().node(), "lockstep")
