@@ -28,6 +28,8 @@ from model.scenario import ProcessFault, load_scenario, with_duration
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
+#: bad payloads each process must have thrown away before the flood test ends it
+FLOOD_REJECTIONS = 100
 SCENARIO2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
 COMPARED = ("x", "y", "theta", "target_x", "target_y", "target_theta", "e_l", "e_theta")
 
@@ -184,7 +186,7 @@ def _children_of_swarm(tag: str) -> list[int]:
             cmd = Path(f"/proc/{entry}/cmdline").read_bytes().decode(errors="replace")
         except OSError:
             continue
-        if tag in cmd and "cli.main" in cmd and int(entry) != os.getpid():
+        if tag in cmd and "-m\x00cli\x00" in cmd and int(entry) != os.getpid():
             pids.append(int(entry))
     return pids
 
@@ -194,13 +196,20 @@ def test_up_leaves_no_child_behind(tmp_path, interrupt):
     tag = f"orphans{os.getpid()}{int(interrupt)}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "cli", "up", str(SCENARIO1), "--duration", "4",
-         "--out", str(tmp_path / "run"), "--quiet", "--swarm", tag],
+         "--out", str(tmp_path / "run"), "--swarm", tag, *([] if interrupt else ["--quiet"])],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    early = b""
     if interrupt:
         assert wait_until(lambda: len(_children_of_swarm(tag)) >= 6, timeout=30)
-        time.sleep(2.0)
+        # interrupt mid-run: once the progress line (not a tty: one line each) passes 1 s
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            early += line
+            if line.startswith(b"t ") and float(line.split()[1].split(b"/")[0]) >= 1.0:
+                break
         proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
+    out = early + out
     assert wait_until(lambda: not _children_of_swarm(tag), timeout=10), \
         (_children_of_swarm(tag), out.decode())
     if not interrupt:
@@ -258,13 +267,12 @@ def test_bad_input_on_every_key_is_counted_and_harmless(tmp_path):
     try:
         assert wait_until(lambda: bool(_statuses(node, ("1",))), timeout=60)
         flooder.start()
-        time.sleep(4.0)
 
-        def count() -> bool:
+        def count() -> bool:  # every process has thrown away a few rounds of the flood
             for rid in (*scenario.robot_ids, "world"):
                 for st in _statuses(node, (rid,)).values():
                     rejected[rid] = st.counters.get("rejected", 0)
-            return len(rejected) == 5
+            return len(rejected) == 5 and min(rejected.values()) >= FLOOD_REJECTIONS
         assert wait_until(count, timeout=30), rejected
     finally:
         stop.set()
