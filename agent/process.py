@@ -18,6 +18,7 @@ import math
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -340,9 +341,24 @@ def _finite(value: object, bound: float = MAX_POSITION) -> float:
     return min(max(v, -bound), bound) if math.isfinite(v) else 0.0
 
 
-def main(scenario: Scenario, robot: str, cfg: BusConfig, mode: str, seed: int | None) -> int:
-    with Node(cfg) as node:
-        agent = Agent(scenario, robot, node, mode, seed)
+@dataclass(frozen=True)
+class AgentConfig:
+    """What ``flexform agent`` runs: one robot of a scenario on a bus."""
+
+    scenario: Path
+    robot: str
+    bus: BusConfig
+    time_mode: str = "lockstep"
+    seed: int | None = None  #: None: the scenario's
+
+
+def main(config: AgentConfig) -> int:
+    scenario = load_scenario(config.scenario)
+    if config.robot not in scenario.robot_ids:
+        raise UsageError(f"robot {config.robot!r} is not in {config.scenario} "
+                         f"(robots: {', '.join(scenario.robot_ids)})")
+    with Node(config.bus) as node:
+        agent = Agent(scenario, config.robot, node, config.time_mode, config.seed)
         agent.start()
         agent.loop()
     return 0
@@ -352,18 +368,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("agent", help="run one robot's agent process",
                        description="One robot's agent: hears only its upstream over Zenoh, "
                                    "tracks its formation point with the vector-field law.")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     p.add_argument("--robot", required=True, help="robot id (from the scenario)")
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     add_time_mode_argument(p)
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     add_bus_arguments(p)
-    p.set_defaults(func=_run)
+    p.set_defaults(func=from_args)
 
 
-def _run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-    if args.robot not in scenario.robot_ids:
-        raise UsageError(f"robot {args.robot!r} is not in {args.scenario} "
-                         f"(robots: {', '.join(scenario.robot_ids)})")
-    return run_until_signal(lambda: main(scenario, args.robot, bus_config_from_args(args),
-                                         args.time_mode, args.seed))
+def from_args(args: argparse.Namespace) -> int:
+    config = AgentConfig(args.scenario, args.robot, bus_config_from_args(args), args.time_mode,
+                         args.seed)
+    return run_until_signal(lambda: main(config))

@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import dataclass
 
 from bus.codec import FaultsMsg
 from bus.node import Node
-from bus.session import add_bus_arguments, bus_config_from_args
+from bus.session import BusConfig, add_bus_arguments, bus_config_from_args
+from model.errors import UsageError
 from model.links import FaultSpecError, LinkFault
 
 
@@ -36,10 +38,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="seconds until the fault ends by itself (default: until cleared)")
     s.add_argument("--revision", type=int, default=None, help=argparse.SUPPRESS)
     add_bus_arguments(s)
-    s.set_defaults(func=_run)
+    s.set_defaults(func=from_args)
     c = actions.add_parser("clear", help="remove every runtime link fault")
     add_bus_arguments(c)
-    c.set_defaults(func=_run)
+    c.set_defaults(func=from_args)
 
 
 def fault_from_args(args: argparse.Namespace) -> LinkFault:
@@ -48,17 +50,28 @@ def fault_from_args(args: argparse.Namespace) -> LinkFault:
                      duplicate=args.duplicate, reorder=args.reorder, down=args.down, end=end)
 
 
-def _run(args: argparse.Namespace) -> int:
-    from model.errors import UsageError
+@dataclass(frozen=True)
+class FaultsConfig:
+    """What ``flexform faults`` publishes: one runtime link fault, or none (clear)."""
 
-    links: tuple[dict, ...] = ()
+    bus: BusConfig
+    fault: LinkFault | None = None  #: None: clear every runtime fault
+
+
+def from_args(args: argparse.Namespace) -> int:
+    fault = None
     if args.action == "set":
         try:
-            links = (fault_from_args(args).to_dict(),)
+            fault = fault_from_args(args)
         except FaultSpecError as err:
             raise UsageError(str(err)) from None
+    return main(FaultsConfig(bus_config_from_args(args), fault))
+
+
+def main(config: FaultsConfig) -> int:
+    links = () if config.fault is None else (config.fault.to_dict(),)
     revision = int(time.time() * 1000)
-    node = Node(bus_config_from_args(args), open_timeout=5.0)
+    node = Node(config.bus, open_timeout=5.0)
     try:
         node.publish(node.keys.faults(), FaultsMsg(revision=revision, links=links))
         time.sleep(0.3)  # let the router pass it on before the session closes

@@ -24,9 +24,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="A Zenoh router session; every other process connects to it. "
                                    "Listens on tcp/127.0.0.1:7447 unless told otherwise.")
     add_bus_arguments(p)
-    p.set_defaults(func=_run, mode="router")
+    p.set_defaults(func=from_args)
 
 
-def _run(args: argparse.Namespace) -> int:
-    args.mode = "router"
-    return run_until_signal(lambda: main(bus_config_from_args(args)))
+def from_args(args: argparse.Namespace) -> int:
+    args.mode = "router"  # whatever --mode said: this process is the router
+    config = bus_config_from_args(args)
+    return run_until_signal(lambda: main(config))

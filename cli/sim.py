@@ -69,11 +69,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "native viewer, connect to a running one, or serve a web viewer on "
                         "127.0.0.1")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.set_defaults(func=_from_args)
+    p.set_defaults(func=from_args)
     return p
 
 
-def _from_args(args: argparse.Namespace) -> int:
+def from_args(args: argparse.Namespace) -> int:
     return main(SimConfig(args.scenario, args.out, args.seed, args.duration, args.trials,
                           args.quiet, args.viewer))
 

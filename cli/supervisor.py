@@ -9,21 +9,33 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from bus.node import Node
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
 from cli.args import output_dir
 from cli.summary import summary
-from model.scenario import Scenario, load_scenario
+from model.scenario import load_scenario
 from recording.live import finish_recording, live_recorder
 from recording.rerun_log import VIEWER_MODES
 from supervisor.process import Supervisor
 
 
-def main(scenario: Scenario, cfg: BusConfig, out_dir: Path | None, viewer: str = "none") -> int:
-    recorder = live_recorder(scenario, out_dir, viewer)
-    node = Node(cfg)
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """What ``flexform supervisor`` runs: the supervisor of a scenario on a bus."""
+
+    scenario: Path
+    bus: BusConfig
+    out: Path | None = None  #: recording folder (None: nothing written)
+    viewer: str = "none"  #: one of VIEWER_MODES
+
+
+def main(config: SupervisorConfig) -> int:
+    scenario, out_dir = load_scenario(config.scenario), config.out
+    recorder = live_recorder(scenario, out_dir, config.viewer)
+    node = Node(config.bus)
     result = None
     try:
         sup = Supervisor(scenario, node, recorder=recorder)
@@ -51,16 +63,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("supervisor", help="run the supervisor process",
                        description="Publishes the formation reference, carries out the fault "
                                    "schedule, observes and records the run.")
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     p.add_argument("--out", type=output_dir, default=None, help="output folder for the recording")
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
     add_bus_arguments(p)
-    p.set_defaults(func=_run)
+    p.set_defaults(func=from_args)
 
 
-def _run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-    return run_until_signal(
-        lambda: main(scenario, bus_config_from_args(args), args.out, args.viewer), 130)
+def from_args(args: argparse.Namespace) -> int:
+    config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer)
+    return run_until_signal(lambda: main(config), 130)

@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 from bus.session import add_time_mode_argument, install_signal_handlers
 from cli.args import output_dir, positive_float, whole
@@ -15,12 +17,26 @@ from model.scenario import load_scenario, with_duration
 from recording.rerun_log import VIEWER_MODES
 
 
+@dataclass(frozen=True)
+class UpConfig:
+    """What ``flexform up`` runs: a scenario as a local swarm of processes."""
+
+    scenario: Path
+    out: Path
+    time_mode: str = "lockstep"
+    duration: float | None = None  #: None: the scenario's [s]
+    seed: int | None = None  #: None: the scenario's
+    swarm: str = "up"  #: key prefix
+    viewer: str = "none"
+    quiet: bool = False
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="run the local swarm: router, world, agents, supervisor",
                        description="Launch the whole swarm on this machine, each part its own "
                                    "OS process on an embedded Zenoh router (127.0.0.1, a free "
                                    "port); record the run into --out.")
-    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     add_time_mode_argument(p)
     p.add_argument("--out", type=output_dir, default="runs/up", help="output folder "
                    "(default runs/up)")
@@ -33,32 +49,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "a running one, or serve a web viewer on 127.0.0.1 (default: none; "
                         "run.rrd is written at the end either way)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=from_args)
 
 
-def _run(args: argparse.Namespace) -> int:
+def from_args(args: argparse.Namespace) -> int:
+    return main(UpConfig(args.scenario, args.out, args.time_mode, args.duration, args.seed,
+                         args.swarm, args.viewer, args.quiet))
 
+
+def main(config: UpConfig) -> int:
     install_signal_handlers()
-    scenario = load_scenario(args.scenario)
-    if args.duration is not None:
-        scenario = with_duration(scenario, args.duration)
-    if args.seed is not None:
-        scenario = scenario.replace(seed=args.seed)
+    scenario = load_scenario(config.scenario)
+    if config.duration is not None:
+        scenario = with_duration(scenario, config.duration)
+    if config.seed is not None:
+        scenario = scenario.replace(seed=config.seed)
     started = time.monotonic()
     interrupted = False
     try:
-        result = run_swarm(scenario, args.time_mode, args.out, args.quiet, swarm=args.swarm,
-                           viewer=args.viewer)
+        result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
+                           swarm=config.swarm, viewer=config.viewer)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
         result = None
     wall = time.monotonic() - started
     if result is None:
-        print(f"flexform up: interrupted after {wall:.1f} s; outputs in {args.out}",
+        print(f"flexform up: interrupted after {wall:.1f} s; outputs in {config.out}",
               file=sys.stderr)
         return 130 if interrupted else 1
-    text, ok = summary(result, args.time_mode)
+    text, ok = summary(result, config.time_mode)
     print(text)
     print(f"{scenario.duration:.1f} s simulated in {wall:.1f} s wall "
-          f"({scenario.duration / wall:.1f}x); outputs in {args.out}")
+          f"({scenario.duration / wall:.1f}x); outputs in {config.out}")
     return 0 if ok else 1

@@ -69,7 +69,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="render headless to this PNG instead of opening a window")
     p.add_argument("--size", type=parse_size, default=DEFAULT_SIZE, metavar="WxH",
                    help="size of the screenshot in pixels; default 1280x720")
-    p.set_defaults(func=run)
+    p.set_defaults(func=from_args)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -80,14 +80,23 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def run(args: argparse.Namespace) -> int:
-    return main(args.run, screenshot=args.screenshot, size=args.size)
+@dataclass(frozen=True)
+class ViewConfig:
+    """What ``flexform view`` shows: a run's recording, in a window or as a PNG."""
+
+    run: Path
+    screenshot: Path | None = None
+    size: tuple[int, int] = DEFAULT_SIZE
 
 
-def main(target: Path, *, screenshot: Path | None = None,
-         size: tuple[int, int] = DEFAULT_SIZE) -> int:
+def from_args(args: argparse.Namespace) -> int:
+    return main(ViewConfig(args.run, args.screenshot, args.size))
+
+
+def main(config: ViewConfig) -> int:
+    screenshot, size = config.screenshot, config.size
     try:
-        rrd = find_recording(target)
+        rrd = find_recording(config.run)
         if screenshot is None:
             return open_viewer(rrd)
         render_screenshot(rrd, screenshot, size)

@@ -18,6 +18,8 @@ import argparse
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -257,8 +259,18 @@ class World:
         self.late_commands += sum(1 for i in live if self.cmd_tick[i] < k)
 
 
-def main(scenario: Scenario, cfg: BusConfig, mode: str) -> int:
-    with Node(cfg) as node:
+@dataclass(frozen=True)
+class WorldConfig:
+    """What ``flexform world`` runs: the sim-world of a scenario on a bus."""
+
+    scenario: Path
+    bus: BusConfig
+    time_mode: str = "lockstep"
+
+
+def main(config: WorldConfig) -> int:
+    scenario, mode = load_scenario(config.scenario), config.time_mode
+    with Node(config.bus) as node:
         world = World(scenario, node, mode)
         world.start()
         world.wait_for_swarm()
@@ -285,13 +297,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("world", help="run the sim-world process",
                        description="The sim-world: integrates the robots' unicycle kinematics, "
                                    "publishes odometry and the clock, applies commands.")
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     add_time_mode_argument(p)
     add_bus_arguments(p)
-    p.set_defaults(func=_run)
+    p.set_defaults(func=from_args)
 
 
-def _run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-
-    return run_until_signal(lambda: main(scenario, bus_config_from_args(args), args.time_mode))
+def from_args(args: argparse.Namespace) -> int:
+    config = WorldConfig(args.scenario, bus_config_from_args(args), args.time_mode)
+    return run_until_signal(lambda: main(config))
