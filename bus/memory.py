@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import queue
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 import zenoh
 
 from bus.codec import Message, encode
 from bus.keys import Keys
-from bus.node import DELETE, PUT, Inbound
+from bus.node import DELETE, PUT, Inbound, Inbox
 
 
 def _matches(pattern: str, key: str) -> bool:
@@ -55,7 +55,7 @@ class MemoryBus:
                 if _matches(served, key)]
 
 
-class MemoryNode:
+class MemoryNode(Inbox):
     """One process's presence on a :class:`MemoryBus`: the Node interface."""
 
     def __init__(self, bus: MemoryBus) -> None:
@@ -89,24 +89,6 @@ class MemoryNode:
 
     def subscriptions(self) -> dict[str, str]:
         return {tag: key for tag, (key, _) in self._subs.items()}
-
-    def next(self, timeout: float | None) -> Inbound | None:
-        try:
-            return self.inbox.get(timeout=timeout)
-        except queue.Empty:
-            return None
-
-    def drain(self) -> list[Inbound]:
-        """Everything waiting in the inbox now, oldest first."""
-        items = []
-        while (item := self.next(timeout=0)) is not None:
-            items.append(item)
-        return items
-
-    def requeue(self, items: Iterable[Inbound]) -> None:
-        """Put items back, to be taken again after what is waiting now."""
-        for item in items:
-            self.inbox.put(item)
 
     # -- sending
     def publish(self, key: str, msg: Message) -> None:

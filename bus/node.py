@@ -66,7 +66,31 @@ class BusNode(Protocol):
     def close(self) -> None: ...
 
 
-class Node:
+class Inbox:
+    """The one place a process waits: a thread-safe queue of :class:`Inbound`."""
+
+    inbox: queue.Queue[Inbound]
+
+    def next(self, timeout: float | None) -> Inbound | None:
+        try:
+            return self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[Inbound]:
+        """Everything waiting in the inbox now, oldest first."""
+        items = []
+        while (item := self.next(timeout=0)) is not None:
+            items.append(item)
+        return items
+
+    def requeue(self, items: Iterable[Inbound]) -> None:
+        """Put items back, to be taken again after what is waiting now."""
+        for item in items:
+            self.inbox.put(item)
+
+
+class Node(Inbox):
     """Session + inbox + subscriptions of one process. Close it (or use ``with``)."""
 
     def __init__(self, cfg: BusConfig, *, open_timeout: float = 15.0) -> None:
@@ -109,23 +133,6 @@ class Node:
         """tag -> key of every live subscription (for status reports and tests)."""
         return {tag: key for tag, (key, _) in self._subs.items()}
 
-    def next(self, timeout: float | None) -> Inbound | None:
-        try:
-            return self.inbox.get(timeout=timeout)
-        except queue.Empty:
-            return None
-
-    def drain(self) -> list[Inbound]:
-        """Everything waiting in the inbox now, oldest first."""
-        items = []
-        while (item := self.next(timeout=0)) is not None:
-            items.append(item)
-        return items
-
-    def requeue(self, items: Iterable[Inbound]) -> None:
-        """Put items back, to be taken again after what is waiting now."""
-        for item in items:
-            self.inbox.put(item)
 
     # -- sending
     def publish(self, key: str, msg: Message) -> None:
