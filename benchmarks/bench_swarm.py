@@ -33,9 +33,8 @@ from bus.codec import OdomMsg, StateMsg, decode, encode  # noqa: E402
 from bus.keys import Keys  # noqa: E402
 from bus.node import Inbound, Node  # noqa: E402
 from bus.session import BusConfig, free_tcp_port  # noqa: E402
-from cli.sim import with_duration  # noqa: E402
 from launcher.local import run_swarm  # noqa: E402
-from model.scenario import load_scenario, parse_scenario  # noqa: E402
+from model.scenario import load_scenario, parse_scenario, with_duration  # noqa: E402
 
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 CLI = [sys.executable, "-m", "cli"]
