@@ -20,8 +20,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from bus.codec import (
     MAX_ANGLE,
     MAX_HEADING,
@@ -48,6 +46,7 @@ from bus.session import (
 )
 from model.controller import control_step, own_point_if_none
 from model.errors import UsageError
+from model.formation import HopChain
 from model.hierarchy import Role, hop_arrays, max_depth, roles_without
 from model.links import REFERENCE, LinkFault, LinkModel, link_keys
 from model.scenario import Scenario, check_start_plan, load_scenario
@@ -83,6 +82,7 @@ class Agent:
         self.alive: set[str] = set()
         self.seen: set[str] = set()  # robots whose token we have seen at some point
         self.role: Role | None = None
+        self._roles: dict[tuple[int, frozenset[str]], Role] = {}
         self.phase = 0
         self.pending: dict[int, StateMsg] = {}  # lockstep: upstream messages by seq
         self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
@@ -126,8 +126,12 @@ class Agent:
         self.phase = self.sc.phase_at(t)
         # lost: seen, then gone. A robot never seen yet counts as there, so that
         # the order tokens arrive in at start-up cannot change the first links.
-        lost = self.seen - self.alive - {self.robot}
-        return roles_without(self.sc.phases[self.phase], lost)[self.robot]
+        lost = frozenset(self.seen - self.alive - {self.robot})
+        role = self._roles.get((self.phase, lost))
+        if role is None:  # (once per configuration, not per tick)
+            role = roles_without(self.sc.phases[self.phase], lost)[self.robot]
+            self._roles[(self.phase, lost)] = role
+        return role
 
     def _set_role(self, role: Role, tick: int) -> None:
         if self.role is not None and role.upstream == self.role.upstream:
@@ -143,7 +147,7 @@ class Agent:
         self.in_flight.clear()
         self.src_key, self.dst_key = link_keys(role.upstream, self.robot)
         kinds, params = hop_arrays({self.robot: role}, [self.robot], self.depth)
-        self.kinds, self.params = kinds[0], params[0]
+        self.hops = HopChain(kinds[0], params[0])  # one robot's: on Python floats
 
     # ------------------------------------------------------------ inbox
     def handle(self, item: Inbound) -> None:
@@ -285,10 +289,9 @@ class Agent:
     def _accept(self, msg: StateMsg) -> None:
         self.latency_sum += max(time.time() - msg.stamp, 0.0)
         self.latency_n += 1
-        vector = np.array([msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega])
-        noisy = np.asarray(self.role is not None and self.role.upstream != REFERENCE)
-        self.uplink.accept(np.asarray(True), vector, np.asarray(msg.seq), noisy, self.src_key,
-                           self.dst_key, self.kinds, self.params)
+        vector = (msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega)
+        noisy = self.role is not None and self.role.upstream != REFERENCE
+        self.uplink.accept(True, vector, msg.seq, noisy, self.src_key, self.dst_key, self.hops)
 
     def _act(self, k: int) -> None:
         p = self.pose

@@ -10,13 +10,14 @@ to one thread before numpy is imported):
    scenario 1 (4 robots), recording only e_l and e_θ, in float32 (the
    engine computes in the batch's dtype) and in float64 (the default);
 2. one 4-robot run with every trajectory field (what ``flexform sim`` does);
-3. a plain scalar Python loop over the same law with ``math``, one
-   robot-step at a time (tracking law (2)-(15), hops (22)-(24), delay
-   compensation, unicycle step, uniform measurement noise; no link faults,
-   no bookkeeping), as the floor a hand-written loop gives;
+3. the same law on Python floats, one robot-step at a time, through the
+   agents' own code (``float_loop``: the receive side, prediction, hops,
+   law, actuation, unicycle step of model/, no bus), with the share of it
+   an agent's tick spends in the receive side + target + law;
 
-and prints the figures, the ratios and how far the float32 batch's e_l and
-e_θ are from the float64 one's. A robot-step is one robot through one
+and prints the figures, the ratios, how far the float32 batch's e_l and
+e_θ are from the float64 one's, and whether the float path's e_l equals
+the float64 engine's (it must, bit for bit). A robot-step is one robot through one
 control tick. Times are the process's CPU time (``time.process_time``,
 best of ``--repeat``), which a machine shared with other jobs disturbs less
 than the wall clock; the wall time of the same best run is shown too.
@@ -35,7 +36,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
 import math  # noqa: E402
-import random  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -48,114 +48,60 @@ SCENARIO = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 TARGET = 10e6
 
 
-# ------------------------------------------------------------------ scalar loop
+# ------------------------------------------------------------------ float path
 
-def _wrap(a: float) -> float:
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
+def float_loop(scenario, ticks: int) -> tuple[int, list[float], float]:
+    """Scenario 1's robots, one at a time on Python floats, through the agents'
+    own code (model/uplink.py, model/controller.py, model/kinematics.py): the
+    information rule, link model, noise, prediction, hops, law, actuation
+    limits and unicycle step of each robot, as a lockstep agent runs them,
+    without the bus. Returns (robot-steps, last e_l, seconds spent in the
+    receive side + target + law, the part of an agent's tick this code owns)."""
+    from model.actuation import applied_command
+    from model.controller import control_step, own_point_if_none
+    from model.formation import HopChain
+    from model.hierarchy import hop_arrays, max_depth, natural_roles
+    from model.kinematics import unicycle_step
+    from model.links import REFERENCE, LinkModel, link_keys
+    from model.reference import build_reference
+    from model.uplink import Uplink
 
-
-def _sgn(a: float) -> float:
-    return 1.0 if a >= 0.0 else -1.0
-
-
-def _step(x, y, th, v, w, dt):
-    """Exact unicycle step (1) for constant (v, ω)."""
-    h = 0.5 * w * dt
-    sinc = math.sin(h) / h if abs(h) > 1e-9 else 1.0 - h * h / 6.0
-    chord = v * dt * sinc
-    return x + chord * math.cos(th + h), y + chord * math.sin(th + h), th + w * dt
-
-
-def _track(xc, yc, thc, xt, yt, tht, vt, wt, g):
-    """(v_c, ω_c, e_l, e_θ) of (2)-(15) for one robot; targets are never at rest here."""
-    kd, kl, kth, sigma, eps, wmin = g
-    we = _sgn(wt) * wmin if abs(wt) < wmin else wt  # Remark 1
-    rt = abs(vt / we)  # (2)
-    side = tht + _sgn(vt) * _sgn(we) * 0.5 * math.pi
-    xcr, ycr = xt + rt * math.cos(side), yt + rt * math.sin(side)
-    dx, dy = xc - xcr, yc - ycr
-    phi = math.atan2(dy, dx)  # (4)
-    rc = math.hypot(dx, dy)
-    er = rc - rt  # (5)
-    quarter = 0.5 * math.pi if vt >= 0.0 else -0.5 * math.pi
-    thd = phi + _sgn(we) * (quarter + math.atan(kd * er))  # (6)
-    eth = _wrap(thc - thd)  # (10)
-    lx, ly = xt - xc, yt - yc
-    el = math.hypot(lx, ly)  # (10)
-    lam = math.atan2(ly, lx) if el > 1e-9 else thc
-    qt, qc = _wrap(tht - lam), _wrap(thc - lam)
-    rho = 1.0 - math.exp(-((abs(qc) - 0.5 * math.pi) ** 2) / (2.0 * sigma * sigma))  # (15)
-    cq = math.cos(qc)
-    v = 0.0 if abs(cq) < 1e-12 else rho * (vt * math.cos(qt) + kl * el) / cq  # (13)
-    b = thc - phi
-    w = (v / max(rc, 1e-6) * math.sin(b)  # (14)
-         + math.tanh(wt / eps) * kd * v * math.cos(b) / (1.0 + (kd * er) ** 2)
-         - kth * eth)
-    return v, w, el, eth
-
-
-def _column(x, y, th, v, w, ld):
-    """Arc length ld behind the leader on its route. (24)"""
-    kappa = w / v if abs(v) >= 1e-6 else 0.0
-    s = -ld
-    half = 0.5 * kappa * s
-    chord = s * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
-    fwd, left = chord * math.cos(half), chord * math.sin(half)
-    c, sn = math.cos(th), math.sin(th)
-    return x + c * fwd - sn * left, y + sn * fwd + c * left, th + kappa * s, v, w
-
-
-def _line(x, y, th, v, w, s):
-    """Slot at lateral offset s beside the leader. (22)-(23)"""
-    return x - s * math.sin(th), y + s * math.cos(th), th, v - s * w, w
-
-
-def scalar_loop(scenario, ref, ticks: int, seed: int = 0) -> tuple[int, list[float]]:
-    """Scenario 1's formation, scalar: robot 1 tracks the reference, 2 is l_d
-    behind 1, 3 beside 2, 4 behind 2. Returns (robot-steps, last e_l)."""
-    groups = scenario.phases[0].subgroups
-    spacing = {g.leader: g.spacing for g in groups if g.follows}
-    offset = {m.robot: m.offset for g in groups for m in g.members}
-    ids = scenario.robot_ids
-    up = {g.leader: g.follows for g in groups} | {m.robot: g.leader for g in groups
-                                                  for m in g.members}
-    order = [ids.index(r) for r in ids]
-    upstream = [ids.index(up[r]) if up[r] is not None else -1 for r in ids]
-    hop = [(_column, spacing[r]) if r in spacing else (_line, offset[r]) if r in offset
-           else (None, 0.0) for r in ids]
-    gn = scenario.gains
-    g = (gn.k_d, gn.k_l, gn.k_theta, gn.sigma, gn.eps, gn.omega_min)
-    amp_p, amp_v = scenario.noise.position, scenario.noise.velocity
-    dt = scenario.dt
-    rnd = random.Random(seed).random
-    pose = [list(r.start) for r in scenario.robots]
-    sent = [(p[0], p[1], p[2], 0.0, 0.0) for p in pose]  # what each robot published at k-1
-    el = [0.0] * len(ids)
-    for k in range(1, ticks):
-        published = []
-        for i in order:
-            j = upstream[i]
-            if j < 0:
-                mx, my, mth, mv, mw = (ref.x[k - 1], ref.y[k - 1], ref.theta[k - 1],
-                                       ref.v[k - 1], ref.omega[k - 1])
-            else:
-                mx, my, mth, mv, mw = sent[j]
-                mx += amp_p * (2.0 * rnd() - 1.0)
-                my += amp_p * (2.0 * rnd() - 1.0)
-                mv += amp_v * (2.0 * rnd() - 1.0)
-            mx, my, mth = _step(mx, my, mth, mv, mw, dt)  # delay compensation: one tick
-            fn, param = hop[i]
-            tx, ty, tth, tv, tw = fn(mx, my, mth, mv, mw, param) if fn else (mx, my, mth, mv, mw)
-            x, y, th = pose[i]
-            v, w, el[i], _ = _track(x, y, th, tx, ty, tth, tv, tw, g)
-            published.append((i, (x, y, th, tv, tw)))
-            pose[i] = list(_step(x, y, th, v, w, dt))
-        for i, msg in published:
-            sent[i] = msg
-    return (ticks - 1) * len(ids), el
+    ids, dt, lim = scenario.robot_ids, scenario.dt, scenario.limits
+    roles, depth = natural_roles(scenario.phases[0]), max_depth(scenario.phases)
+    model = LinkModel(scenario.link_faults)
+    ref = build_reference(scenario)
+    robots = []
+    for rid in ids:
+        kinds, params = hop_arrays(roles, [rid], depth)
+        up = roles[rid].upstream
+        robots.append((rid, up, [(up, rid)], *link_keys(up, rid), HopChain(kinds[0], params[0]),
+                       Uplink((), depth, model, scenario.noise, scenario.seed, dt)))
+    pose = {r.id: tuple(float(v) for v in r.start) for r in scenario.robots}
+    sent = {}  # what each robot published at k - 1: (x, y, θ, v_ref, ω_ref)
+    el, owned = {}, 0.0
+    clock = time.perf_counter
+    for k in range(ticks):
+        published = {}
+        for rid, up, links, src, dst, hops, uplink in robots:
+            t0 = clock()
+            if k > 0:
+                uplink.sent(k - 1, links, src, dst, True)
+            seq = uplink.due(k).newest
+            if seq >= 0:
+                msg = (float(ref.x[seq]), float(ref.y[seq]), float(ref.theta[seq]),
+                       float(ref.v[seq]), float(ref.omega[seq])) if up == REFERENCE else sent[up]
+                uplink.accept(True, msg, seq, up != REFERENCE, src, dst, hops)
+            x, y, th = pose[rid]
+            target, _ = uplink.target(k, scenario.control.predict)
+            target = own_point_if_none(target, uplink.has_target, x, y, th)
+            tr = control_step(x, y, th, target, uplink.has_target, scenario.gains)
+            owned += clock() - t0
+            el[rid] = tr.e_l
+            published[rid] = (x, y, th, target.v, target.omega)
+            v, w = applied_command(True, tr.v, tr.omega, 0.0, 0.0, 0.0, lim.v_max, lim.omega_max)
+            pose[rid] = unicycle_step(x, y, th, v, w, dt)
+        sent = published
+    return ticks * len(ids), [el[r] for r in ids], owned
 
 
 # ------------------------------------------------------------------ measurements
@@ -185,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
 
     sys.path.insert(0, str(ROOT))  # a script run from anywhere in the checkout
     from engine.simulate import simulate
-    from model.reference import build_reference
     from model.scenario import load_scenario, with_duration
 
     scenario = with_duration(load_scenario(SCENARIO), args.duration)
@@ -199,14 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     t_batch, w_batch, out32 = _best(batch, args.repeat)
     t_batch64, w_batch64, out64 = _best(lambda: batch(np.float64), args.repeat)
     t_single, w_single, _ = _best(lambda: simulate(scenario), args.repeat)
-    ref = build_reference(scenario)
-    t_scalar, w_scalar, (steps_scalar, _) = _best(lambda: scalar_loop(scenario, ref, K),
-                                                  args.repeat)
+    t_float, w_float, (steps_float, el_float, owned) = _best(
+        lambda: float_loop(scenario, K), args.repeat)
 
     rate_batch = args.trials * N * K / t_batch
     rate_batch64 = args.trials * N * K / t_batch64
     rate_single = N * K / t_single
-    rate_scalar = steps_scalar / t_scalar
+    rate_float = steps_float / t_float
     print(f"scenario {scenario.name}, {N} robots, {K} ticks (dt = {scenario.dt} s), "
           f"best of {args.repeat}, numpy {np.__version__}, Python {sys.version.split()[0]}")
     print(f"{'run':<46}{'cpu [s]':>9}{'wall [s]':>10}{'robot-steps/s':>15}")
@@ -215,15 +159,20 @@ def main(argv: list[str] | None = None) -> int:
             (f"batch engine, {args.trials} trials, e_l+e_theta float64", t_batch64, w_batch64,
              rate_batch64),
             ("engine, one run, all fields float64", t_single, w_single, rate_single),
-            ("scalar Python loop (math), one run", t_scalar, w_scalar, rate_scalar)]
+            ("float path (agents' code), one run", t_float, w_float, rate_float)]
     if args.sweep:
         for trials in (100, 1000, 4000):
             t, w, _ = _best(lambda n=trials: batch(trials=np.arange(n)), args.repeat)
             rows.append((f"  float32 batch, {trials} trials", t, w, trials * N * K / t))
     for name, cpu, wall, rate in rows:
         print(f"{name:<46}{cpu:>9.3f}{wall:>10.3f}{rate:>15,.0f}")
-    print(f"batch / scalar loop: {rate_batch / rate_scalar:.1f}x;  "
-          f"single run / scalar loop: {rate_single / rate_scalar:.2f}x;  "
+    print(f"float path: {owned / steps_float * 1e6:.1f} us per robot-tick in receive side + "
+          f"target + law (an agent's tick without codec and bus)")
+    single = simulate(scenario, fields=("e_l",))
+    print("float path e_l at the end == float64 engine's, bit for bit: "
+          f"{el_float == single.data['e_l'][0, -1].tolist()}")
+    print(f"batch / float path: {rate_batch / rate_float:.1f}x;  "
+          f"single run / float path: {rate_single / rate_float:.2f}x;  "
           f"batch / single run: {rate_batch / rate_single:.0f}x;  "
           f"float32 / float64 batch: {rate_batch / rate_batch64:.2f}x")
     gap = {f: float(np.nanmax(np.abs(out32.data[f].astype(np.float64) - out64.data[f])))

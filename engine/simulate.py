@@ -25,7 +25,7 @@ import numpy as np
 from model.actuation import applied_command
 from model.controller import control_step, own_point_if_none
 from model.faults import process_schedule
-from model.formation import RefState
+from model.formation import HopChain, RefState
 from model.hierarchy import hop_arrays, max_depth, roles_without
 from model.kinematics import unicycle_step
 from model.links import REFERENCE, LinkModel, link_keys
@@ -44,8 +44,7 @@ class _Links:
 
     upstream: np.ndarray  #: index of each robot's upstream, N for the reference
     names: list[tuple[str, str]]
-    kinds: np.ndarray  #: (robots, depth): the same for every trial (model/formation.py)
-    params: np.ndarray  #: (robots, depth), in the engine's dtype
+    hops: HopChain  #: of (robots, depth), the same for every trial, in the engine's dtype
     src_key: np.ndarray
     dst_key: np.ndarray
     noisy: np.ndarray  #: bool: robot-to-robot links carry measurement noise
@@ -61,7 +60,8 @@ def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int,
     kinds, params = hop_arrays(roles, ids, depth)
     src_key, dst_key = link_keys([s for s, _ in names], [d for _, d in names])
     noisy = np.array([s != REFERENCE for s, _ in names])
-    return _Links(upstream, names, kinds, params.astype(dtype), src_key, dst_key, noisy)
+    return _Links(upstream, names, HopChain(kinds, params.astype(dtype)), src_key, dst_key,
+                  noisy)
 
 
 def simulate(scenario: Scenario, seeds: Sequence[int] | np.ndarray | None = None, *,
@@ -190,7 +190,7 @@ class _Engine:
             msg = np.moveaxis(self.outbox[seq % self.horizon, :, self.trial_rows,
                                           links.upstream], -1, 0)
         self.uplink.accept(new, msg, seq, links.noisy, links.src_key, links.dst_key,
-                           links.kinds, links.params)
+                           links.hops)
 
     def _record(self, k: int, target: RefState, tracking, running: np.ndarray) -> None:
         """Pose is ground truth; the rest is what the agent says (its state and

@@ -11,7 +11,8 @@ robot up (see model/hierarchy.py): the same functions serve both.
 
 All functions are pure and vectorized: arrays broadcast, one element per
 robot (and trial). Like the law they compute in the floating dtype of their
-inputs (float64 by default, float32 for a float32 batch).
+inputs (float64 by default, float32 for a float32 batch), and on Python
+floats for one robot given floats (model/xp.py).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from model.kinematics import sinc, unicycle_step
 from model.law import float_dtype
+from model.xp import is_float, namespace
 
 #: hop kinds, as stored in integer hop arrays
 LINE = 0
@@ -51,15 +53,19 @@ def as_ref(x, y, theta, v, omega) -> RefState:
     return RefState(*arrays)
 
 
-def _param(value, leader: RefState) -> np.ndarray:
-    """A hop parameter as an array in the dtype the hop computes in."""
+def _param(value, leader: RefState):
+    """A hop parameter in the dtype the hop computes in (a float for a float state)."""
+    if is_float(value, *leader):
+        return value
     return np.asarray(value, dtype=float_dtype(value, *leader))
 
 
-def _full(value: np.ndarray, like: np.ndarray) -> np.ndarray:
+def _full(value, like):
     """``value`` in the shape of ``like`` (a pass-through field whose shape the
     hop's parameter may have widened); no copy when it already has it."""
-    return value if value.shape == like.shape else np.broadcast_to(value, like.shape).copy()
+    if type(like) is not np.ndarray or np.shape(value) == like.shape:
+        return value
+    return np.broadcast_to(value, like.shape).copy()
 
 
 def line_target(leader: RefState, offset) -> RefState:
@@ -69,20 +75,21 @@ def line_target(leader: RefState, offset) -> RefState:
         x_d = x_i - s sin θ_i,   y_d = y_i + s cos θ_i,   θ_d = θ_i
         v_d = v_i - s ω_i,       ω_d = ω_i
     (22) is s = +d_{i-1} (left), (23) is s = -d_{i+1} (right). In a left
-    turn the left (inner) member is slower.
+    turn the left (inner) member is slower. s = 0 is the identity.
     """
     s = _param(offset, leader)
-    x = leader.x - s * np.sin(leader.theta)  # (22)/(23)
+    xp = namespace(s, leader.theta)
+    x = leader.x - s * xp.sin(leader.theta)  # (22)/(23)
     return RefState(
         x,
-        leader.y + s * np.cos(leader.theta),
+        leader.y + s * xp.cos(leader.theta),
         _full(leader.theta, x),
         leader.v - s * leader.omega,
         _full(leader.omega, x),
     )
 
 
-def _arc_offset(arc, curvature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arc_offset(arc, curvature, xp) -> tuple:
     """Body-frame displacement (forward, left) and turn after arc length ``arc``
     along a path of signed curvature κ; continuous through κ = 0.
 
@@ -93,7 +100,7 @@ def _arc_offset(arc, curvature) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     half = 0.5 * turn
     sinc_half = sinc(half)
     chord = arc * sinc_half  # 2 sin(κs/2)/κ, = s when κ = 0
-    return chord * np.cos(half), chord * (half * sinc_half), turn
+    return chord * xp.cos(half), chord * (half * sinc_half), turn
 
 
 def column_target(leader: RefState, spacing) -> RefState:
@@ -111,16 +118,17 @@ def column_target(leader: RefState, spacing) -> RefState:
     COR form needs Remark 1's clamp there). Behind is behind the leader's
     back, so when the formation reverses the follower leads the way.
     A leader with |v_l| < COLUMN_V_MIN has no route: the point is l_d
-    straight behind its back.
+    straight behind its back. l_d = 0 is the identity.
     """
     l_d = _param(spacing, leader)
-    moving = np.abs(leader.v) >= COLUMN_V_MIN
-    if moving.all():
+    xp = namespace(l_d, leader.v, leader.omega, leader.theta)
+    moving = xp.abs(leader.v) >= COLUMN_V_MIN
+    if xp.all(moving):
         curvature = leader.omega / leader.v
     else:
-        curvature = np.where(moving, leader.omega / np.where(moving, leader.v, 1.0), 0.0)
-    forward, left, turn = _arc_offset(-l_d, curvature)
-    c, s = np.cos(leader.theta), np.sin(leader.theta)
+        curvature = xp.where(moving, leader.omega / xp.where(moving, leader.v, 1.0), 0.0)
+    forward, left, turn = _arc_offset(-l_d, curvature, xp)
+    c, s = xp.cos(leader.theta), xp.sin(leader.theta)
     x = leader.x + c * forward - s * left
     return RefState(
         x,
@@ -134,36 +142,13 @@ def column_target(leader: RefState, spacing) -> RefState:
 def apply_hops(source: RefState, kinds: np.ndarray, params: np.ndarray) -> RefState:
     """Walk a chain of hops from an upstream reference state.
 
-    ``kinds`` and ``params`` have shape (..., H): hop h of every robot is
-    LINE (param = lateral offset s) or COLUMN (param = spacing l_d). Padding
-    hops are LINE with s = 0, which is the identity, so robots with chains
-    of different lengths share one array.
-
-    When the chains do not vary over the leading (trial) axes of the state,
-    i.e. ``kinds`` is (H,) (one robot) or (N, H) with the state's last axis
-    N (a batch of trials of one configuration, the engine's usual case), the
-    walk is a :class:`HopChain`: each hop only for the robots that take it.
-    Otherwise both hops are computed for every robot and merged; the results
-    agree.
+    ``kinds`` and ``params`` have shape (..., H) and broadcast against the
+    state with a trailing hop axis: hop h of every robot is LINE (param =
+    lateral offset s) or COLUMN (param = spacing l_d). Padding hops are LINE
+    with s = 0, which is the identity, so robots with chains of different
+    lengths share one array. The same walk as a prepared :class:`HopChain`.
     """
-    kinds = np.asarray(kinds)
-    params = np.asarray(params)
-    fields = [np.asarray(f) for f in source]
-    if kinds.ndim == 1 or (kinds.ndim == 2 and all(f.ndim >= 1 and f.shape[-1] == kinds.shape[0]
-                                                   for f in fields)):
-        return HopChain(kinds, params).apply(source)
-    params = np.asarray(params, dtype=float_dtype(params, *fields))
-    state = source
-    for h in range(kinds.shape[-1]):
-        kind, param = kinds[..., h], params[..., h]
-        as_line = line_target(state, np.where(kind == LINE, param, 0.0))
-        if not (kind == COLUMN).any():
-            state = as_line
-            continue
-        as_column = column_target(state, np.where(kind == COLUMN, param, 0.0))
-        state = RefState(*(np.where(kind == COLUMN, c, ln) for c, ln in zip(as_column, as_line,
-                                                                             strict=True)))
-    return state
+    return HopChain(kinds, params).apply(source)
 
 
 def robot_index(mask: np.ndarray) -> slice | np.ndarray:
@@ -176,71 +161,100 @@ def robot_index(mask: np.ndarray) -> slice | np.ndarray:
     return index
 
 
-class HopChain:
-    """The hops of robots whose chains do not vary over trials, prepared once.
+class _Split(NamedTuple):
+    """A level's robots by hop, for the gather: (robots, their params) or None."""
 
-    ``kinds``, ``params``: (H,) for one robot or (N, H) for the robots on the
-    last axis of the states it is applied to (see :func:`apply_hops`). At
-    each level, the robots are split by the hop they take: a level of LINE
-    hops with s = 0 is skipped (the identity), a column hop (24) is computed
-    only on the columns of the robots that take it, a line hop (22)/(23) only
-    on its robots' (for states below GATHER_MIN_BYTES: both hops on every
-    robot, with l_d = 0 and s = 0, the identity, for the others). The engine
-    and an agent prepare the chain of their configuration once and apply it
-    every tick; the results are bitwise those of the merged form.
+    column: tuple[slice | np.ndarray, np.ndarray] | None
+    line: tuple[slice | np.ndarray, np.ndarray] | None
+
+
+class HopLevel(NamedTuple):
+    """Hop h of every robot, as the two hops on every element.
+
+    ``column``: l_d per robot (0 where the robot's hop is a line hop, the
+    identity of (24)), or None if no robot takes a column hop; ``line``: s per
+    robot (0: the identity of (22)/(23)), or None if none moves sideways. The
+    hops are applied column first, so each robot gets exactly its own hop.
+    ``split``: the same level as gathers (each hop on its robots' columns of
+    the state only), when the kinds are per robot on the state's last axis
+    and both hops occur; :meth:`HopChain.apply` uses it for large states.
+    """
+
+    column: object
+    line: object
+    split: _Split | None
+
+
+class HopChain:
+    """The hops of a set of robots, prepared once, applied every tick.
+
+    ``kinds``, ``params``: (H,) for one robot (the params become Python
+    floats, so a float state stays on floats, model/xp.py), (N, H) for the
+    robots on the last axis of the state (the engine's configuration: the
+    same for every trial), or any shape with a trailing hop axis that
+    broadcasts against the state (per-trial hops). A level of identity hops
+    is dropped. The engine and an agent prepare the chain of their
+    configuration once.
+
+    One walk, two ways of evaluating a level where robots take different
+    hops: both hops on every robot, as the identity where the parameter is 0
+    (cheap for small states: no gathers), or each hop on its robots' columns
+    only (``gather``; by default for states above GATHER_MIN_BYTES per field).
+    tests/test_formation.py checks the two give the same bits.
     """
 
     def __init__(self, kinds: np.ndarray, params: np.ndarray) -> None:
         self.kinds, self.params = np.asarray(kinds), np.asarray(params)
-        levels: list[tuple] = []  # (how, *what that needs)
+        scalar = self.kinds.ndim == 1
+        levels: list[HopLevel] = []
         for h in range(self.kinds.shape[-1]):
             kind, param = self.kinds[..., h], self.params[..., h]
-            column = kind == COLUMN
-            line = ~column & (param != 0.0)  # a LINE hop with s = 0 is the identity
-            if column.all():
-                levels.append(("column", param, None))
-            elif not column.any():
-                if line.any():  # (the identity robots' s = 0 costs less than a gather)
-                    levels.append(("line", param, None))
-            else:  # robots of different kinds on the last axis
-                cols, lines = robot_index(column), robot_index(line) if line.any() else None
-                levels.append(("mixed", (cols, param[cols]),
-                               None if lines is None else (lines, param[lines]),
-                               # for small states: both hops on every robot, as the
-                               # identity where l_d = 0 or s = 0 (no gathers)
-                               np.where(column, param, 0.0).astype(param.dtype),
-                               np.where(line, param, 0.0).astype(param.dtype)))
+            is_column = kind == COLUMN
+            is_line = ~is_column & (param != 0.0)  # a LINE hop with s = 0 is the identity
+            if not (is_column.any() or is_line.any()):
+                continue
+            if scalar:  # one robot: one hop, on floats
+                levels.append(HopLevel(float(param), None, None) if is_column else
+                              HopLevel(None, float(param), None))
+                continue
+            column = np.where(is_column, param, 0).astype(param.dtype) if is_column.any() \
+                else None
+            line = np.where(is_line, param, 0).astype(param.dtype) if is_line.any() else None
+            split = None
+            if self.kinds.ndim == 2 and column is not None and line is not None:
+                cols, lines = robot_index(is_column), robot_index(is_line)
+                split = _Split((cols, param[cols]), (lines, param[lines]))
+            levels.append(HopLevel(column, line, split))
         self.levels = tuple(levels)
 
-    def apply(self, state: RefState) -> RefState:
-        """The target points of the robots whose upstream is at ``state``."""
-        for how, *level in self.levels:
-            if how == "column":
-                state = column_target(state, level[0])
-            elif how == "line":
-                state = line_target(state, level[0])
-            elif np.asarray(state.x).nbytes <= GATHER_MIN_BYTES:
-                # a column hop with l_d = 0 and a line hop with s = 0 are the identity
-                state = line_target(column_target(state, level[2]), level[3])
-            else:
-                state = _hop_columns(state, level[0], level[1])
+    def apply(self, state: RefState, gather: bool | None = None) -> RefState:
+        """The target points of the robots whose upstream is at ``state``.
+        ``gather``: force the way mixed levels are evaluated (None: by size)."""
+        for level in self.levels:
+            if level.split is not None and (
+                    gather if gather is not None else
+                    np.asarray(state.x).nbytes > GATHER_MIN_BYTES):
+                state = _hop_columns(state, level.split)
+                continue
+            if level.column is not None:
+                state = column_target(state, level.column)
+            if level.line is not None:
+                state = line_target(state, level.line)
         return state
 
 
-def _hop_columns(state: RefState, column, line) -> RefState:
+def _hop_columns(state: RefState, split: _Split) -> RefState:
     """One hop level of robots of different kinds: the column robots' hop (24)
     on their columns of the state (last axis), the line robots' (22)/(23) on
-    theirs, the rest kept. ``column``, ``line``: (robots, their params) or None."""
-    dtype = float_dtype(column[1], *state)
-    shape = state.x.shape
-    fields = state if all(np.shape(f) == shape for f in state) else np.broadcast_arrays(*state)
+    theirs, the rest kept."""
+    dtype = float_dtype(split.column[1], *state)
+    fields = np.broadcast_arrays(*(np.asarray(f) for f in state))
     out = [f.astype(dtype) for f in fields]  # copies: the identity robots' values stay
-    for hop, robots in ((column_target, column), (line_target, line)):
-        if robots is not None:
-            index, param = robots
-            moved = hop(RefState(*(f[..., index] for f in fields)), param)
-            for o, m in zip(out, moved, strict=True):
-                o[..., index] = m
+    for hop, robots in ((column_target, split.column), (line_target, split.line)):
+        index, param = robots
+        moved = hop(RefState(*(f[..., index] for f in fields)), param)
+        for o, m in zip(out, moved, strict=True):
+            o[..., index] = m
     return RefState(*out)
 
 
@@ -252,5 +266,7 @@ def predict(state: RefState, age) -> RefState:
     Uses the unicycle model (1) that the world integrates with.
     """
     x, y, theta = unicycle_step(state.x, state.y, state.theta, state.v, state.omega, age)
+    if is_float(x):
+        return RefState(x, y, theta, state.v, state.omega)
     v, omega = (np.asarray(f, dtype=x.dtype) for f in (state.v, state.omega))
     return RefState(x, y, theta, _full(v, x), _full(omega, x))

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from model.xp import FLOAT, is_float
+
 
 def unicycle_step(
     x: np.ndarray, y: np.ndarray, theta: np.ndarray,
@@ -32,13 +34,16 @@ def unicycle_step(
     The step computes in the floating dtype of its inputs (float64 unless
     they are all float32, say), like the law.
     """
-    x, y, theta, v, omega, dt = _floats(x, y, theta, v, omega, dt)
+    if is_float(x, y, theta, v, omega, dt):  # one robot on Python floats (model/xp.py)
+        xp = FLOAT
+    else:
+        xp, (x, y, theta, v, omega, dt) = np, _floats(x, y, theta, v, omega, dt)
     half = 0.5 * omega * dt
     chord = v * dt * sinc(half)  # length of the chord of the arc
     mid = theta + half  # the chord points along the mid-step heading
-    x_out, y_out = x + chord * np.cos(mid), y + chord * np.sin(mid)
+    x_out, y_out = x + chord * xp.cos(mid), y + chord * xp.sin(mid)
     theta_out = theta + omega * dt
-    if theta_out.shape != x_out.shape:  # x, y, v did not take part: one shape for all
+    if xp is np and theta_out.shape != x_out.shape:  # x, y, v did not take part: one shape for all
         theta_out = np.broadcast_to(theta_out, x_out.shape).copy()
     return x_out, y_out, theta_out
 
@@ -72,6 +77,9 @@ def sinc(h: np.ndarray) -> np.ndarray:
     sin(tiny)/tiny = 1. Cheaper than ``np.sinc`` (which scales by π and back
     and merges its zeros with a ``where``) and kept in the input dtype.
     """
+    if is_float(h):
+        a = FLOAT.maximum(abs(h), FLOAT.tiny)
+        return FLOAT.sin(a) / a
     h = np.asarray(h)
     if h.dtype.kind != "f":
         h = h.astype(np.float64)
@@ -83,6 +91,9 @@ def clip_command(
     v: np.ndarray, omega: np.ndarray, v_max: float | None, omega_max: float | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Apply actuator limits |v| <= v_max, |ω| <= ω_max (None: no limit)."""
+    if is_float(v, omega):
+        return (v if v_max is None else FLOAT.clip(v, -v_max, v_max),
+                omega if omega_max is None else FLOAT.clip(omega, -omega_max, omega_max))
     v, omega = np.asarray(v), np.asarray(omega)
     if v.dtype.kind != "f":
         v = v.astype(np.float64)

@@ -2,9 +2,11 @@
 
 Every function takes numpy arrays (or scalars) that broadcast against each
 other, one element per robot (any shape: (robots,), (trials, robots), ...),
-and returns arrays of the broadcast shape. Nothing here does I/O or keeps
-state. Signs and conventions follow ``shared/paper/EQUATIONS.md``:
-``wrap`` maps to (-π, π], ``sgn(0) = +1``.
+and returns arrays of the broadcast shape; given only Python floats it
+computes on Python floats and returns them (model/xp.py: one transcription
+run in two namespaces, the engine's arrays and an agent's floats, with the
+same bits). Nothing here does I/O or keeps state. Signs and conventions
+follow ``shared/paper/EQUATIONS.md``: ``wrap`` maps to (-π, π], ``sgn(0) = +1``.
 
 The law computes in the floating dtype of its inputs (numpy's promotion,
 Python scalars and integer inputs do not widen it): float64 by default,
@@ -28,6 +30,7 @@ from model.params import (
     REST_V,
     Gains,
 )
+from model.xp import FLOAT, is_float
 
 # Python floats, not numpy scalars: they do not widen a float32 computation.
 HALF_PI = 0.5 * math.pi
@@ -43,6 +46,14 @@ def float_dtype(*values: object) -> np.dtype:
     except TypeError:  # lists, tuples: look at them as arrays
         dtype = np.result_type(*(np.asarray(v) for v in values))
     return dtype if dtype.kind == "f" else np.dtype(np.float64)
+
+
+def _operands(*values: object):
+    """(xp, inputs): Python floats stay floats (xp = model.xp.FLOAT); anything
+    else becomes arrays of one float dtype and shape (xp = numpy)."""
+    if is_float(*values):
+        return FLOAT, values
+    return np, _arrays(*values)
 
 
 def _arrays(*values: object) -> tuple[np.ndarray, ...] | list[np.ndarray]:
@@ -70,26 +81,34 @@ def _arrays(*values: object) -> tuple[np.ndarray, ...] | list[np.ndarray]:
         raise ValueError(f"inputs must broadcast to one shape, got {shapes}") from None
 
 
-def wrap(angle: np.ndarray) -> np.ndarray:
+def wrap(angle, xp=None):
     """Map angles to (-π, π]: a - 2π ceil((a - π) / 2π).
 
     Exactly, n = ceil((a - π)/2π) puts a - 2πn in (-π, π]. A ceil and a
     multiply are ~1 µs on 4,000 elements where ``np.mod`` is ~40 µs.
     Rounding can leave the result an ulp outside the interval, next to its
     edge, where -π and π are the same angle: such values become π.
+    ``xp``: the namespace, if the caller knows it (model/xp.py).
     """
-    a = np.asarray(angle)
-    if a.dtype.kind != "f":
-        a = a.astype(np.float64)
-    w = a - TWO_PI * np.ceil((a - math.pi) * INV_TWO_PI)
-    return np.where((w > -math.pi) & (w <= math.pi), w, math.pi)
+    if xp is None:
+        xp, (angle,) = (FLOAT, (angle,)) if is_float(angle) else (np, (_float_array(angle),))
+    w = angle - TWO_PI * xp.ceil((angle - math.pi) * INV_TWO_PI)
+    return xp.where((w > -math.pi) & (w <= math.pi), w, math.pi)
 
 
-def sgn(value: np.ndarray) -> np.ndarray:
+def _float_array(value) -> np.ndarray:
+    a = np.asarray(value)
+    return a if a.dtype.kind == "f" else a.astype(np.float64)
+
+
+def sgn(value, xp=None):
     """Sign with sgn(0) = +1 (EQUATIONS.md): the geometry needs a side."""
-    v = np.asarray(value)
-    one = (v.dtype if v.dtype.kind == "f" else np.dtype(np.float64)).type(1.0)
-    return np.where(v >= 0.0, one, -one)
+    if xp is None:
+        xp, (value,) = (FLOAT, (value,)) if is_float(value) else (np, (_float_array(value),))
+    if xp is FLOAT:
+        return 1.0 if value >= 0.0 else -1.0
+    one = value.dtype.type(1.0) if isinstance(value, np.ndarray) else 1.0
+    return np.where(value >= 0.0, one, -one)
 
 
 def centre_of_rotation(
@@ -113,12 +132,13 @@ def centre_of_rotation(
         x_Cr = x_t - (v_t/ω_t) sin θ_t,   y_Cr = y_t + (v_t/ω_t) cos θ_t.
     ``heading``: (cos θ_t, sin θ_t) if the caller has them (track does).
     """
-    x_t, y_t, theta_t, v_t, omega_t = _arrays(x_t, y_t, theta_t, v_t, omega_t)
-    cos_t, sin_t = (np.cos(theta_t), np.sin(theta_t)) if heading is None else heading
-    small = np.abs(omega_t) < omega_min  # Remark 1
-    omega_eff = np.where(small, sgn(omega_t) * omega_min, omega_t) if small.any() else omega_t
+    xp, (x_t, y_t, theta_t, v_t, omega_t) = _operands(x_t, y_t, theta_t, v_t, omega_t)
+    cos_t, sin_t = (xp.cos(theta_t), xp.sin(theta_t)) if heading is None else heading
+    small = xp.abs(omega_t) < omega_min  # Remark 1
+    omega_eff = (xp.where(small, sgn(omega_t, xp) * omega_min, omega_t) if xp.any(small)
+                 else omega_t)
     signed_r = v_t / omega_eff  # sgn(v_t) sgn(ω_t) r_t: the COR to the left or right
-    return x_t - signed_r * sin_t, y_t + signed_r * cos_t, np.abs(signed_r), omega_eff
+    return x_t - signed_r * sin_t, y_t + signed_r * cos_t, xp.abs(signed_r), omega_eff
 
 
 def field_heading(
@@ -136,17 +156,17 @@ def field_heading(
     sense of rotation matches the circle. Returns (θ_d, φ_c, r_c, e_r);
     θ_d is wrapped to (-π, π].
     """
-    x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t = _arrays(
+    xp, (x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t) = _operands(
         x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t
     )
     dx, dy = x_c - x_cor, y_c - y_cor
-    phi_c = np.arctan2(dy, dx)  # (4)
-    r_c = np.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot (overflow guard) is 2-3x slower
+    phi_c = xp.arctan2(dy, dx)  # (4)
+    r_c = xp.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot (overflow guard) is 2-3x slower
     e_r = r_c - r_t  # (5)
-    approach = np.arctan(k_d * e_r)
-    turn = np.where(v_t >= 0.0, approach + HALF_PI, approach - HALF_PI)  # ±π/2 + atan(k_d e_r)
-    theta_d = phi_c + np.where(omega_t >= 0.0, turn, -turn)  # (6): times sgn(ω_t)
-    return wrap(theta_d), phi_c, r_c, e_r
+    approach = xp.arctan(k_d * e_r)
+    turn = xp.where(v_t >= 0.0, approach + HALF_PI, approach - HALF_PI)  # ±π/2 + atan(k_d e_r)
+    theta_d = phi_c + xp.where(omega_t >= 0.0, turn, -turn)  # (6): times sgn(ω_t)
+    return wrap(theta_d, xp), phi_c, r_c, e_r
 
 
 class Sight(NamedTuple):
@@ -176,15 +196,15 @@ def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) -> Sight:
     and a robot sitting on its target keeps the target's speed instead of
     stalling at an arbitrary q_c = ±π/2.
     """
-    x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t = _arrays(
+    xp, (x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) = _operands(
         x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t)
     dx, dy = x_t - x_c, y_t - y_c
-    e_l = np.sqrt(dx * dx + dy * dy)  # (10); np.hypot (overflow guard) is 2-3x slower
+    e_l = xp.sqrt(dx * dx + dy * dy)  # (10); np.hypot (overflow guard) is 2-3x slower
     on_target = e_l < LOS_MIN
-    if on_target.any():
-        safe = np.where(on_target, 1.0, e_l)
-        cos_lam = np.where(on_target, cos_c, dx / safe)
-        sin_lam = np.where(on_target, sin_c, dy / safe)
+    if xp.any(on_target):
+        safe = xp.where(on_target, 1.0, e_l)
+        cos_lam = xp.where(on_target, cos_c, dx / safe)
+        sin_lam = xp.where(on_target, sin_c, dy / safe)
     else:
         cos_lam, sin_lam = dx / e_l, dy / e_l
     return Sight(e_l, cos_lam, sin_lam,
@@ -202,32 +222,34 @@ def line_of_sight(
 
     The angles of :func:`sight` (λ = θ_c on the target). Returns (e_l, λ, q_t, q_c).
     """
-    x_c, y_c, theta_c, x_t, y_t, theta_t = _arrays(x_c, y_c, theta_c, x_t, y_t, theta_t)
-    s = sight(x_c, y_c, np.cos(theta_c), np.sin(theta_c), x_t, y_t, np.cos(theta_t),
-              np.sin(theta_t))
-    lam = np.arctan2(s.sin_lam, s.cos_lam)
+    xp, (x_c, y_c, theta_c, x_t, y_t, theta_t) = _operands(x_c, y_c, theta_c, x_t, y_t,
+                                                           theta_t)
+    s = sight(x_c, y_c, xp.cos(theta_c), xp.sin(theta_c), x_t, y_t, xp.cos(theta_t),
+              xp.sin(theta_t))
+    lam = xp.arctan2(s.sin_lam, s.cos_lam)
     on_target = s.e_l < LOS_MIN
-    if on_target.any():
-        lam = np.where(on_target, theta_c, lam)
-    return s.e_l, lam, _angle(s.sin_qt, s.cos_qt), _angle(s.sin_qc, s.cos_qc)
+    if xp.any(on_target):
+        lam = xp.where(on_target, theta_c, lam)
+    return s.e_l, lam, _angle(s.sin_qt, s.cos_qt, xp), _angle(s.sin_qc, s.cos_qc, xp)
 
 
-def _angle(sin: np.ndarray, cos: np.ndarray) -> np.ndarray:
+def _angle(sin, cos, xp):
     """The angle in (-π, π] with this sine and cosine (atan2 gives -π for sin = -0)."""
-    a = np.arctan2(sin, cos)
-    return np.where(a == -math.pi, math.pi, a)
+    a = xp.arctan2(sin, cos)
+    return xp.where(a == -math.pi, math.pi, a)
 
 
-def rho(q_c, sigma: float) -> np.ndarray:
+def rho(q_c, sigma: float):
     """Speed shaping ρ(q_c) = 1 - exp(-(|q_c| - π/2)² / (2σ²)). Eq. (15).
 
     ρ = 0 at |q_c| = π/2 (target abeam): the robot turns before it drives.
     """
-    (q_c,) = _arrays(q_c)
-    return 1.0 - np.exp((np.abs(q_c) - HALF_PI) ** 2 / (-2.0 * sigma**2))  # x/(-c) = -(x/c)
+    xp, (q_c,) = _operands(q_c)
+    off = xp.abs(q_c) - HALF_PI  # squared as off * off: x**2 on floats is libm's pow
+    return 1.0 - xp.exp(off * off / (-2.0 * sigma**2))  # x/(-c) = -(x/c)
 
 
-def linear_velocity(s: Sight, v_t, gains: Gains) -> np.ndarray:
+def linear_velocity(s: Sight, v_t, gains: Gains):
     """Linear velocity command. Eq. (13).
 
         v_c = ρ(q_c) (v_t cos q_t + k_l e_l) / cos q_c,   v_c := 0 where cos q_c = 0
@@ -236,19 +258,17 @@ def linear_velocity(s: Sight, v_t, gains: Gains) -> np.ndarray:
     ``s`` is the line of sight (10)-(11) from :func:`sight`; ρ needs only
     |q_c| = atan2(|sin q_c|, cos q_c).
     """
-    (v_t,) = _arrays(v_t)
+    xp, (v_t,) = _operands(v_t)
     cos_qc = s.cos_qc
-    singular = np.abs(cos_qc) < COS_MIN
-    abs_qc = np.arctan2(np.abs(s.sin_qc), cos_qc)
+    singular = xp.abs(cos_qc) < COS_MIN
+    abs_qc = xp.arctan2(xp.abs(s.sin_qc), cos_qc)
     numerator = rho(abs_qc, gains.sigma) * (v_t * s.cos_qt + gains.k_l * s.e_l)
-    if not singular.any():
+    if not xp.any(singular):
         return numerator / cos_qc
-    return np.where(singular, 0.0, numerator / np.where(singular, 1.0, cos_qc))
+    return xp.where(singular, 0.0, numerator / xp.where(singular, 1.0, cos_qc))
 
 
-def angular_velocity(
-    v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains: Gains
-) -> np.ndarray:
+def angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains: Gains):
     """Angular velocity command. Eq. (14).
 
         ω_c = (v_c / r_c) sin(θ_c - φ_c)                               (θ̇_d, term 1)
@@ -258,14 +278,14 @@ def angular_velocity(
     The first two terms are θ̇_d of (9); sgn(ω_t) is smoothed by tanh here
     only (the paper's anti-chattering choice). r_c is guarded at RADIUS_MIN.
     """
-    v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t = _arrays(
+    xp, (v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t) = _operands(
         v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t
     )
     bearing = theta_c - phi_c
-    orbit_rate = v_c / np.maximum(r_c, RADIUS_MIN) * np.sin(bearing)  # φ̇_c
-    smooth_sign = np.tanh(omega_t / gains.eps)
+    orbit_rate = v_c / xp.maximum(r_c, RADIUS_MIN) * xp.sin(bearing)  # φ̇_c
+    smooth_sign = xp.tanh(omega_t / gains.eps)
     k_e = gains.k_d * e_r
-    approach_rate = smooth_sign * gains.k_d * v_c * np.cos(bearing) / (1.0 + k_e * k_e)
+    approach_rate = smooth_sign * gains.k_d * v_c * xp.cos(bearing) / (1.0 + k_e * k_e)
     return orbit_rate + approach_rate - gains.k_theta * e_theta
 
 
@@ -295,14 +315,16 @@ def at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains: Gains)
 
     e_r is reported as e_l (the route has shrunk to the point).
     """
+    xp, (x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t) = _operands(
+        x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t)
     e_l, lam, _, q_c = line_of_sight(x_c, y_c, theta_c, x_t, y_t, theta_t)
-    facing = np.cos(q_c)
-    approach_heading = np.where(facing >= 0.0, lam, lam + np.pi)
+    facing = xp.cos(q_c)
+    approach_heading = xp.where(facing >= 0.0, lam, lam + math.pi)
     holding = e_l <= REST_HOLD_RADIUS
-    theta_d = wrap(np.where(holding, theta_t, approach_heading))
-    e_theta = wrap(np.asarray(theta_c, dtype=theta_d.dtype) - theta_d)
+    theta_d = wrap(xp.where(holding, theta_t, approach_heading), xp)
+    e_theta = wrap(theta_c - theta_d, xp)
     v_c = gains.k_l * e_l * facing
-    omega_c = np.where(holding, omega_t, 0.0) - gains.k_theta * e_theta
+    omega_c = xp.where(holding, omega_t, 0.0) - gains.k_theta * e_theta
     return Tracking(v_c, omega_c, e_l, e_theta, e_l, theta_d)
 
 
@@ -310,31 +332,32 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
     """Velocity command that makes a robot track a moving target. Eqs. (2)-(15).
 
     Parameters are the robot's pose (x_c, y_c, θ_c) and the target's pose
-    and velocity (x_t, y_t, θ_t, v_t, ω_t); all broadcast to one shape.
+    and velocity (x_t, y_t, θ_t, v_t, ω_t); all broadcast to one shape
+    (or are all Python floats: then so is the result).
     A target that does not travel (|v_t| < REST_V: at rest, or turning on
     the spot) is handled by :func:`at_rest_control`.
     """
-    x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t = _arrays(
+    xp, (x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t) = _operands(
         x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t
     )
-    heading_t = np.cos(theta_t), np.sin(theta_t)  # for (2) and (11): computed once
+    heading_t = xp.cos(theta_t), xp.sin(theta_t)  # for (2) and (11): computed once
     x_cor, y_cor, r_t, omega_eff = centre_of_rotation(
         x_t, y_t, theta_t, v_t, omega_t, gains.omega_min, heading=heading_t
     )
     theta_d, phi_c, r_c, e_r = field_heading(
         x_c, y_c, x_cor, y_cor, r_t, v_t, omega_eff, gains.k_d
     )
-    e_theta = wrap(theta_c - theta_d)  # (10)
-    s = sight(x_c, y_c, np.cos(theta_c), np.sin(theta_c), x_t, y_t, *heading_t)
+    e_theta = wrap(theta_c - theta_d, xp)  # (10)
+    s = sight(x_c, y_c, xp.cos(theta_c), xp.sin(theta_c), x_t, y_t, *heading_t)
     v_c = linear_velocity(s, v_t, gains)
     omega_c = angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains)
     moving = Tracking(v_c, omega_c, s.e_l, e_theta, e_r, theta_d)
 
-    at_rest = np.abs(v_t) < REST_V
-    if not at_rest.any():
+    at_rest = xp.abs(v_t) < REST_V
+    if not xp.any(at_rest):
         return moving
     resting = at_rest_control(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, gains)
-    return Tracking(*(np.where(at_rest, r, m) for r, m in zip(resting, moving, strict=True)))
+    return Tracking(*(xp.where(at_rest, r, m) for r, m in zip(resting, moving, strict=True)))
 
 
 def lyapunov(e_l, e_theta) -> np.ndarray:
@@ -345,7 +368,7 @@ def lyapunov(e_l, e_theta) -> np.ndarray:
 
 def lyapunov_rate_bound(e_l, e_theta, q_t, q_c, v_t, gains: Gains) -> np.ndarray:
     """V̇ of (18) under the law: -k_θ e_θ² - ρ k_l e_l² + e_l v_t cos q_t (1 - ρ)."""
-    r = rho(q_c, gains.sigma)
+    r = rho(np.asarray(q_c), gains.sigma)
     (e_l,) = _arrays(e_l)
     return (
         -gains.k_theta * np.asarray(e_theta) ** 2

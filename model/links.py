@@ -275,6 +275,8 @@ class DeliveryBuffer:
 
     def __init__(self, shape: tuple[int, ...], horizon: int) -> None:
         self.horizon = max(int(horizon), 2)
+        # one link (an agent): plain Python numbers in and out, no 0-d arrays
+        self._scalar = shape == ()
         self._seq = np.full((self.horizon, *shape), -1, dtype=np.int64)
         self._due = np.full((self.horizon, *shape), self._NEVER, dtype=np.int64)
         # How many consecutive messages up to ``_last`` went out on every link and
@@ -284,6 +286,10 @@ class DeliveryBuffer:
 
     def reset(self, mask: np.ndarray | bool = True) -> None:
         """Forget everything on the links where ``mask`` is true (link changed)."""
+        if self._scalar:
+            if bool(mask):
+                self._seq[:], self._due[:], self._prompt = -1, self._NEVER, 0
+            return
         mask = np.broadcast_to(np.asarray(mask, dtype=bool), self._seq.shape[1:])
         self._seq[:, mask] = -1
         self._due[:, mask] = self._NEVER
@@ -293,6 +299,9 @@ class DeliveryBuffer:
     def record(self, seq: int, fate: Fate, dt: float, sent: np.ndarray | bool = True) -> None:
         """Note that message ``seq`` was sent (where ``sent``) with this fate."""
         slot = seq % self.horizon
+        if self._scalar:
+            self._record_one(seq, slot, fate, dt, bool(sent))
+            return
         sent = np.broadcast_to(np.asarray(sent, dtype=bool), self._seq.shape[1:])
         if np.ndim(fate.delivered) == 0 and np.ndim(fate.delay) == 0 and sent.all():
             # one fate for every link, all sent (a tick without faults): fill the slot
@@ -310,8 +319,21 @@ class DeliveryBuffer:
         self._seq[slot] = np.where(sent, seq, -1)
         self._due[slot] = due
 
+    def _record_one(self, seq: int, slot: int, fate: Fate, dt: float, sent: bool) -> None:
+        """:meth:`record` for one link, on Python numbers."""
+        delivered = sent and bool(fate.delivered)
+        ticks = 0 if fate is NO_FAULT else min(int(delay_ticks(fate.delay, dt)),
+                                               self.horizon - 2)
+        self._seq[slot] = seq if sent else -1
+        self._due[slot] = seq + ticks + 1 if delivered else self._NEVER
+        prompt = delivered and ticks == 0
+        self._prompt = self._prompt + 1 if prompt and seq == self._last + 1 else int(prompt)
+        self._last = seq
+
     def arrivals(self, tick: int, held: np.ndarray) -> Arrivals:
         """Messages due at ``tick``; ``held`` is the seq each receiver holds (-1: none)."""
+        if self._scalar:
+            return self._arrivals_one(tick, int(held))
         if self._prompt >= self.horizon and tick == self._last + 1:
             # every slot holds one of the last messages, each due the tick after its
             # send: the one due now is the last, on every link
@@ -327,6 +349,16 @@ class DeliveryBuffer:
         # messages due now, all but the one used are late.
         late = arrived - (newest >= 0)
         return Arrivals(newest, arrived, np.maximum(late, 0))
+
+    def _arrivals_one(self, tick: int, held: int) -> Arrivals:
+        """:meth:`arrivals` for one link, as Python ints (the same rule)."""
+        if self._prompt >= self.horizon and tick == self._last + 1:
+            newest = self._last if held < self._last else -1
+            return Arrivals(newest, 1, int(newest < 0))
+        arrived = int((self._due == tick).sum())
+        newest_due = int(np.where(self._due <= tick, self._seq, -1).max())
+        newest = newest_due if newest_due > held else -1
+        return Arrivals(newest, arrived, max(arrived - (newest >= 0), 0))
 
 
 @dataclass(frozen=True)
@@ -362,7 +394,7 @@ class MeasurementNoise:
             out[i] = np.broadcast_to(d, shape).copy() if d.shape != shape else d
         return tuple(out)
 
-    def sample_link(self, link, seq, scale=1.0) -> tuple[tuple[int, ...], np.ndarray]:
+    def sample_link(self, link, seq, scale=1.0) -> tuple[tuple[int, ...], Any]:
         """Noise of message ``seq`` on a link given by ``link =
         model.rng.mix_keys(seed, src_key, dst_key)`` (a receiver mixes it once
         per link): ``(components, noise)``, the indices into (x, y, θ, v, ω)
@@ -370,12 +402,17 @@ class MeasurementNoise:
         Components without noise cost no draw; the draws are independent per
         component, so the others are the same as with every one drawn.
         ``scale`` (broadcasting against the links) multiplies the amplitudes:
-        1 or 0 per link turns the noise on or off without a ``where``."""
+        1 or 0 per link turns the noise on or off without a ``where``.
+        With Python ints for ``link`` and ``seq`` (an agent's one message) the
+        noise is a tuple of Python floats, the same numbers (model/rng.py)."""
         amplitudes = self.amplitudes
         components = tuple(i for i, amp in enumerate(amplitudes) if amp > 0.0)
+        at_seq = extend(link, seq)
+        if type(at_seq) is int:
+            return components, tuple(amplitudes[i] * scale * (
+                2.0 * to_unit(extend(at_seq, _CH_NOISE + i)) - 1.0) for i in components)
         if not components:
             return (), np.zeros((0, *np.shape(seq)))
-        at_seq = extend(link, seq)
         shape = (-1, *[1] * at_seq.ndim)
         channels = (_CH_NOISE + np.array(components, dtype=np.uint64)).reshape(shape)
         amps = np.array([amplitudes[i] for i in components]).reshape(shape) * scale

@@ -6,6 +6,11 @@ noise) is a pure function of the run's seed and what the decision is about
 process and the in-process engine draw the same numbers for the same
 message whatever order things happen in, and a batch of trials can draw
 them all at once with numpy. The mixer is SplitMix64's finaliser.
+
+One hash, two evaluations: on uint64 arrays (the engine's batches) and, when
+every input is a Python int, on Python ints modulo 2**64 (an agent's one
+draw: ~1 µs instead of ~15 µs of 0-d numpy calls); the constants below are the
+one source of both, and tests/test_links.py checks they agree bit for bit.
 """
 
 from __future__ import annotations
@@ -14,10 +19,25 @@ import zlib
 
 import numpy as np
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
+GOLDEN, M1, M2 = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+_MASK = (1 << 64) - 1
+_GOLDEN, _M1, _M2 = np.uint64(GOLDEN), np.uint64(M1), np.uint64(M2)
 _S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
+#: 2**-53: the top 53 bits of a state as a number in [0, 1)
+_UNIT = 1.0 / 9007199254740992.0
+
+
+def _ints(*values) -> bool:
+    return all(type(v) is int for v in values)
+
+
+def _mix_int(z: int) -> int:
+    """:func:`_mix` on a Python int in [0, 2**64)."""
+    z ^= z >> 30
+    z = (z * M1) & _MASK
+    z ^= z >> 27
+    z = (z * M2) & _MASK
+    return z ^ (z >> 31)
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
@@ -44,6 +64,8 @@ def mix_keys(seed, *keys) -> np.ndarray:
     that draws for many values of the last keys (a link's messages) mixes
     the fixed ones (seed, link) once.
     """
+    if _ints(seed, *keys):
+        return extend(_mix_int((seed + GOLDEN) & _MASK), *keys)
     seed = np.asarray(seed, dtype=np.uint64)
     if seed.ndim:  # numpy does not check array integers for overflow: no errstate needed
         return extend(_mix(seed + _GOLDEN), *keys)
@@ -53,6 +75,10 @@ def mix_keys(seed, *keys) -> np.ndarray:
 
 def extend(state, *keys) -> np.ndarray:
     """``state`` (from :func:`mix_keys`) with ``keys`` mixed in, in order."""
+    if _ints(state, *keys):
+        for key in keys:
+            state = _mix_int(state ^ ((key + GOLDEN) & _MASK))
+        return state
     h = np.asarray(state, dtype=np.uint64)
     keys = [np.asarray(key, dtype=np.uint64) for key in keys]
     if h.ndim or any(key.ndim for key in keys):  # arrays: no overflow checks, no errstate
@@ -67,8 +93,9 @@ def extend(state, *keys) -> np.ndarray:
 
 def to_unit(state) -> np.ndarray:
     """A mixer state as a uniform number in [0, 1) (its top 53 bits)."""
-    return (np.asarray(state, dtype=np.uint64) >> _S11).astype(np.float64) * (
-        1.0 / 9007199254740992.0)
+    if type(state) is int:
+        return (state >> 11) * _UNIT  # exact: an int below 2**53 converts exactly
+    return (np.asarray(state, dtype=np.uint64) >> _S11).astype(np.float64) * _UNIT
 
 
 def uniform(seed, *keys) -> np.ndarray:

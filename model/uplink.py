@@ -31,6 +31,7 @@ from model.links import (
     decide,
 )
 from model.rng import mix_keys
+from model.xp import FLOAT
 
 #: a control tick computed on upstream data older than this counts as stale [s]
 STALE_AFTER = 0.1
@@ -38,55 +39,73 @@ COUNTERS = ("received", "dropped", "late", "stale", "duplicated")
 
 
 class Uplink:
+    """What a robot (or a batch of them) knows of its upstream, and the link to it.
+
+    One object per receiving side: the engine keeps one of shape (trials,
+    robots), an agent process one of shape (), whose state is then plain
+    Python numbers (``held`` a RefState of floats, ints for ticks and
+    counters), so the agent's tick runs the same code on floats
+    (model/xp.py) with the same bits as the engine's arrays. Per tick:
+    :meth:`sent` (the fate of the upstream's last message), :meth:`due`
+    (which message to use), :meth:`accept` (hold it, with noise) and
+    :meth:`target` (the point to track, with its hops).
+    """
+
     def __init__(self, shape: tuple[int, ...], depth: int, model: LinkModel,
                  noise: MeasurementNoise, seed: np.ndarray | int, dt: float,
                  min_horizon: float = 0.0, dtype: type = np.float64) -> None:
         """``min_horizon`` [s]: longest delay the buffer must hold besides the
         model's own (a process whose faults can change at run time).
         ``dtype``: of the held states and hops, so of the targets (the engine's
-        batch dtype; float64 for an agent process)."""
+        batch dtype; float64, as Python floats, for shape ())."""
         self.shape, self.model, self.noise, self.dt = shape, model, noise, dt
+        self.scalar = shape == ()
+        self.xp = FLOAT if self.scalar else np
         self.dtype = np.dtype(dtype)
-        self.seed = np.asarray(seed, dtype=np.uint64)
+        self.seed = int(seed) if self.scalar else np.asarray(seed, dtype=np.uint64)
         horizon = max(model.max_delay, min_horizon)
         self.buffer = DeliveryBuffer(shape, int(np.ceil(horizon / dt)) + 3)
-        self.burst_bad = np.zeros(shape, dtype=bool)
-        self.listen_from = np.zeros(shape, dtype=np.int64)
+        self.burst_bad = self._full(False, bool)
+        self.listen_from = self._full(0, np.int64)
         # plain-number summaries of those two, so a tick without faults or link
         # changes need not look at them: max(listen_from), any(burst_bad)
         self._listen_max, self._bursting = 0, False
         # x, y, θ, v, ω of the upstream's last message
-        self.held = np.zeros((5, *shape), dtype=self.dtype)
-        self.held_tick = np.zeros(shape, dtype=np.int64)
-        self.held_seq = np.full(shape, -1, dtype=np.int64)
-        self.has_target = np.zeros(shape, dtype=bool)
-        # The hops the held data is used with: (*shape, depth), or, while every
-        # trial holds the same ones, an array that broadcasts to it (the
-        # configuration's (robots, depth)), which apply_hops computes per robot.
-        self.kinds = np.zeros((*shape, depth), dtype=np.int8)
-        self.params = np.zeros((*shape, depth), dtype=self.dtype)
-        self.counters = {c: np.zeros(shape, dtype=np.int64) for c in COUNTERS}
-        self._link_states: dict[tuple[bytes, bytes], np.ndarray] = {}
-        self._chain: HopChain | None = None
+        self.held = RefState(*(self._full(0.0, self.dtype) for _ in range(5)))
+        self.held_tick = self._full(0, np.int64)
+        self.held_seq = self._full(-1, np.int64)
+        self.has_target = self._full(False, bool)
+        # the hops the held data is used with: the chain every robot holds
+        self.chain = HopChain(np.zeros((*shape[-1:], depth), dtype=np.int8),
+                              np.zeros((*shape[-1:], depth), dtype=self.dtype))
+        self.counters = {c: self._full(0, np.int64) for c in COUNTERS}
+        self._link_states: dict[tuple[bytes, bytes], np.ndarray | int] = {}
         self._noisy_robots: dict[bytes, slice | np.ndarray] = {}
+
+    def _full(self, value, dtype):
+        """``value`` everywhere: a Python number for shape (), else an array."""
+        return type(np.zeros((), dtype).item())(value) if self.scalar else \
+            np.full(self.shape, value, dtype=dtype)
 
     def relink(self, mask: np.ndarray | bool, tick: int, *, forget: bool = False) -> None:
         """The robots in ``mask`` listen to a new upstream from ``tick`` on;
         ``forget``: they also lost their memory (a restarted process)."""
-        mask = np.broadcast_to(np.asarray(mask, dtype=bool), self.shape)
+        xp = self.xp
+        mask = bool(mask) if self.scalar else np.broadcast_to(np.asarray(mask, dtype=bool),
+                                                              self.shape)
         self.buffer.reset(mask)
-        self.held_seq = np.where(mask, -1, self.held_seq)
-        self.burst_bad = np.where(mask, False, self.burst_bad)
-        self.listen_from = np.where(mask, tick + 1, self.listen_from)
-        if mask.any():
+        self.held_seq = xp.where(mask, -1, self.held_seq)
+        self.burst_bad = xp.where(mask, False, self.burst_bad)
+        self.listen_from = xp.where(mask, tick + 1, self.listen_from)
+        if xp.any(mask):
             self._listen_max = max(self._listen_max, tick + 1)
         if forget:
-            self.has_target = np.where(mask, False, self.has_target)
+            self.has_target = xp.where(mask, False, self.has_target)
 
     def sent(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
              upstream_sent: np.ndarray | bool) -> None:
         """The upstream sent message ``seq``: decide its fate on each link."""
-        sent = np.asarray(upstream_sent, dtype=bool)
+        sent = bool(upstream_sent) if self.scalar else np.asarray(upstream_sent, dtype=bool)
         if seq < self._listen_max:  # some robots listen from a later message on
             sent = sent & (seq >= self.listen_from)
         fate = self.fate(seq, links, src_key, dst_key, sent)
@@ -96,29 +115,31 @@ class Uplink:
              sent: np.ndarray | bool = True) -> Fate:
         """The link model's decision on message ``seq`` (advances the burst
         state and counts drops where ``sent``); realtime agents call it directly.
-        Its arrays broadcast to the uplink's shape."""
+        Its arrays broadcast to the uplink's shape (Python values for shape ())."""
         if not self.model.any_active(seq * self.dt):
             # what decide() returns when nothing is configured: delivered at
             # once, and a message through a good link leaves the burst state good
             if self._bursting:
-                self.burst_bad = self.burst_bad & ~np.asarray(sent, dtype=bool)
-                self._bursting = bool(self.burst_bad.any())
+                self.burst_bad = self.burst_bad & self.xp.logical_not(sent)
+                self._bursting = bool(self.xp.any(self.burst_bad))
             return NO_FAULT
         params = self.model.params(links, seq * self.dt)
-        if self.shape == ():
+        if self.scalar:
             params = type(params)(*(p[0] for p in params))
         fate = decide(params, self.seed, src_key, dst_key, seq, self.burst_bad)
-        self.burst_bad = np.where(sent, fate.burst_bad, self.burst_bad)
-        self._bursting = bool(self.burst_bad.any())
-        self.counters["dropped"] += sent & ~fate.delivered
+        if self.scalar:  # (decide's numpy on one link, as Python values)
+            fate = Fate(bool(fate.delivered), float(fate.delay), bool(fate.duplicated),
+                        bool(fate.burst_bad))
+        self.burst_bad = self.xp.where(sent, fate.burst_bad, self.burst_bad)
+        self._bursting = bool(self.xp.any(self.burst_bad))
+        self.counters["dropped"] += sent & self.xp.logical_not(fate.delivered)
         self.counters["duplicated"] += sent & fate.duplicated
         return fate
 
     def due(self, tick: int, running: np.ndarray | bool = True) -> Arrivals:
         """Which message each robot uses at ``tick`` (newest due; -1: none new)."""
         arrivals = self.buffer.arrivals(tick, self.held_seq)
-        running = np.asarray(running, dtype=bool)
-        if running.all():
+        if running is True or np.asarray(running).all():
             self.counters["received"] += arrivals.arrived
             self.counters["late"] += arrivals.late
             return arrivals
@@ -127,38 +148,63 @@ class Uplink:
         newest = np.where(running, arrivals.newest, -1)
         return Arrivals(newest, arrivals.arrived, arrivals.late)
 
-    def accept(self, new: np.ndarray, msg: np.ndarray, seq: np.ndarray, noisy: np.ndarray,
-               src_key, dst_key, kinds: np.ndarray, params: np.ndarray) -> None:
-        """Take the upstream state ``msg`` (5, *shape) sent at ``seq`` where ``new``.
-
-        ``kinds``, ``params``: the hops to use it with, (*shape, depth) or any
-        shape that broadcasts to it (the engine passes its configuration's
-        (robots, depth), an agent its (depth,))."""
+    def accept(self, new: np.ndarray | bool, msg, seq, noisy: np.ndarray | bool, src_key,
+               dst_key, hops: HopChain) -> None:
+        """Take the upstream state ``msg`` (x, y, θ, v, ω: 5 floats for shape (),
+        else an array (5, *shape)) sent at ``seq`` where ``new``; ``hops``: the
+        chain to use it with (the engine's configuration's, an agent's own)."""
+        if self.scalar:
+            self._accept_one(msg, int(seq), bool(noisy), src_key, dst_key, hops)
+            return
         new = np.asarray(new, dtype=bool)
         # our copy, C-ordered whatever the caller's layout (a gather along the robot
         # axis is robot-major): everything computed from the held state inherits it
         msg = np.array(msg, dtype=self.dtype, order="C")
         self._add_noise(msg, seq, np.asarray(noisy, dtype=bool), src_key, dst_key)
         if new.all():  # the usual tick: every robot heard its upstream
-            self.held = np.broadcast_to(msg, self.held.shape).copy() if msg.shape != \
-                self.held.shape else msg
+            self.held = RefState(*(np.broadcast_to(msg, (5, *self.shape)).copy()
+                                   if msg.shape[1:] != self.shape else msg))
             self.held_tick = (np.array(seq, dtype=np.int64) if np.shape(seq) == self.shape
                               else np.broadcast_to(seq, self.shape).astype(np.int64))
             self.held_seq = self.held_tick.copy()
             self.has_target = np.ones(self.shape, dtype=bool)
-            self.kinds, self.params = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
+            self.chain = hops
             return
-        self.held = np.where(new, msg, self.held)
+        self.held = RefState(*np.where(new, msg, np.stack(self.held)))
         self.held_tick = np.where(new, seq, self.held_tick)
         self.held_seq = np.where(new, seq, self.held_seq)
         self.has_target = self.has_target | new
-        full = (*self.shape, self.kinds.shape[-1])
-        kinds_now = np.where(new[..., None], kinds, self.kinds)
-        params_now = np.where(new[..., None], params, self.params).astype(self.dtype, copy=False)
-        if np.array_equal(kinds_now, np.broadcast_to(kinds, full)) and np.array_equal(
-                params_now, np.broadcast_to(params, full)):
-            kinds_now, params_now = np.asarray(kinds), np.asarray(params, dtype=self.dtype)
-        self.kinds, self.params = kinds_now, params_now
+        self.chain = self._merged_chain(new, hops)
+
+    def _merged_chain(self, new: np.ndarray, hops: HopChain) -> HopChain:
+        """The hops after only the robots in ``new`` took ``hops``: ``hops`` if
+        the others already held the same (the usual case: one configuration),
+        else a chain of per-robot-and-trial hops."""
+        held = self.chain
+        if hops is held:
+            return hops
+        full = (*self.shape, hops.kinds.shape[-1])
+        kinds = np.where(new[..., None], hops.kinds, held.kinds)
+        params = np.where(new[..., None], hops.params, held.params).astype(self.dtype)
+        if np.array_equal(kinds, np.broadcast_to(hops.kinds, full)) and np.array_equal(
+                params, np.broadcast_to(hops.params, full)):
+            return hops
+        return HopChain(kinds, params)
+
+    def _accept_one(self, msg, seq: int, noisy: bool, src_key, dst_key,
+                    hops: HopChain) -> None:
+        """:meth:`accept` for one robot, on Python floats."""
+        x, y, theta, v, omega = (float(m) for m in msg)
+        if noisy:
+            components, noise = self.noise.sample_link(self._link_state(src_key, dst_key), seq)
+            values = [x, y, theta, v, omega]
+            for i, n in zip(components, noise, strict=True):
+                values[i] += n
+            x, y, theta, v, omega = values
+        self.held = RefState(x, y, theta, v, omega)
+        self.held_tick = self.held_seq = seq
+        self.has_target = True
+        self.chain = hops
 
     def _add_noise(self, msg: np.ndarray, seq, noisy: np.ndarray, src_key, dst_key) -> None:
         """Measurement noise on ``msg`` in place, drawn only for the links that
@@ -177,38 +223,28 @@ class Uplink:
         components, noise = self.noise.sample_link(link, seq)
         noise = noise.astype(self.dtype, copy=False)
         for i, component in enumerate(components):
-            if msg.ndim == 1:  # one robot (an agent process): a 0-d view
-                msg[component, ...] += noise[i]
-            else:
-                msg[component][..., robots] += noise[i]
+            msg[component][..., robots] += noise[i]
 
-    def _link_state(self, src_key, dst_key) -> np.ndarray:
-        """The random-number state of (seed, link), mixed once per link."""
+    def _link_state(self, src_key, dst_key) -> np.ndarray | int:
+        """The random-number state of (seed, link), mixed once per link (a
+        Python int for shape (), model/rng.py)."""
         src, dst = np.asarray(src_key, dtype=np.uint64), np.asarray(dst_key, dtype=np.uint64)
         key = (src.tobytes(), dst.tobytes())
         state = self._link_states.get(key)
         if state is None:
-            state = self._link_states[key] = mix_keys(self.seed, src, dst)
+            state = mix_keys(self.seed, int(src), int(dst)) if self.scalar else \
+                mix_keys(self.seed, src, dst)
+            self._link_states[key] = state
         return state
 
     def target(self, tick: int, compensate: bool, running: np.ndarray | bool = True
-               ) -> tuple[RefState, np.ndarray]:
+               ) -> tuple[RefState, np.ndarray | float]:
         """Each robot's target point at ``tick`` and the age of its data [s]."""
         age = (tick - self.held_tick) * self.dt
-        if age.max() > STALE_AFTER + 1e-9:  # (a tick without stale data skips the masks)
-            stale = np.asarray(running) & self.has_target & (age > STALE_AFTER + 1e-9)
+        if (age if self.scalar else age.max()) > STALE_AFTER + 1e-9:
+            # (a tick without stale data skips the masks)
+            stale = running & self.has_target & (age > STALE_AFTER + 1e-9)
             self.counters["stale"] += stale
-        age = age.astype(self.dtype, copy=False)
-        return target_point(RefState(*self.held), age, self.kinds, self.params, compensate,
-                            self._hop_chain()), age
-
-    def _hop_chain(self) -> HopChain | None:
-        """The held hops prepared as a HopChain while they are the same for every
-        trial (they then are the very arrays accept() was given), else None."""
-        chain = self._chain
-        if chain is not None and chain.kinds is self.kinds and chain.params is self.params:
-            return chain
-        per_robot = self.kinds.ndim == 1 or (self.kinds.ndim == 2
-                                             and self.shape[-1:] == self.kinds.shape[:1])
-        self._chain = HopChain(self.kinds, self.params) if per_robot else None
-        return self._chain
+        if not self.scalar:
+            age = age.astype(self.dtype, copy=False)
+        return target_point(self.held, age, compensate, self.chain), age

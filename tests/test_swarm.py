@@ -3,7 +3,9 @@
 Each test launches router + world + 4 agents + supervisor (pinned to
 127.0.0.1, multicast off, a free port). Lockstep runs must equal the
 in-process engine sample by sample (same information rule, same seeded
-noise and link faults).
+noise and link faults), bit for bit: the agents run the law on Python
+floats, the engine on arrays, one transcription with the same
+transcendentals (model/xp.py, tests/test_xp.py).
 """
 
 from __future__ import annotations
@@ -38,9 +40,9 @@ def _short(path: Path, duration: float):
     return with_duration(load_scenario(path), duration)
 
 
-def _assert_same(swarm, engine, atol=1e-6):
-    """Sample by sample; a sample missing (NaN: the robot's agent was down)
-    must be missing in both."""
+def _assert_same(swarm, engine, atol=0.0):
+    """Sample by sample, bit for bit unless ``atol`` says otherwise; a sample
+    missing (NaN: the robot's agent was down) must be missing in both."""
     for name in COMPARED:
         a, b = swarm.data[name][0], engine.data[name][0]
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{name}: NaN pattern")

@@ -1,0 +1,97 @@
+"""Array namespaces: the law's maths on numpy arrays or on plain Python floats.
+
+The law, the formation hops, prediction and the receive side are written
+once against a small namespace ``xp`` (the Array API idea): numpy for the
+engine's (trials, robots) batches, :data:`FLOAT` for an agent's one robot,
+where a numpy call on a 0-d array costs ~1 µs and the same arithmetic on
+floats ~20 ns. :func:`namespace` picks it from the operands.
+
+Bit for bit: +, -, *, /, sqrt, abs, ceil, min and max are exact (IEEE) in
+both. The transcendentals are not: numpy's float64 exp, arctan, arctan2 and
+tanh use SIMD code (AVX-512 here) that differs from libm's by an ulp in a few
+percent of inputs. So :data:`FLOAT` evaluates every transcendental with the
+numpy ufunc on the one float (~0.1 µs; numpy's scalar path gives the bits of
+its array path, tests/test_xp.py checks it) and returns a Python float: an
+agent's float path and the engine's array path then agree exactly.
+
+Only what the model needs is here; :data:`FLOAT` mirrors numpy's names.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+_TINY = float(np.finfo(np.float64).tiny)
+
+
+def _unary(ufunc: np.ufunc):
+    def f(x: float) -> float:
+        return float(ufunc(x))
+    f.__name__ = ufunc.__name__
+    return f
+
+
+def _arctan2(y: float, x: float) -> float:
+    return float(np.arctan2(y, x))
+
+
+def _ceil(x: float) -> float:
+    # math.ceil raises on inf and NaN, which numpy passes through
+    return float(math.ceil(x)) if x - x == 0.0 else x
+
+
+def _sqrt(x: float) -> float:
+    # correctly rounded in both; math.sqrt raises where numpy gives NaN
+    return math.sqrt(x) if x >= 0.0 else math.nan
+
+
+def _where(cond: bool, a: Any, b: Any) -> Any:
+    return a if cond else b
+
+
+def _maximum(a: float, b: float) -> float:
+    # numpy's: NaN if either is NaN (Python's max depends on the order)
+    return a if (a >= b or a != a) else b
+
+
+def _minimum(a: float, b: float) -> float:
+    return a if (a <= b or a != a) else b
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    return _minimum(_maximum(x, low), high)
+
+
+def _truth(x: Any) -> bool:
+    return bool(x)
+
+
+def _not(x: bool) -> bool:
+    return not x
+
+
+#: numpy's names on one Python float each (bools for masks; ``any``/``all`` of
+#: one value is the value). Never ``~`` on a Python bool: use logical_not.
+FLOAT = SimpleNamespace(
+    sin=_unary(np.sin), cos=_unary(np.cos), exp=_unary(np.exp), tanh=_unary(np.tanh),
+    arctan=_unary(np.arctan), arctan2=_arctan2, sqrt=_sqrt, abs=abs, ceil=_ceil,
+    where=_where, maximum=_maximum, minimum=_minimum, clip=_clip, any=_truth, all=_truth,
+    logical_not=_not, tiny=_TINY, name="float",
+)
+
+
+def is_float(*values: object) -> bool:
+    """Whether every value is a plain Python number (not a numpy scalar or array)."""
+    for v in values:  # noqa: SIM110 (a loop: all(genexpr) costs 2x, ~15 calls per tick)
+        if type(v) is not float and type(v) is not int:
+            return False
+    return True
+
+
+def namespace(*values: object) -> Any:
+    """:data:`FLOAT` if every value is a Python float or int, else numpy."""
+    return FLOAT if is_float(*values) else np
