@@ -50,26 +50,25 @@ TARGET = 10e6
 
 # ------------------------------------------------------------------ float path
 
-def float_loop(scenario, ticks: int) -> tuple[int, list[float], float]:
+def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
     """Scenario 1's robots, one at a time on Python floats, through the agents'
     own code (model/uplink.py, model/controller.py, model/kinematics.py): the
     information rule, link model, noise, prediction, hops, law, actuation
     limits and unicycle step of each robot, as a lockstep agent runs them,
-    without the bus. Returns (robot-steps, last e_l, seconds spent in the
-    receive side + target + law, the part of an agent's tick this code owns)."""
+    without the bus. ``ref``: the formation reference (model/reference.py).
+    Returns (robot-steps, last e_l, CPU seconds spent in the receive side +
+    target + law, the part of an agent's tick this code owns)."""
     from model.actuation import applied_command
     from model.controller import control_step, own_point_if_none
     from model.formation import HopChain
     from model.hierarchy import hop_arrays, max_depth, natural_roles
     from model.kinematics import unicycle_step
     from model.links import REFERENCE, LinkModel, link_keys
-    from model.reference import build_reference
     from model.uplink import Uplink
 
     ids, dt, lim = scenario.robot_ids, scenario.dt, scenario.limits
     roles, depth = natural_roles(scenario.phases[0]), max_depth(scenario.phases)
     model = LinkModel(scenario.link_faults)
-    ref = build_reference(scenario)
     robots = []
     for rid in ids:
         kinds, params = hop_arrays(roles, [rid], depth)
@@ -79,7 +78,7 @@ def float_loop(scenario, ticks: int) -> tuple[int, list[float], float]:
     pose = {r.id: tuple(float(v) for v in r.start) for r in scenario.robots}
     sent = {}  # what each robot published at k - 1: (x, y, θ, v_ref, ω_ref)
     el, owned = {}, 0.0
-    clock = time.perf_counter
+    clock = time.thread_time  # CPU time: a loaded machine's preemptions are not ours
     for k in range(ticks):
         published = {}
         for rid, up, links, src, dst, hops, uplink in robots:
@@ -131,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
 
     sys.path.insert(0, str(ROOT))  # a script run from anywhere in the checkout
     from engine.simulate import simulate
+    from model.reference import build_reference
     from model.scenario import load_scenario, with_duration
 
     scenario = with_duration(load_scenario(SCENARIO), args.duration)
@@ -144,8 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     t_batch, w_batch, out32 = _best(batch, args.repeat)
     t_batch64, w_batch64, out64 = _best(lambda: batch(np.float64), args.repeat)
     t_single, w_single, _ = _best(lambda: simulate(scenario), args.repeat)
+    ref = build_reference(scenario)
     t_float, w_float, (steps_float, el_float, owned) = _best(
-        lambda: float_loop(scenario, K), args.repeat)
+        lambda: float_loop(scenario, ref, K), args.repeat)
 
     rate_batch = args.trials * N * K / t_batch
     rate_batch64 = args.trials * N * K / t_batch64

@@ -28,7 +28,10 @@ _UNIT = 1.0 / 9007199254740992.0
 
 
 def _ints(*values) -> bool:
-    return all(type(v) is int for v in values)
+    for v in values:  # noqa: SIM110 (a loop: all(genexpr) costs 2x on an agent's tick)
+        if type(v) is not int:
+            return False
+    return True
 
 
 def _mix_int(z: int) -> int:
