@@ -15,39 +15,43 @@ from collections.abc import Sequence
 
 from model.errors import RunFailedError, UsageError
 
-#: modules that provide subcommands, in the order --help lists them
-COMMAND_MODULES = (
-    "cli.sim",
-    "cli.up",
-    "cli.supervisor",
-    "world.process",
-    "agent.process",
-    "cli.router",
-    "cli.faults",
-    "cli.experiment",
-    "cli.view",
-)
+#: command -> the module that provides it (``add_parser``), in the order --help lists them
+COMMANDS = {
+    "sim": "cli.sim",
+    "up": "cli.up",
+    "supervisor": "cli.supervisor",
+    "world": "world.process",
+    "agent": "agent.process",
+    "router": "cli.router",
+    "faults": "cli.faults",
+    "experiment": "cli.experiment",
+    "view": "cli.view",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole ``flexform`` parser; with ``command``, only that subcommand's module
+    is imported (a robot process should not pay for matplotlib, Rerun and the engine)."""
     parser = argparse.ArgumentParser(
         prog="flexform",
         description="Hierarchical vector-field formation control (Kwon & Chwa 2012) for "
                     "wheeled mobile robots: in-process simulation and a real swarm over Zenoh.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name != name:
-                raise
-            continue  # a subcommand not built yet
-        module.add_parser(sub)
+    for name, module in COMMANDS.items():
+        if command in COMMANDS and name != command:
+            sub.add_parser(name)  # listed, never parsed: this run is another command
+        else:
+            importlib.import_module(module).add_parser(sub)
     return parser
 
 
+def _command(argv: Sequence[str]) -> str | None:
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -116,3 +116,19 @@ def test_the_rule_catches_an_upward_import(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
     bad.write_text("def f():\n    from engine.simulate import simulate\n")
     assert _imports(bad) == {"engine.simulate"}
+
+
+@pytest.mark.parametrize("command", ["agent", "world"])
+def test_a_robot_process_imports_only_what_lies_below_it(command: str) -> None:
+    """``flexform agent`` / ``world`` load bus/, model/ and their own process only:
+    no engine, recording, matplotlib or Rerun (64 robots start 64 of them)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from cli.main import build_parser; build_parser(sys.argv[1]); "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+    out = subprocess.run([sys.executable, "-c", code, command], capture_output=True, text=True,
+                         cwd=ROOT, check=True, timeout=60).stdout.split()
+    heavy = {"engine", "recording", "launcher", "experiment", "matplotlib", "rerun"}
+    assert heavy.isdisjoint(out), sorted(heavy & set(out))
+    assert {"bus", "model", command}.issubset(out)
