@@ -46,7 +46,18 @@ RESERVED_IDS = frozenset({REF_ID, *ROLES})
 ROBOT_PLANES = ("state", "odom", "cmd", "status")
 """Last chunk of the per-robot keys ``robot/<id>/<plane>``."""
 
-_ID_RE = re.compile(rf"[A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}")
+_ID_CHARS = rf"[A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}"
+_ID_RE = re.compile(_ID_CHARS)
+
+ID_PATTERN = rf"\A{_ID_CHARS}\Z"
+"""A valid id (what :func:`is_valid_id` accepts) as a regex for ``re.search``
+(the form msgspec's ``Meta(pattern=...)`` uses)."""
+
+ROBOT_ID_PATTERN = rf"\A(?!{REF_ID}\Z){_ID_CHARS}\Z"
+"""A robot id (what :func:`is_robot_id` accepts) as a regex for ``re.search``."""
+
+ID_OR_EMPTY_PATTERN = rf"\A(?:{_ID_CHARS})?\Z"
+"""A valid id or "" (none), as a regex for ``re.search``."""
 
 
 def is_valid_id(value: object) -> bool:

@@ -17,12 +17,16 @@ from typing import Any, Protocol
 
 import zenoh
 
-from bus.codec import Message, encode
+from bus.codec import ENCODING, Message, encode
 from bus.keys import Keys
 from bus.session import BusConfig, open_session
 
 PUT = "put"
 DELETE = "delete"
+
+MSGPACK = zenoh.Encoding(ENCODING)
+"""The encoding of every payload put here, so generic zenoh tools know it is msgpack
+(zenoh 1.10 predefines no msgpack encoding: this one travels as its string)."""
 
 
 @dataclass(frozen=True)
@@ -139,7 +143,8 @@ class Node(Inbox):
         pub = self._pubs.get(key)
         if pub is None:
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, express=self.cfg.express, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, encoding=MSGPACK, express=self.cfg.express,
+                congestion_control=zenoh.CongestionControl.BLOCK)
         pub.put(encode(msg))
 
     def declare_token(self, key: str) -> None:
@@ -154,7 +159,7 @@ class Node(Inbox):
         """Answer queries on ``key`` with ``reply()`` (a cheap snapshot)."""
         def on_query(query: zenoh.Query) -> None:
             try:
-                query.reply(key, encode(reply()))
+                query.reply(key, encode(reply()), encoding=MSGPACK)
             except Exception as err:  # never kill the zenoh thread; say why
                 query.reply_err(str(err).encode())
         self._queryables.append(self.session.declare_queryable(key, on_query))

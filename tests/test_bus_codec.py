@@ -1,12 +1,13 @@
-"""Codec: round trips, every rejection reason, and fuzzing that only InvalidMessage escapes."""
+"""Codec: round trips, the bytes on the wire, every rejection reason, and fuzzing that only
+InvalidMessage escapes."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
 import msgpack
+import msgspec
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -44,9 +45,9 @@ SAMPLES: list[Message] = [
     CmdMsg(robot="1", tick=3, stamp=1.75e9, v=0.4, omega=-1.2),
     ClockMsg(tick=5, t=0.5, stamp=1.75e9, running=True),
     FaultsMsg(revision=2, links=({"src": "1", "dst": "2", "drop": 0.1, "latency": [0.01, 2]},)),
-    FaultsMsg(revision=0),
+    FaultsMsg(revision=0, links=()),
     PlanMsg(command="phase", args={"phase": 1, "at": 12.5, "name": "wedge", "none": None}),
-    PlanMsg(command="start"),
+    PlanMsg(command="start", args={}),
     TruthMsg(tick=5, t=0.5, stamp=1.75e9, robots=("1", "2"), x=(0.0, 1.5), y=(-1.0, 2.0),
              theta=(0.1, -3.0), v=(0.4, 0.0), omega=(-0.2, 0.0), commanded=(True, False)),
     StatusMsg(robot="3", role="agent", data_keys=("flexform/default/robot/1/state",),
@@ -95,10 +96,18 @@ def test_round_trip(msg: Message) -> None:
     assert decode(payload, expected_kind=msg.KIND, expected_sender=msg.sender()) == msg
 
 
-def test_every_kind_sampled_and_spec_matches_fields() -> None:
+def test_every_kind_sampled() -> None:
     assert {m.KIND for m in SAMPLES} == set(MESSAGE_TYPES)
-    for cls in MESSAGE_TYPES.values():
-        assert list(cls.SPEC) == [f.name for f in dataclasses.fields(cls)], cls
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_bytes_are_the_plain_msgpack_envelope(msg: Message) -> None:
+    """The wire is what it always was: msgpack.packb of {"v", "kind", "data"} with the
+    fields in declaration order (floats as float64), and a plain reader gets it back."""
+    fields = {name: getattr(msg, name) for name in msg.__struct_fields__}
+    reference = msgpack.packb({"v": 1, "kind": msg.KIND, "data": fields}, use_bin_type=True)
+    assert encode(msg) == reference
+    assert msgpack.unpackb(encode(msg)) == {"v": 1, "kind": msg.KIND, "data": msg.to_dict()}
 
 
 def test_wire_map_has_version_and_kind() -> None:
@@ -304,7 +313,7 @@ def test_status_fields_checked() -> None:
 
 
 def test_spoofed_sender_rejected() -> None:
-    payload = encode(dataclasses.replace(STATE, robot="3"))
+    payload = encode(msgspec.structs.replace(STATE, robot="3"))
     with pytest.raises(InvalidMessage, match="sender") as info:
         decode(payload, expected_kind="state", expected_sender="2")
     assert info.value.reason == "sender"
@@ -316,11 +325,28 @@ def test_senderless_kinds_ignore_expected_sender() -> None:
     assert decode(encode(SAMPLES[4]), expected_sender="2") == SAMPLES[4]
 
 
-def test_construction_validates() -> None:
-    with pytest.raises(InvalidMessage, match="nonfinite"):
-        dataclasses.replace(STATE, x=math.nan)
+def test_encode_refuses_what_a_receiver_would_reject() -> None:
+    """Bounds and types are checked when a message is packed (msgspec checks Meta
+    constraints on decoding, and encode decodes what it packs): an invalid
+    message never reaches the wire, and the error says why."""
+    with pytest.raises(InvalidMessage, match="nonfinite") as info:
+        encode(msgspec.structs.replace(STATE, x=math.nan))
+    assert info.value.reason == "nonfinite"
     with pytest.raises(ValueError, match="range"):
-        CmdMsg(robot="1", tick=0, stamp=0.0, v=1e9, omega=0.0)
+        encode(CmdMsg(robot="1", tick=0, stamp=0.0, v=1e9, omega=0.0))
+    with pytest.raises(InvalidMessage, match="type"):
+        encode(msgspec.structs.replace(STATE, seq=1.5))
+    with pytest.raises(InvalidMessage, match="value"):
+        encode(OdomMsg(robot="ref", tick=0, t=0.0, stamp=0.0, x=0.0, y=0.0, theta=0.0))
+
+
+def test_cross_field_rules_checked_on_construction() -> None:
+    with pytest.raises(InvalidMessage, match="itself"):
+        msgspec.structs.replace(STATE, upstream="2")
+    with pytest.raises(InvalidMessage, match="differ in length"):
+        msgspec.structs.replace(TRUTH, x=(0.0,))
+    with pytest.raises(InvalidMessage, match="nonfinite"):
+        PlanMsg(command="phase", args={"at": math.nan})
 
 
 def test_invalid_message_is_value_error() -> None:
@@ -394,46 +420,6 @@ def test_fuzz_bit_flips(msg: Message, data: st.DataObject) -> None:
     check_only_invalid(bytes(payload))
 
 
-# --- the fast validation path equals the field checkers ---------------------------
-
-_FIELD_VALUES = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**60, 2**60), st.booleans(),
-    st.sampled_from([0.0, -0.0, 1e6, -1e6, 1e6 + 1e-9, 100.0, 100.0000001, 1e10, 2.0**53,
-                     2**53, 2**53 + 1, -1, "1", None]))
-
-
-def _checker_result(check, name: str, value: Any) -> tuple[str, Any]:
-    try:
-        return "ok", check(name, value)
-    except InvalidMessage as exc:
-        return exc.reason, None
-
-
-@settings(max_examples=300, deadline=None)
-@given(values=st.lists(_FIELD_VALUES, min_size=16, max_size=16))
-def test_fast_validation_equals_the_field_checkers(values: list[Any]) -> None:
-    """Decoding validates with a one-comparison fast path per number; whatever it
-    accepts, converts or rejects must be what the field's own checker does.
-    (With several bad fields, any one of their reasons may be the one raised.)"""
-    for sample in SAMPLES[:5]:
-        cls = type(sample)
-        numeric = [name for name, *_ in cls._REALS] + list(cls._COUNTS)
-        fields = {**sample.to_dict(), **dict(zip(numeric, values, strict=False))}
-        expected = {name: _checker_result(check, name, fields[name])
-                    for name, check in cls.SPEC.items()}
-        failures = {reason for reason, _ in expected.values() if reason != "ok"}
-        payload = msgpack.packb({"v": 1, "kind": cls.KIND, "data": fields})
-        try:
-            msg = decode(payload, cls.KIND)
-        except InvalidMessage as exc:
-            assert exc.reason in failures, (cls.KIND, fields)
-            continue
-        assert not failures, (cls.KIND, fields)
-        for name, (_, value) in expected.items():
-            got = getattr(msg, name)
-            assert type(got) is type(value) and got == value, (cls.KIND, name)
-
-
 # --- the truth message --------------------------------------------------------------
 
 TRUTH = next(m for m in SAMPLES if isinstance(m, TruthMsg))
@@ -470,9 +456,9 @@ def test_headings_are_not_wrapped_so_long_turns_stay_valid() -> None:
     state and truth must still pass."""
     odom = OdomMsg(robot="1", tick=360000, t=3600.0, stamp=1.75e9, x=0.0, y=0.0, theta=3600.0)
     assert decode(encode(odom), "odom", "1") == odom
-    state = dataclasses.replace(STATE, theta=-3600.0, target_theta=3600.5)
+    state = msgspec.structs.replace(STATE, theta=-3600.0, target_theta=3600.5)
     assert decode(encode(state), "state", "2") == state
-    truth = dataclasses.replace(TRUTH, theta=(3600.0, -3600.0))
+    truth = msgspec.structs.replace(TRUTH, theta=(3600.0, -3600.0))
     assert decode(encode(truth), "truth") == truth
 
 

@@ -224,6 +224,31 @@ def test_state_through_router_between_two_clients(router: str) -> None:
         assert decode(sample.payload.to_bytes(), "state", "ref") == msg
 
 
+def test_node_payloads_carry_the_msgpack_encoding(router: str) -> None:
+    """A raw zenoh subscriber (any generic tool) sees application/msgpack on the
+    Node's puts and on its query replies, and a plain msgpack reader reads them."""
+    import msgpack
+
+    cfg = BusConfig(connect=(router,), swarm="t3")
+    msg = StateMsg.reference(seq=1, t=0.1, stamp=time.time(), x=1.0, y=2.0, theta=0.5,
+                             ref_v=0.3, ref_omega=0.1)  # fmt: skip
+    with Node(cfg, open_timeout=5.0) as sender, session_scope(cfg, timeout=5.0) as raw:
+        sub = raw.declare_subscriber(sender.keys.reference())
+
+        def received() -> zenoh.Sample | None:
+            sender.publish(sender.keys.reference(), msg)
+            return sub.try_recv()
+
+        sample = wait_for(received)
+        assert str(sample.encoding) == "application/msgpack"
+        assert sample.encoding == zenoh.Encoding("application/msgpack")
+        assert msgpack.unpackb(sample.payload.to_bytes())["kind"] == "state"
+        status_key = sender.keys.status("1")
+        sender.serve(status_key, lambda: msg)
+        replies = wait_for(lambda: list(raw.get(status_key, timeout=1.0)))
+        assert str(replies[0].ok.encoding) == "application/msgpack"
+
+
 def test_open_session_dead_port_raises_within_deadline() -> None:
     cfg = BusConfig(connect=(f"tcp/127.0.0.1:{free_tcp_port()}",))
     start = time.monotonic()

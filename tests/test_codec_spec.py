@@ -1,13 +1,180 @@
-"""The codec validates by each message's SPEC, so SPEC must name every field."""
+"""The codec accepts and rejects exactly what each field's rule says.
 
-import dataclasses
+A plain transcription of the wire rules (DESIGN.md, "Messages"), written
+apart from the msgspec Structs, is the oracle: hypothesis fills the fields of
+the scalar kinds with good, bad and edge values; decode must accept exactly
+when every field passes its rule (and the cross-field rules hold), reject
+with the reason of a failing field otherwise, and give back each number as
+the float or int the rule names. encode must refuse the same messages.
+"""
 
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from typing import Any
+
+import msgpack
+import msgspec
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from bus.codec import MESSAGE_TYPES
+from bus.codec import MESSAGE_TYPES, InvalidMessage, decode, encode
+
+Rule = Callable[[Any], str | None]
+"""A field's rule: None if the value is accepted, else the rejection reason."""
+
+_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def real(bound: float, low: float | None = None) -> Rule:
+    def rule(value: Any) -> str | None:
+        if type(value) not in (int, float):  # bool is no number
+            return "type"
+        if not math.isfinite(value):
+            return "nonfinite"
+        return None if (-bound if low is None else low) <= value <= bound else "range"
+    return rule
+
+
+def count(value: Any) -> str | None:
+    if type(value) is not int:
+        return "type"
+    return None if 0 <= value <= 2**53 else "range"
+
+
+def flag(value: Any) -> str | None:
+    return None if type(value) is bool else "type"
+
+
+def ident(robot: bool = False, empty: bool = False) -> Rule:
+    def rule(value: Any) -> str | None:
+        if type(value) is not str:
+            return "type"
+        if len(value) > 256:
+            return "range"
+        if value == "" and empty:
+            return None
+        if not _ID.fullmatch(value) or (robot and value == "ref"):
+            return "value"
+        return None
+    return rule
+
+
+POSITION, SPEED, OMEGA = real(1e6), real(100.0), real(100.0)
+ANGLE, HEADING, TIME = real(1e3), real(1e9), real(1e10, low=0.0)
+REALS = (POSITION, SPEED, OMEGA, ANGLE, HEADING, TIME)
+
+RULES: dict[str, dict[str, Rule]] = {
+    "state": {
+        "robot": ident(), "seq": count, "t": TIME, "stamp": TIME, "x": POSITION,
+        "y": POSITION, "theta": HEADING, "ref_v": SPEED, "ref_omega": OMEGA,
+        "target_x": POSITION, "target_y": POSITION, "target_theta": HEADING,
+        "e_l": POSITION, "e_theta": ANGLE, "e_r": POSITION, "upstream": ident(empty=True),
+    },
+    "odom": {
+        "robot": ident(robot=True), "tick": count, "t": TIME, "stamp": TIME,
+        "x": POSITION, "y": POSITION, "theta": HEADING,
+    },
+    "cmd": {"robot": ident(robot=True), "tick": count, "stamp": TIME, "v": SPEED,
+            "omega": OMEGA},
+    "clock": {"tick": count, "t": TIME, "stamp": TIME, "running": flag},
+}  # fmt: skip
+
+VALID: dict[str, dict[str, Any]] = {
+    "state": {"robot": "2", "seq": 17, "t": 1.7, "stamp": 1.75e9, "x": 1.5, "y": -2.25,
+              "theta": 0.5, "ref_v": 0.3, "ref_omega": -0.1, "target_x": 1.6, "target_y": -2.2,
+              "target_theta": 0.45, "e_l": 0.11, "e_theta": 0.05, "e_r": -0.02,
+              "upstream": "1"},
+    "odom": {"robot": "r2", "tick": 3, "t": 0.3, "stamp": 1.75e9, "x": 1.0, "y": 2.0,
+             "theta": -3.0},
+    "cmd": {"robot": "1", "tick": 3, "stamp": 1.75e9, "v": 0.4, "omega": -1.2},
+    "clock": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "running": True},
+}  # fmt: skip
+
+
+def cross_field(kind: str, fields: dict[str, Any]) -> str | None:
+    """The rules between fields (only reached when every field passes its own)."""
+    if kind == "state" and (fields["robot"] == fields["upstream"]
+                            or (fields["robot"] == "ref" and fields["upstream"])):
+        return "value"
+    return None
+
+
+def expected_reasons(kind: str, fields: dict[str, Any]) -> set[str]:
+    reasons = {r for name, rule in RULES[kind].items() if (r := rule(fields[name]))}
+    if not reasons and (r := cross_field(kind, fields)):
+        reasons.add(r)
+    return reasons
+
+
+_text = st.text(st.characters(blacklist_categories=("Cs",)), max_size=8)
+VALUES = st.one_of(
+    st.floats(), st.integers(-(2**63), 2**64 - 1), st.integers(-3, 3), st.booleans(), st.none(),
+    _text, st.lists(st.floats(), max_size=2),
+    st.sampled_from([0.0, -0.0, 1e6, -1e6, 1e6 + 1e-9, 100.0, 100.0000001, 1e3, 1e9, 1e10,
+                     1e10 * (1 + 1e-15), -1e-300, 2.0**53, 2**53, 2**53 + 1, -1, "1", "r2",
+                     "ref", "", "a/b", "a\n", "x" * 64, "x" * 65, "x" * 257, b"1"]),
+)  # fmt: skip
+
+
+def test_rules_cover_every_field_of_their_kinds() -> None:
+    for kind, rules in RULES.items():
+        assert tuple(rules) == MESSAGE_TYPES[kind].__struct_fields__, kind
+        assert expected_reasons(kind, VALID[kind]) == set(), kind
+
+
+def mutate(kind: str, data: st.DataObject) -> dict[str, Any]:
+    """VALID[kind] with a few fields replaced by drawn values."""
+    fields = dict(VALID[kind])
+    for name in data.draw(st.lists(st.sampled_from(sorted(fields)), max_size=4, unique=True)):
+        fields[name] = data.draw(VALUES, label=name)
+    return fields
+
+
+@settings(max_examples=600, deadline=None, derandomize=True)
+@given(kind=st.sampled_from(sorted(RULES)), data=st.data())
+def test_decode_accepts_exactly_what_the_rules_accept(kind: str, data: st.DataObject) -> None:
+    fields = mutate(kind, data)
+    expected = expected_reasons(kind, fields)
+    payload = msgpack.packb({"v": 1, "kind": kind, "data": fields})
+    try:
+        msg = decode(payload, kind)
+    except InvalidMessage as exc:
+        assert expected, f"rejected ({exc}) what the rules accept: {fields}"
+        assert exc.reason in expected, (exc.reason, expected, fields)
+        return
+    assert not expected, f"accepted what the rules reject ({expected}): {fields}"
+    for name, value in fields.items():
+        got = getattr(msg, name)
+        want = float(value) if RULES[kind][name] in REALS else value  # ints become floats
+        assert got == want and type(got) is type(want), (name, got, want)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(kind=st.sampled_from(sorted(RULES)), data=st.data())
+def test_encode_refuses_exactly_what_the_rules_reject(kind: str, data: st.DataObject) -> None:
+    fields = mutate(kind, data)
+    expected = expected_reasons(kind, fields)
+    try:
+        # construction checks only the cross-field rules (on whatever values it got)
+        msg = MESSAGE_TYPES[kind](**fields)
+    except InvalidMessage as exc:
+        assert exc.reason == cross_field(kind, fields), (exc, fields)
+        return
+    try:
+        payload = encode(msg)
+    except InvalidMessage as exc:
+        assert exc.reason in expected, (exc.reason, expected, fields)
+        return
+    assert not expected, f"encoded what the rules reject ({expected}): {fields}"
+    assert msgpack.unpackb(payload)["data"] == fields
 
 
 @pytest.mark.parametrize("kind", sorted(MESSAGE_TYPES))
-def test_spec_names_every_field_in_order(kind):
+def test_every_kind_is_a_frozen_struct(kind: str) -> None:
     cls = MESSAGE_TYPES[kind]
-    assert [f.name for f in dataclasses.fields(cls)] == list(cls.SPEC), kind
+    assert issubclass(cls, msgspec.Struct) and cls.__struct_config__.frozen
+    assert cls.__struct_config__.forbid_unknown_fields and kind == cls.KIND

@@ -183,14 +183,12 @@ class World:
         """Publish ``make()``; a state the codec cannot carry (a robot driven
         beyond MAX_POSITION) is counted and skipped, never a crash."""
         try:
-            msg = make()
+            self.node.publish(key, make())  # encode checks the bounds
         except InvalidMessage as err:
             self.unpublishable += 1
             if self.unpublishable == 1:
                 print(f"flexform world: warning: not published ({err}); counting any more "
                       "as 'unpublishable' in the status", file=sys.stderr, flush=True)
-            return
-        self.node.publish(key, msg)
 
     def step(self, k: int) -> None:
         t = k * self.sc.dt
