@@ -94,8 +94,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--before", metavar="REV", help="also time bus/codec.py of this revision")
     args = parser.parse_args(argv)
     before = _load_codec(args.before) if args.before else None
-    print(f"msgspec {msgspec.__version__}, msgpack {msgpack.version}; "
-          "µs per message, best of 30 runs of 2,000" + (f"; before = {args.before}" if before else ""))
+    print(f"msgspec {msgspec.__version__}, msgpack {msgpack.version}; µs per message, "
+          "best of 30 runs of 2,000" + (f"; before = {args.before}" if before else ""))
     head = f"{'kind':7} {'build':>6} {'encode':>7} {'decode':>7} {'packb':>6} {'unpackb':>7}"
     if before:
         head += f"  | before: {'build':>6} {'encode':>7} {'decode':>7}  same bytes"

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bus import codec
 from bus.codec import (
     MAX_PAYLOAD,
     MESSAGE_TYPES,
@@ -147,11 +148,23 @@ def test_non_bytes_payload_is_type_error() -> None:
 
 
 def test_oversize_rejected_before_unpacking(monkeypatch: pytest.MonkeyPatch) -> None:
-    def boom(*args: Any, **kwargs: Any) -> None:
-        raise AssertionError("unpackb called on an oversize payload")
+    class Boom:
+        def decode(self, *args: Any) -> None:
+            raise AssertionError("a decoder ran on an oversize payload")
 
-    monkeypatch.setattr(msgpack, "unpackb", boom)
+    monkeypatch.setattr(codec, "_DECODERS", dict.fromkeys(MESSAGE_TYPES, Boom()))
+    monkeypatch.setattr(codec, "_KIND_DECODER", Boom())
+    monkeypatch.setattr(msgspec.msgpack, "decode", Boom().decode)
     assert reason(b"\x00" * (MAX_PAYLOAD + 1)) == "oversize"
+    assert reason(b"\x00" * (MAX_PAYLOAD + 1), expected_kind="state") == "oversize"
+
+
+def test_oversize_valid_message_rejected() -> None:
+    """A well-formed plan just over the cap is refused for its size alone."""
+    payload = msgpack.packb(wire(SAMPLES[8], args={"pad": "x" * MAX_PAYLOAD}))
+    assert len(payload) > MAX_PAYLOAD and reason(payload, expected_kind="plan") == "oversize"
+    fits = msgpack.packb(wire(SAMPLES[8], args={"pad": "x" * (MAX_PAYLOAD - 100)}))
+    assert len(fits) <= MAX_PAYLOAD and decode(fits, "plan").args["pad"]
 
 
 def test_oversize_encode_rejected() -> None:
