@@ -109,8 +109,8 @@ SenderId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ID_PATTERN)]
 RobotId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ROBOT_ID_PATTERN)]
 UpstreamId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ID_OR_EMPTY_PATTERN)]
 """The id a robot tracks, or "" for none."""
-Role = Literal[ROLES]  # type: ignore[valid-type]
-Command = Literal[tuple(sorted(PLAN_COMMANDS))]  # type: ignore[valid-type]
+Role = Literal[ROLES]
+Command = Literal[tuple(sorted(PLAN_COMMANDS))]
 
 
 def _per_robot(item: Any) -> Any:

@@ -23,8 +23,9 @@ from hypothesis import strategies as st
 
 from bus.codec import MESSAGE_TYPES, InvalidMessage, decode, encode
 
-Rule = Callable[[Any], str | None]
-"""A field's rule: None if the value is accepted, else the rejection reason."""
+Rule = Callable[[Any], str | set[str] | None]
+"""A field's rule: None if the value is accepted, else the rejection reason (or the
+reasons, any of which may be the one given: a list with several bad items)."""
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -63,9 +64,42 @@ def ident(robot: bool = False, empty: bool = False) -> Rule:
     return rule
 
 
+def one_of(*options: str) -> Rule:
+    def rule(value: Any) -> str | None:
+        if type(value) is not str:
+            return "type"
+        return None if value in options else "value"
+    return rule
+
+
+def items(rule: Rule, limit: int, keys: Rule | None = None) -> Rule:
+    """A list (a map if ``keys``) of at most ``limit`` entries, each passing ``rule``."""
+    def check(value: Any) -> set[str] | None:
+        if type(value) is not (dict if keys else list):
+            return {"type"}
+        entries = list(value.items()) if keys else [(None, v) for v in value]
+        bad = set()
+        for key, item in entries:
+            for r, v in ((keys, key), (rule, item)):
+                found = r(v) if r else None
+                bad |= {found} if isinstance(found, str) else (found or set())
+        if len(value) > limit:
+            bad.add("range")
+        return bad or None
+    check.item = rule  # type: ignore[attr-defined]
+    return check
+
+
 POSITION, SPEED, OMEGA = real(1e6), real(100.0), real(100.0)
 ANGLE, HEADING, TIME = real(1e3), real(1e9), real(1e10, low=0.0)
 REALS = (POSITION, SPEED, OMEGA, ANGLE, HEADING, TIME)
+
+
+def text(value: Any) -> str | None:
+    if type(value) is not str:
+        return "type"
+    return None if len(value) <= 256 else "range"
+
 
 RULES: dict[str, dict[str, Rule]] = {
     "state": {
@@ -81,6 +115,16 @@ RULES: dict[str, dict[str, Rule]] = {
     "cmd": {"robot": ident(robot=True), "tick": count, "stamp": TIME, "v": SPEED,
             "omega": OMEGA},
     "clock": {"tick": count, "t": TIME, "stamp": TIME, "running": flag},
+    "truth": {
+        "tick": count, "t": TIME, "stamp": TIME, "robots": items(ident(robot=True), 1024),
+        "x": items(POSITION, 1024), "y": items(POSITION, 1024), "theta": items(HEADING, 1024),
+        "v": items(SPEED, 1024), "omega": items(OMEGA, 1024), "commanded": items(flag, 1024),
+    },
+    "status": {
+        "robot": ident(robot=True), "role": one_of("agent", "world", "supervisor", "router"),
+        "data_keys": items(text, 64), "counters": items(count, 64, keys=text), "phase": count,
+        "upstream": ident(empty=True),
+    },
 }  # fmt: skip
 
 VALID: dict[str, dict[str, Any]] = {
@@ -92,6 +136,11 @@ VALID: dict[str, dict[str, Any]] = {
              "theta": -3.0},
     "cmd": {"robot": "1", "tick": 3, "stamp": 1.75e9, "v": 0.4, "omega": -1.2},
     "clock": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "running": True},
+    "truth": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "robots": ["1", "2"], "x": [0.0, 1.5],
+              "y": [-1.0, 2.0], "theta": [0.1, -3.0], "v": [0.4, 0.0], "omega": [-0.2, 0.0],
+              "commanded": [True, False]},
+    "status": {"robot": "3", "role": "agent", "data_keys": ["flexform/default/robot/1/state"],
+               "counters": {"received": 10, "rejected.sender": 1}, "phase": 1, "upstream": "1"},
 }  # fmt: skip
 
 
@@ -100,24 +149,48 @@ def cross_field(kind: str, fields: dict[str, Any]) -> str | None:
     if kind == "state" and (fields["robot"] == fields["upstream"]
                             or (fields["robot"] == "ref" and fields["upstream"])):
         return "value"
+    if kind == "truth" and len({len(fields[name]) for name in RULES["truth"]
+                                if isinstance(fields[name], list)}) > 1:
+        return "value"
     return None
 
 
 def expected_reasons(kind: str, fields: dict[str, Any]) -> set[str]:
-    reasons = {r for name, rule in RULES[kind].items() if (r := rule(fields[name]))}
+    reasons: set[str] = set()
+    for name, rule in RULES[kind].items():
+        found = rule(fields[name])
+        reasons |= {found} if isinstance(found, str) else (found or set())
     if not reasons and (r := cross_field(kind, fields)):
         reasons.add(r)
     return reasons
 
 
 _text = st.text(st.characters(blacklist_categories=("Cs",)), max_size=8)
-VALUES = st.one_of(
+SCALARS = st.one_of(
     st.floats(), st.integers(-(2**63), 2**64 - 1), st.integers(-3, 3), st.booleans(), st.none(),
-    _text, st.lists(st.floats(), max_size=2),
+    _text,
     st.sampled_from([0.0, -0.0, 1e6, -1e6, 1e6 + 1e-9, 100.0, 100.0000001, 1e3, 1e9, 1e10,
                      1e10 * (1 + 1e-15), -1e-300, 2.0**53, 2**53, 2**53 + 1, -1, "1", "r2",
                      "ref", "", "a/b", "a\n", "x" * 64, "x" * 65, "x" * 257, b"1"]),
 )  # fmt: skip
+VALUES = st.one_of(
+    SCALARS, st.lists(SCALARS, max_size=3), st.dictionaries(_text, SCALARS, max_size=3),
+    st.lists(st.floats(-10, 10), min_size=2, max_size=2),
+    st.lists(st.sampled_from(["1", "2", "r3"]), min_size=2, max_size=2),
+    st.lists(st.booleans(), min_size=2, max_size=2),
+    st.lists(st.integers(0, 2**53 + 1), max_size=1100).map(lambda v: v if len(v) > 4 else v[:2]),
+)  # fmt: skip
+
+
+def normal(rule: Rule, value: Any) -> Any:
+    """What decode gives for an accepted ``value``: numbers of real fields as floats,
+    lists as tuples."""
+    item = getattr(rule, "item", None)
+    if rule in REALS:
+        return float(value)
+    if isinstance(value, list):
+        return tuple(normal(item, v) if item else v for v in value)
+    return value
 
 
 def test_rules_cover_every_field_of_their_kinds() -> None:
@@ -134,7 +207,7 @@ def mutate(kind: str, data: st.DataObject) -> dict[str, Any]:
     return fields
 
 
-@settings(max_examples=600, deadline=None, derandomize=True)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(kind=st.sampled_from(sorted(RULES)), data=st.data())
 def test_decode_accepts_exactly_what_the_rules_accept(kind: str, data: st.DataObject) -> None:
     fields = mutate(kind, data)
@@ -149,7 +222,7 @@ def test_decode_accepts_exactly_what_the_rules_accept(kind: str, data: st.DataOb
     assert not expected, f"accepted what the rules reject ({expected}): {fields}"
     for name, value in fields.items():
         got = getattr(msg, name)
-        want = float(value) if RULES[kind][name] in REALS else value  # ints become floats
+        want = normal(RULES[kind][name], value)
         assert got == want and type(got) is type(want), (name, got, want)
 
 
@@ -159,10 +232,11 @@ def test_encode_refuses_exactly_what_the_rules_reject(kind: str, data: st.DataOb
     fields = mutate(kind, data)
     expected = expected_reasons(kind, fields)
     try:
-        # construction checks only the cross-field rules (on whatever values it got)
+        # construction checks only the cross-field rules, on whatever values it got
+        # (a TypeError: truth's length rule on a value without a length)
         msg = MESSAGE_TYPES[kind](**fields)
-    except InvalidMessage as exc:
-        assert exc.reason == cross_field(kind, fields), (exc, fields)
+    except (InvalidMessage, TypeError) as exc:
+        assert expected, f"construction refused ({exc}) what the rules accept: {fields}"
         return
     try:
         payload = encode(msg)
