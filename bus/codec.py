@@ -179,14 +179,14 @@ def decode(
 def _diagnose(data: Any, expected_kind: str | None, err: BaseException) -> InvalidMessage:
     """The InvalidMessage for a payload msgspec rejected: the reason of the first
     rule it breaks, in the order envelope, fields present, each field, cross-field."""
-    if isinstance(err.__cause__, InvalidMessage):
-        return err.__cause__  # a __post_init__ rule: it knows its reason
     try:
         obj = msgspec.msgpack.decode(data)
     except _DECODE_ERRORS as exc:
         return InvalidMessage("undecodable", type(exc).__name__)
     if not _keys_are_names(obj):
         return InvalidMessage("undecodable", "a map key is neither str nor bytes")
+    if isinstance(err.__cause__, InvalidMessage):
+        return err.__cause__  # a __post_init__ rule: it knows its reason
     try:
         cls, body = _envelope(obj, expected_kind)
         _fields_present(cls, body)

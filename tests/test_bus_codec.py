@@ -193,6 +193,13 @@ def test_garbage_rejected(payload: bytes) -> None:
     assert reason(payload) == "undecodable"
 
 
+def test_int_map_key_anywhere_is_undecodable() -> None:
+    """As with msgpack's strict_map_key: even inside plan args, where any plain
+    value may sit, a map key must be a str."""
+    inner = msgpack.packb(wire(SAMPLES[7], args={"a": {1: 2}}))
+    assert reason(inner) == "undecodable"
+
+
 def test_depth_bomb_in_allowed_map_rejected() -> None:
     nested: Any = 1
     for _ in range(20):
