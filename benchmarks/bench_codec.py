@@ -66,13 +66,14 @@ def _load_codec(rev: str) -> ModuleType:
     """``bus/codec.py`` of git revision ``rev`` as a module of its own."""
     source = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:bus/codec.py"],
                             check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="bench_codec_")) / "codec_before.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("codec_before", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["codec_before"] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
+    with tempfile.TemporaryDirectory(prefix="bench_codec_") as tmp:
+        path = Path(tmp) / "codec_before.py"
+        path.write_text(source)
+        spec = importlib.util.spec_from_file_location("codec_before", path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["codec_before"] = module  # dataclasses look their module up
+        spec.loader.exec_module(module)
     return module
 
 
