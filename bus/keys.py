@@ -13,6 +13,7 @@ actuation  ``robot/<id>/cmd``                     :meth:`Keys.cmd`
 query      ``robot/<id>/status``                  :meth:`Keys.status`
 control    ``ctl/plan``, ``ctl/faults``,          :meth:`Keys.plan`, ...
            ``ctl/clock``
+operator   ``ctl/request``, ``ctl/operator``      :meth:`Keys.request`, ...
 observe    ``world/truth``                        :meth:`Keys.truth`
 liveness   ``alive/<role>/<id>``                  :meth:`Keys.alive`
 =========  ====================================  ==========================
@@ -149,6 +150,14 @@ class Keys:
     def faults(self) -> str:
         """Control plane: the current link fault specification."""
         return f"{self.root}/ctl/faults"
+
+    def request(self) -> str:
+        """Operator plane: requests to the supervisor (drive, formation set)."""
+        return f"{self.root}/ctl/request"
+
+    def operator(self) -> str:
+        """Operator plane: the supervisor's replies and periodic status."""
+        return f"{self.root}/ctl/operator"
 
     def clock(self) -> str:
         """Control plane: the world's tick clock."""

@@ -23,7 +23,9 @@ from bus.codec import (
     InvalidMessage,
     Message,
     OdomMsg,
+    OperatorMsg,
     PlanMsg,
+    RequestMsg,
     StateMsg,
     StatusMsg,
     TruthMsg,
@@ -55,6 +57,16 @@ SAMPLES: list[Message] = [
               counters={"received": 10, "rejected": 1, "rejected.sender": 1}, phase=1,
               upstream="1"),
 ]  # fmt: skip
+
+# operator messages (issue 15), before the status sample (the tests take SAMPLES[-1])
+SAMPLES[-1:-1] = [
+    RequestMsg(id=7, command="drive", args={"action": "faster"}),
+    RequestMsg(id=8, command="formation", args={"phase": {"name": "w", "subgroups": [
+        {"leader": "1", "members": [{"robot": "2", "offset": -1.0}]}]}, "source": "w.toml"}),
+    OperatorMsg(id=7, ok=True, text="", tick=12, t=0.12, v=0.5, omega=-0.1, target_v=0.6,
+                target_omega=0.0, worst_e_l=0.05, worst_robot="3", alive=4, robots=4,
+                phase="delta", at_tick=13),
+]
 
 
 def edit(obj: dict[Any, Any], changes: dict[str, Any]) -> dict[Any, Any]:

@@ -20,6 +20,7 @@ from model.links import FaultSpecError, LinkFault, MeasurementNoise
 from model.params import Gains
 from model.scenario.reader import TableReader, read_toml
 from model.scenario.types import (
+    LIMIT_FIELDS,
     PROCESS_ACTIONS,
     Control,
     Limits,
@@ -215,9 +216,9 @@ def _gains(top: TableReader) -> Gains:
 
 def _limits(top: TableReader) -> Limits:
     lim = top.sub("limits", top.table.get("limits", {}))
-    lim.check_keys({"v_max", "omega_max"})
+    lim.check_keys(set(LIMIT_FIELDS))
     return Limits(*(lim.number(k, positive=True) if k in lim.table else None
-                    for k in ("v_max", "omega_max")))
+                    for k in LIMIT_FIELDS))
 
 
 def _control(top: TableReader) -> Control:
@@ -277,14 +278,37 @@ def _check_curvature(top: TableReader, scenario: Scenario) -> None:
     """Remark 2: a member wider than the tightest turn radius would reverse."""
     for i, phase in enumerate(scenario.phases):
         end = scenario.phases[i + 1].start if i + 1 < len(scenario.phases) else scenario.duration
-        radius = tightest_radius(scenario, phase.start, end)
-        for j, group in enumerate(phase.subgroups):
-            for k, member in enumerate(group.members):
-                if abs(member.offset) >= radius:
-                    raise ScenarioError(
-                        f"{top.source}: phases[{i}].subgroups[{j}].members[{k}].offset: "
-                        f"|{member.offset}| m is not below the reference's tightest turn radius "
-                        f"{radius:.3g} m in this phase (Remark 2: the inner robot would reverse)")
+        check_phase_radius(phase, tightest_radius(scenario, phase.start, end), top.source,
+                           f"phases[{i}].")
+
+
+def check_phase_radius(phase: Phase, radius: float, source: str, where: str = "") -> None:
+    """Remark 2 for one phase against the reference's tightest turn ``radius``."""
+    for j, group in enumerate(phase.subgroups):
+        for k, member in enumerate(group.members):
+            if abs(member.offset) >= radius:
+                raise ScenarioError(
+                    f"{source}: {where}subgroups[{j}].members[{k}].offset: "
+                    f"|{member.offset}| m is not below the reference's tightest turn radius "
+                    f"{radius:.3g} m in this phase (Remark 2: the inner robot would reverse)")
+
+
+def widest_offset(phase: Phase) -> float:
+    """The largest |lateral offset| of any member of ``phase`` (0: no members)."""
+    return max((abs(m.offset) for g in phase.subgroups for m in g.members), default=0.0)
+
+
+def parse_phase(raw: Mapping[str, Any], source: str, scenario: Scenario,
+                start: float) -> Phase:
+    """A phase given on its own (``flexform formation set --file``, a live
+    change in a plan): ``name`` and ``[[subgroups]]`` as in a scenario's
+    ``[[phases]]``, checked by the same code with the same one-line errors
+    (Remark 2 is the caller's: it needs the reference from ``start`` on)."""
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{source}: must be a table")
+    ph = TableReader(source, raw)
+    ph.check_keys({"name", "subgroups"})
+    return Phase(start, ph.text("name", "live"), _subgroups(ph, set(scenario.robot_ids)))
 
 
 def with_duration(scenario: Scenario, duration: float) -> Scenario:

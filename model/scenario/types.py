@@ -88,10 +88,17 @@ class ProcessFault:
 
 @dataclass(frozen=True)
 class Limits:
-    """Actuator limits the world applies to every command (None: no limit)."""
+    """Actuator limits the world applies to every command (None: no limit), and
+    the acceleration limits a driven reference obeys (``flexform drive``; None:
+    model.live's defaults; v_max and omega_max bound its rates too)."""
 
     v_max: float | None = None  #: largest |v| [m/s]
     omega_max: float | None = None  #: largest |ω| [rad/s]
+    v_accel: float | None = None  #: largest |dv/dt| of a driven reference [m/s²]
+    omega_accel: float | None = None  #: largest |dω/dt| of a driven reference [rad/s²]
+
+
+LIMIT_FIELDS = ("v_max", "omega_max", "v_accel", "omega_accel")
 
 
 @dataclass(frozen=True)

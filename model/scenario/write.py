@@ -6,7 +6,7 @@ import hashlib
 from collections.abc import Mapping
 from typing import Any
 
-from model.scenario.types import Scenario, ScenarioMismatchError
+from model.scenario.types import LIMIT_FIELDS, Phase, Scenario, ScenarioMismatchError
 
 
 def _toml_value(value: Any) -> str:
@@ -56,8 +56,7 @@ def to_toml(scenario: Scenario) -> str:
     out += ["", "[noise]"] + [_kv(k, getattr(n, k))
                               for k in ("position", "velocity", "angular", "heading")]
     out += ["", "[gains]"] + [_kv(k, v) for k, v in scenario.gains.as_dict().items()]
-    limits = {k: v for k, v in (("v_max", scenario.limits.v_max),
-                                ("omega_max", scenario.limits.omega_max)) if v is not None}
+    limits = {k: v for k in LIMIT_FIELDS if (v := getattr(scenario.limits, k)) is not None}
     out += ["", "[limits]"] + [_kv(k, v) for k, v in limits.items()]
     out += ["", "[control]", _kv("predict", scenario.control.predict)]
     for f in scenario.link_faults:
@@ -99,3 +98,16 @@ def check_start_plan(args: Mapping[str, Any], scenario: Scenario) -> None:
         raise ScenarioMismatchError(
             f"the supervisor runs scenario {args.get('scenario')!r} (digest {theirs}), this "
             f"process {scenario.name!r} (digest {ours}): start every process from the same file")
+
+
+def phase_to_dict(phase: Phase) -> dict[str, Any]:
+    """A phase as plain values that ``parse_phase`` reads back equal (a live
+    change in the start plan)."""
+    groups = []
+    for g in phase.subgroups:
+        group: dict[str, Any] = {"leader": g.leader}
+        if g.follows is not None:
+            group.update(follows=g.follows, spacing=g.spacing)
+        group["members"] = [{"robot": m.robot, "offset": m.offset} for m in g.members]
+        groups.append(group)
+    return {"name": phase.name, "subgroups": groups}
