@@ -21,7 +21,7 @@ services:
   supervisor:
     command: ["supervisor", "scenarios/compose-demo-faults.toml",
               "--out", "runs/${FLEXFORM_RUN:-compose-demo-faults}", "--viewer", "${FLEXFORM_VIEWER:-none}",
-              "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
+              "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
 
   robot1:
     command: ["agent", "--robot", "1", "scenarios/compose-demo-faults.toml",

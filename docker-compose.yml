@@ -75,7 +75,7 @@ services:
     # (docs/docker.md, "Rerun viewer")
     command: ["supervisor", "scenarios/compose-demo.toml",
               "--out", "runs/${FLEXFORM_RUN:-compose-demo}", "--viewer", "${FLEXFORM_VIEWER:-none}",
-              "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
+              "--time-mode", "realtime", "--connect", "tcp/127.0.0.1:${FLEXFORM_PORT:-7447}"]
     volumes:
       - ./scenarios:/opt/flexform/scenarios:ro
       - ./runs:/opt/flexform/runs

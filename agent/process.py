@@ -49,7 +49,8 @@ from model.errors import UsageError
 from model.formation import HopChain
 from model.hierarchy import Role, hop_arrays, max_depth, roles_without
 from model.links import REFERENCE, LinkFault, LinkModel, link_keys
-from model.scenario import Scenario, check_start_plan, load_scenario
+from model.live import with_live_phase
+from model.scenario import Scenario, ScenarioError, check_start_plan, load_scenario, parse_phase
 from model.uplink import Uplink
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
@@ -75,6 +76,8 @@ class Agent:
         self.sc, self.robot, self.node, self.mode = scenario, robot, node, mode
         self.keys = node.keys
         self.seed = scenario.seed if seed is None else seed
+        self.flown = scenario  # with the live phase switches of the plan (issue 15)
+        self.live_changes = 0
         self.depth = max_depth(scenario.phases)
         self.uplink = Uplink((), self.depth, LinkModel(scenario.link_faults), scenario.noise,
                              self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY)
@@ -114,7 +117,8 @@ class Agent:
         mean_latency = self.latency_sum / self.latency_n if self.latency_n else 0.0
         counters.update({"payloads": self.bus_counters.received, "missing": self.missing,
                          "tick": max(self.pose.tick, 0),
-                         "delivery_latency_us": round(mean_latency * 1e6)})
+                         "delivery_latency_us": round(mean_latency * 1e6),
+                         "live": self.live_changes})
         counters.update({k: v for k, v in self.bus_counters.as_dict().items()
                          if k.startswith("rejected")})
         role = self.role
@@ -123,18 +127,21 @@ class Agent:
                          upstream=role.upstream if role else "")
 
     def _role_for(self, t: float) -> Role:
-        self.phase = self.sc.phase_at(t)
+        self.phase = self.flown.phase_at(t)
         # lost: seen, then gone. A robot never seen yet counts as there, so that
         # the order tokens arrive in at start-up cannot change the first links.
         lost = frozenset(self.seen - self.alive - {self.robot})
         role = self._roles.get((self.phase, lost))
         if role is None:  # (once per configuration, not per tick)
-            role = roles_without(self.sc.phases[self.phase], lost)[self.robot]
+            role = roles_without(self.flown.phases[self.phase], lost)[self.robot]
             self._roles[(self.phase, lost)] = role
         return role
 
     def _set_role(self, role: Role, tick: int) -> None:
         if self.role is not None and role.upstream == self.role.upstream:
+            if role.hops != self.role.hops:  # same upstream, new slot (a shape change)
+                kinds, params = hop_arrays({self.robot: role}, [self.robot], self.depth)
+                self.hops = HopChain(kinds[0], params[0])
             self.role = role
             return
         self.role = role
@@ -196,6 +203,7 @@ class Agent:
         target = msg.args.get("robot")
         if msg.command == "start":
             check_start_plan(msg.args, self.sc)  # a wrong scenario file ends the process
+            self._adopt_live(msg.args.get("live", []))
         elif msg.command == "stop":
             self.running = False
         elif msg.command == "kill" and target == self.robot:
@@ -203,6 +211,24 @@ class Agent:
         elif msg.command == "pause" and target == self.robot:
             time.sleep(float(msg.args.get("duration", 1.0)))  # frozen, like SIGSTOP
             self._drop_backlog()
+
+    def _adopt_live(self, entries: object) -> None:
+        """The plan's live phase switches (each ``{tick, phase}``), all of them: an
+        agent that missed one announcement has them from the next plan."""
+        if not isinstance(entries, list) or len(entries) == self.live_changes:
+            return
+        flown = self.sc
+        try:
+            for entry in entries:
+                tick = int(entry["tick"])
+                phase = parse_phase(entry["phase"], "plan", self.sc, tick * self.sc.dt)
+                flown = with_live_phase(flown, tick, phase)
+        except (ScenarioError, KeyError, TypeError, ValueError):
+            self.bus_counters.reject("plan")
+            return
+        self.flown, self.live_changes = flown, len(entries)
+        self._roles.clear()  # phase indices now count the live phases too
+        self.depth = max(self.depth, max_depth(flown.phases))
 
     def _drop_backlog(self) -> None:
         """After a freeze: forget the odometry that piled up, keep the rest."""

@@ -50,7 +50,9 @@ from bus.messages import (
     InvalidMessage,
     Message,
     OdomMsg,
+    OperatorMsg,
     PlanMsg,
+    RequestMsg,
     StateMsg,
     StatusMsg,
     TruthMsg,
@@ -60,8 +62,8 @@ __all__ = [
     "MAX_ANGLE", "MAX_COUNT", "MAX_DEPTH", "MAX_HEADING", "MAX_ITEMS", "MAX_LINKS", "MAX_OMEGA",
     "MAX_PAYLOAD", "MAX_POSITION", "MAX_ROBOTS", "MAX_SPEED", "MAX_TEXT", "MAX_TIME",
     "MESSAGE_TYPES", "PLAN_COMMANDS", "SCHEMA_VERSION", "ClockMsg", "CmdMsg", "Counters",
-    "FaultsMsg", "InvalidMessage", "Message", "OdomMsg", "PlanMsg", "StateMsg", "StatusMsg",
-    "TruthMsg", "decode", "encode", "try_decode",
+    "FaultsMsg", "InvalidMessage", "Message", "OdomMsg", "OperatorMsg", "PlanMsg",
+    "RequestMsg", "StateMsg", "StatusMsg", "TruthMsg", "decode", "encode", "try_decode",
 ]  # fmt: skip
 
 ENCODING = "application/msgpack"
@@ -100,69 +102,6 @@ _KIND_DECODER = msgspec.msgpack.Decoder(_Kind)
 _CLASSES = frozenset(MESSAGE_TYPES.values())
 #: what a typed decoder raises on bad input (RecursionError: nesting past Python's limit)
 _DECODE_ERRORS = (msgspec.DecodeError, RecursionError)
-
-
-# --- operator messages (issue 15): requests to a running supervisor, its replies ----
-# Kept in one block apart from the rest so that the codec can change underneath.
-
-REQUEST_COMMANDS = frozenset({"drive", "formation", "status"})
-"""Commands an operator request may carry."""
-
-
-def _request_command(name: str, value: Any) -> str:
-    if _text(name, value) not in REQUEST_COMMANDS:
-        raise InvalidMessage("value", f"{name}={value!r} not in {sorted(REQUEST_COMMANDS)}")
-    return value
-
-
-@dataclass(frozen=True)
-class RequestMsg(Message):
-    """Operator plane: a request to the supervisor (``flexform drive``,
-    ``flexform formation set``); ``id`` pairs it with its reply."""
-
-    KIND: ClassVar[str] = "request"
-    SPEC: ClassVar[dict[str, Checker]] = {"id": _count, "command": _request_command,
-                                          "args": _str_map}
-
-    id: int
-    command: str
-    args: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class OperatorMsg(Message):
-    """Operator plane: the supervisor's reply to request ``id`` (0: its periodic
-    status). ``ok`` false: ``text`` is the one-line reason nothing changed.
-    The rest is the swarm as the supervisor sees it: the reference's (v, ω)
-    published last and the operator's target, the worst |e_l| of the newest
-    states, the agents alive, the phase, and the tick a change lands at."""
-
-    KIND: ClassVar[str] = "operator"
-    SPEC: ClassVar[dict[str, Checker]] = {
-        "id": _count, "ok": _flag, "text": _text, "tick": _count, "t": _time,
-        "v": _speed, "omega": _omega, "target_v": _speed, "target_omega": _omega,
-        "worst_e_l": _position, "worst_robot": _text, "alive": _count, "robots": _count,
-        "phase": _text, "at_tick": _count,
-    }  # fmt: skip
-
-    id: int
-    ok: bool
-    text: str
-    tick: int
-    t: float
-    v: float
-    omega: float
-    target_v: float
-    target_omega: float
-    worst_e_l: float
-    worst_robot: str
-    alive: int
-    robots: int
-    phase: str
-    at_tick: int
-
-
-MESSAGE_TYPES.update({cls.KIND: cls for cls in (RequestMsg, OperatorMsg)})
 
 
 # --- bytes ------------------------------------------------------------------------

@@ -335,3 +335,53 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
                               StatusMsg)
 }
 """Message class by kind."""
+
+
+# --- operator messages (issue 15): requests to a running supervisor, its replies ----
+# Kept in one block apart from the rest.
+
+REQUEST_COMMANDS = frozenset({"drive", "formation", "status"})
+"""Commands an operator request may carry."""
+
+
+class RequestMsg(Message, frozen=True):
+    """Operator plane: a request to the supervisor (``flexform drive``,
+    ``flexform formation set``); ``id`` pairs it with its reply."""
+
+    KIND: ClassVar[str] = "request"
+
+    id: Count
+    command: Literal[tuple(sorted(REQUEST_COMMANDS))]
+    args: PlainMap
+
+    def __post_init__(self) -> None:
+        check_plain("args", self.args)
+
+
+class OperatorMsg(Message, frozen=True):
+    """Operator plane: the supervisor's reply to request ``id`` (0: its periodic
+    status). ``ok`` false: ``text`` is the one-line reason nothing changed.
+    The rest is the swarm as the supervisor sees it: the reference's (v, ω)
+    published last and the operator's target, the worst |e_l| of the newest
+    states, the agents alive, the phase, and the tick a change lands at."""
+
+    KIND: ClassVar[str] = "operator"
+
+    id: Count
+    ok: bool
+    text: Text
+    tick: Count
+    t: Time
+    v: Speed
+    omega: Omega
+    target_v: Speed
+    target_omega: Omega
+    worst_e_l: Position
+    worst_robot: Text
+    alive: Count
+    robots: Count
+    phase: Text
+    at_tick: Count
+
+
+MESSAGE_TYPES.update({cls.KIND: cls for cls in (RequestMsg, OperatorMsg)})

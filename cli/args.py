@@ -56,3 +56,13 @@ def output_dir(text: str) -> Path:
             with contextlib.suppress(OSError):
                 made.rmdir()
     return path
+
+
+def local_endpoint(text: str) -> str:
+    """A zenoh TCP endpoint on this machine's loopback, ``tcp/127.x.x.x:PORT``
+    (a local swarm never listens beyond 127.0.0.0/8)."""
+    host, _, port = text.removeprefix("tcp/").rpartition(":")
+    if not text.startswith("tcp/127.") or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(
+            f"must be tcp/127.x.x.x:PORT (loopback only), got {text!r}")
+    return f"tcp/{host}:{port}"

@@ -24,6 +24,8 @@ COMMANDS = {
     "agent": "agent.process",
     "router": "cli.router",
     "faults": "cli.faults",
+    "formation": "cli.formation",
+    "drive": "cli.drive",
     "experiment": "cli.experiment",
     "view": "cli.view",
 }

@@ -13,7 +13,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bus.node import Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
+from bus.session import (
+    BusConfig,
+    add_bus_arguments,
+    add_time_mode_argument,
+    bus_config_from_args,
+    run_until_signal,
+)
 from cli.args import output_dir
 from cli.summary import summary
 from model.scenario import load_scenario
@@ -30,6 +36,7 @@ class SupervisorConfig:
     bus: BusConfig
     out: Path | None = None  #: recording folder (None: nothing written)
     viewer: str = "none"  #: one of VIEWER_MODES
+    time_mode: str = "lockstep"  #: the world's (the tick a live change lands at)
 
 
 def main(config: SupervisorConfig) -> int:
@@ -38,7 +45,7 @@ def main(config: SupervisorConfig) -> int:
     node = Node(config.bus)
     result = None
     try:
-        sup = Supervisor(scenario, node, recorder=recorder)
+        sup = Supervisor(scenario, node, recorder=recorder, time_mode=config.time_mode)
         sup.start()
         try:
             sup.loop()
@@ -68,10 +75,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
+    add_time_mode_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=from_args)
 
 
 def from_args(args: argparse.Namespace) -> int:
-    config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer)
+    config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer,
+                              args.time_mode)
     return run_until_signal(lambda: main(config), 130)

@@ -9,8 +9,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.session import add_time_mode_argument, install_signal_handlers
-from cli.args import output_dir, positive_float, whole
+from bus.session import add_time_mode_argument, free_tcp_port, install_signal_handlers
+from cli.args import local_endpoint, output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
 from model.scenario import load_scenario, with_duration
@@ -29,6 +29,7 @@ class UpConfig:
     swarm: str = "up"  #: key prefix
     viewer: str = "none"
     quiet: bool = False
+    router: str | None = None  #: the router's endpoint (None: a free port on 127.0.0.1)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,13 +49,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stream the run live to a Rerun viewer: spawn a native one, connect to "
                         "a running one, or serve a web viewer on 127.0.0.1 (default: none; "
                         "run.rrd is written at the end either way)")
+    p.add_argument("--router", type=local_endpoint, default=None, metavar="ENDPOINT",
+                   help="the router's endpoint, for operators (flexform drive, flexform "
+                        "formation set --connect ENDPOINT; default: a free port on 127.0.0.1)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=from_args)
 
 
 def from_args(args: argparse.Namespace) -> int:
     return main(UpConfig(args.scenario, args.out, args.time_mode, args.duration, args.seed,
-                         args.swarm, args.viewer, args.quiet))
+                         args.swarm, args.viewer, args.quiet, args.router))
 
 
 def main(config: UpConfig) -> int:
@@ -64,11 +68,15 @@ def main(config: UpConfig) -> int:
         scenario = with_duration(scenario, config.duration)
     if config.seed is not None:
         scenario = scenario.replace(seed=config.seed)
+    endpoint = config.router or f"tcp/127.0.0.1:{free_tcp_port()}"
+    print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
+          f"or flexform formation set --connect {endpoint} --swarm {config.swarm})",
+          file=sys.stderr, flush=True)
     started = time.monotonic()
     interrupted = False
     try:
         result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
-                           swarm=config.swarm, viewer=config.viewer)
+                           swarm=config.swarm, viewer=config.viewer, endpoint=endpoint)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
         result = None

@@ -160,7 +160,7 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
         node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm,
                               express=express_from_env()), open_timeout=20)
         try:
-            sup = Supervisor(scenario, node, procs, progress, recorder)
+            sup = Supervisor(scenario, node, procs, progress, recorder, time_mode)
             sup.start()
             procs.spawn("world")
             for rid in scenario.robot_ids:

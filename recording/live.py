@@ -56,6 +56,22 @@ def finish_recording(result: EngineResult, out_dir: Path | None, recorder: Any) 
         return
     from recording.files import write_run
     write_run(result, out_dir)
+    write_replay(result, out_dir)
     if recorder is None:
         from recording.rerun_log import save_run
         save_run(result, out_dir)
+
+
+#: the scenario a run with live changes really flew (flexform sim replays it)
+REPLAY_FILE = "replay.toml"
+
+
+def write_replay(result: EngineResult, out_dir: Path) -> Path | None:
+    """If the run had live changes (drive keys, phase switches), write the
+    scenario it flew, every change in it, to out_dir/replay.toml."""
+    if not any(kind == "live" for _, kind, _ in result.events):
+        return None
+    from model.scenario import to_toml
+    path = Path(out_dir) / REPLAY_FILE
+    path.write_text(to_toml(result.scenario), encoding="utf-8")
+    return path

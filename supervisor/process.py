@@ -1,6 +1,8 @@
 """``flexform supervisor``: the virtual leader, the fault schedule, the recorder.
 
-It publishes the formation reference at every tick of the world's clock,
+It publishes the formation reference at every tick of the world's clock
+(driven live by ``flexform drive``, switched live by ``flexform formation
+set``: supervisor/live.py),
 carries out the scenario's process faults at their ticks (through a
 :class:`ProcessControl`: signals to local child processes, or plan messages
 to processes it does not own), observes every robot's state and command
@@ -10,6 +12,7 @@ the same outputs as ``flexform sim``.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -20,7 +23,9 @@ from bus.codec import (
     ClockMsg,
     Counters,
     FaultsMsg,
+    OperatorMsg,
     PlanMsg,
+    RequestMsg,
     StateMsg,
     StatusMsg,
     TruthMsg,
@@ -30,13 +35,17 @@ from bus.codec import (
 from bus.keys import parse_robot_key
 from bus.node import DELETE, Inbound, Node, update_alive
 from model.faults import PROCESS_WAIT, process_fault_ticks
-from model.reference import build_reference
 from model.result import TRAJECTORY_FIELDS, EngineResult
-from model.scenario import ProcessFault, Scenario, start_plan_args
+from model.scenario import ProcessFault, Scenario, ScenarioError, start_plan_args
 from model.uplink import COUNTERS
+from supervisor.live import LiveControl
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
+#: how often the supervisor publishes its operator status on ``ctl/operator`` [s]
+STATUS_EVERY = 0.1
+#: answers kept to repeat to a request sent again
+ANSWERS_KEPT = 256
 
 
 class ProcessControl(Protocol):
@@ -72,18 +81,36 @@ class BusProcessControl:
 
 
 class Supervisor:
+    """The virtual leader, the fault schedule and the recorder of one run.
+
+    Driven by the world's clock (``ctl/clock``): at each tick it publishes the
+    reference one tick ahead and carries out the process faults due. It
+    observes every robot's state and the world's truth into the arrays of an
+    :class:`~model.result.EngineResult`. It owns the reference and the
+    formation while the run goes on: operator requests on ``ctl/request``
+    (drive keys, phase switches) are applied through a
+    :class:`~supervisor.live.LiveControl`, answered on ``ctl/operator``, and
+    announced to every process in the start plan.
+
+    Every inbound item goes through one dispatch table by its tag.
+    """
+
     def __init__(self, scenario: Scenario, node: Node, procs: ProcessControl | None = None,
                  progress: Callable[[Supervisor], None] | None = None,
-                 recorder: Any = None) -> None:
+                 recorder: Any = None, time_mode: str = "lockstep") -> None:
         """``recorder``: a live recording.rerun_log.Recorder (None: the run is
-        logged to Rerun from the recorded arrays at the end, off the loop)."""
+        logged to Rerun from the recorded arrays at the end, off the loop).
+        ``time_mode``: the world's, for the tick a live change lands at."""
         self.sc, self.node = scenario, node
         self.recorder = recorder
         self.procs = procs or BusProcessControl(node)
         self.progress = progress
         self.ids = scenario.robot_ids
         self.index = {rid: i for i, rid in enumerate(self.ids)}
-        self.ref = build_reference(scenario)
+        self.live = LiveControl(scenario, time_mode)
+        self._await_tick: int | None = None  # lockstep: hold this reference for a switch
+        self._status_at = 0.0
+        self._answered: dict[int, tuple[bool, str, int]] = {}  # request id -> answer
         K, N = scenario.ticks, len(self.ids)
         self.data = {f: np.full((1, K, N), np.nan) for f in TRAJECTORY_FIELDS}
         self.counters = Counters()
@@ -96,6 +123,11 @@ class Supervisor:
         self._schedule = self._process_schedule()
         self.plan = start_plan_args(scenario)
         self._resume_at: dict[int, list[str]] = {}
+        self._handlers: dict[str, Callable[[Inbound], None]] = {
+            "clock": self._on_clock_item, "state": self._on_state,
+            "truth": self._on_truth_item, "alive": self._on_alive, "world": self._on_world,
+            "faults": self._on_faults, "request": self._on_request,
+        }
 
     def _process_schedule(self) -> dict[int, list[ProcessFault]]:
         by_tick: dict[int, list[ProcessFault]] = {}
@@ -109,6 +141,7 @@ class Supervisor:
         self.node.subscribe("state", k.all_states())
         self.node.subscribe("truth", k.truth())
         self.node.subscribe("faults", k.faults())
+        self.node.subscribe("request", k.request())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
         self.node.watch_liveliness("world", k.all_alive("world"))
         self.node.declare_token(k.alive("supervisor", "supervisor"))
@@ -118,31 +151,119 @@ class Supervisor:
         """The plan and the fault schedule on ``ctl/plan``; every agent and world
         checks it is running the same scenario (sent again whenever one appears,
         so late and restarted processes hear it too)."""
-        self.node.publish(self.node.keys.plan(), PlanMsg(command="start", args=self.plan))
+        args = {**self.plan, "live": self.live.plan_entries()}
+        self.node.publish(self.node.keys.plan(), PlanMsg(command="start", args=args))
 
     def handle(self, item: Inbound) -> None:
-        if item.tag == "clock":
-            msg = try_decode(item.payload, self.counters, "clock")
-            if isinstance(msg, ClockMsg):
-                self._on_clock(msg)
-        elif item.tag == "state":
-            self._on_state(item)
-        elif item.tag == "truth":
-            msg = try_decode(item.payload, self.counters, "truth")
-            if isinstance(msg, TruthMsg):
-                self._on_truth(msg)
-        elif item.tag == "alive":
-            rid = update_alive(self.alive, item)
-            if rid in self.alive:
-                self.announce()
-        elif item.tag == "world":
-            if item.kind != DELETE:
-                self.announce()
-        elif item.tag == "faults":
-            msg = try_decode(item.payload, self.counters, "faults")
-            if isinstance(msg, FaultsMsg):
-                self.event(max(self.tick, 0) * self.sc.dt, "faults",
-                           f"revision {msg.revision}: {list(msg.links)}")
+        handler = self._handlers.get(item.tag)
+        if handler is not None:
+            handler(item)
+
+    def _on_clock_item(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "clock")
+        if isinstance(msg, ClockMsg):
+            self._on_clock(msg)
+
+    def _on_truth_item(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "truth")
+        if isinstance(msg, TruthMsg):
+            self._on_truth(msg)
+
+    def _on_alive(self, item: Inbound) -> None:
+        rid = update_alive(self.alive, item)
+        if rid in self.alive:
+            self.announce()
+
+    def _on_world(self, item: Inbound) -> None:
+        if item.kind != DELETE:
+            self.announce()
+
+    def _on_faults(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "faults")
+        if isinstance(msg, FaultsMsg):
+            self.event(max(self.tick, 0) * self.sc.dt, "faults",
+                       f"revision {msg.revision}: {list(msg.links)}")
+
+    # ------------------------------------------------------------ operator
+    def _on_request(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "request")
+        if not isinstance(msg, RequestMsg):
+            return
+        if msg.id in self._answered:  # sent again: the same answer, nothing applied twice
+            self._reply(msg.id, *self._answered[msg.id])
+            return
+        tick = self.live.landing_tick(max(self.tick, 0), self.ref_sent)
+        try:
+            if msg.command == "drive":
+                text = self._drive(str(msg.args.get("action")), self.ref_sent + 1)
+                tick = self.ref_sent + 1
+            elif msg.command == "formation":
+                text = self._switch(msg.args, tick)
+            else:
+                text, tick = "", self.ref_sent
+            answer = (True, text, tick)
+        except (ScenarioError, ValueError) as err:
+            answer = (False, str(err).splitlines()[0], tick)
+        self._answered[msg.id] = answer
+        if len(self._answered) > ANSWERS_KEPT:
+            del self._answered[next(iter(self._answered))]
+        self._reply(msg.id, *answer)
+
+    def _drive(self, action: str, tick: int) -> str:
+        v, omega = self.live.drive(action, tick)
+        text = f"drive {action}: target v {v:+.2f} m/s, omega {omega:+.2f} rad/s from tick {tick}"
+        self.live_event(tick, "drive", text)
+        return text
+
+    def _switch(self, args: dict[str, Any], tick: int) -> str:
+        phase = self.live.phase_request(args, tick)
+        before = self.live.flown.phases[self.live.flown.phase_at(tick * self.sc.dt)].name
+        self.live.switch(tick, phase)
+        self.announce()
+        if self.live.time_mode == "lockstep":
+            self._await_tick = tick
+        text = f"formation {before} -> {phase.name} at tick {tick}"
+        self.live_event(tick, "formation", text)
+        return text
+
+    def live_event(self, tick: int, kind: str, text: str) -> None:
+        """A live change: a Rerun event, and a line in the run's log (stderr)."""
+        t = tick * self.sc.dt
+        self.event(t, "live", f"{kind}: {text}")
+        print(f"flexform supervisor: t {t:.2f} s: live {text}", file=sys.stderr, flush=True)
+
+    def _reply(self, request_id: int, ok: bool, text: str, at_tick: int) -> None:
+        last = max(self.ref_sent, 0)
+        ref = self.live.reference.ref
+        worst = int(np.argmax(np.abs(self.worst_e_l)))
+        phase = self.live.flown.phases[self.live.flown.phase_at(max(self.tick, 0) * self.sc.dt)]
+        target = self.live.reference.target if self.live.reference.driven else (
+            float(ref.v[last]), float(ref.omega[last]))
+        self.node.publish(self.node.keys.operator(), OperatorMsg(
+            id=request_id, ok=ok, text=text[:256], tick=max(self.tick, 0),
+            t=max(self.tick, 0) * self.sc.dt, v=float(ref.v[last]), omega=float(ref.omega[last]),
+            target_v=target[0], target_omega=target[1],
+            worst_e_l=float(min(abs(self.worst_e_l[worst]), 1e6)), worst_robot=self.ids[worst],
+            alive=len(self.alive), robots=len(self.ids), phase=phase.name[:256],
+            at_tick=max(at_tick, 0)))
+
+    def _publish_status(self) -> None:
+        now = time.monotonic()
+        if now - self._status_at >= STATUS_EVERY:
+            self._status_at = now
+            self._reply(0, True, "", self.ref_sent)
+
+    def _await_switch(self) -> None:
+        """Lockstep: before the reference of a switch's tick goes out (so before
+        the world publishes that tick's odometry), wait until every live agent
+        says it holds every live change, so all change upstream at that tick."""
+        self._await_tick = None
+        wanted = len(self.live.changes)
+        deadline = time.monotonic() + PROCESS_WAIT
+        waiting = set(self.alive)
+        while waiting and time.monotonic() < deadline:
+            waiting = {rid for rid in waiting
+                       if self._agent_status(rid, 0.5).get("live", -1) < wanted}
 
     def _sender(self, item: Inbound) -> str | None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)
@@ -188,25 +309,26 @@ class Supervisor:
         # Except at a process fault's tick j: its faults are carried out on clock
         # j itself, then reference j goes out, and the world waits for reference j
         # before it publishes odometry j; so a kill lands exactly between ticks.
-        for k in range(self.ref_sent + 1, min(msg.tick + 2, len(self.ref.t))):
+        for k in range(self.ref_sent + 1, min(msg.tick + 2, self.sc.ticks + 1)):
             faults = self._schedule.get(k, [])
             if faults and k > msg.tick:
                 break
             for fault in faults:
                 self._carry_out(fault)
+            if k == self._await_tick:
+                self._await_switch()
             self._publish_reference(k)
+        self._publish_status()
         if self.progress is not None:
             self.progress(self)
 
     def _publish_reference(self, k: int) -> None:
-        r = self.ref
+        t, x, y, theta, v, omega = self.live.sample(k)
         self.node.publish(self.node.keys.reference(), StateMsg.reference(
-            seq=k, t=float(r.t[k]), stamp=time.time(), x=float(r.x[k]), y=float(r.y[k]),
-            theta=float(r.theta[k]), ref_v=float(r.v[k]), ref_omega=float(r.omega[k])))
+            seq=k, t=t, stamp=time.time(), x=x, y=y, theta=theta, ref_v=v, ref_omega=omega))
         self.ref_sent = k
         if self.recorder is not None:
-            self.recorder.log_reference(float(r.t[k]), float(r.x[k]), float(r.y[k]),
-                                        float(r.theta[k]))
+            self.recorder.log_reference(t, x, y, theta)
 
     def event(self, t: float, kind: str, text: str) -> None:
         self.events.append((t, kind, text))
@@ -263,14 +385,21 @@ class Supervisor:
         """Every agent's counters, by asking its status queryable."""
         out: dict[str, dict[str, int]] = {}
         for rid in self.ids:
-            for payload in self.node.query(self.node.keys.status(rid), timeout=timeout):
-                try:
-                    msg = decode(payload, "status", rid)
-                except ValueError:
-                    continue
-                if isinstance(msg, StatusMsg):
-                    out[rid] = dict(msg.counters)
+            counters = self._agent_status(rid, timeout)
+            if counters:
+                out[rid] = counters
         return out
+
+    def _agent_status(self, rid: str, timeout: float) -> dict[str, int]:
+        """One agent's status counters ({} if it does not answer)."""
+        for payload in self.node.query(self.node.keys.status(rid), timeout=timeout):
+            try:
+                msg = decode(payload, "status", rid)
+            except ValueError:
+                continue
+            if isinstance(msg, StatusMsg):
+                return dict(msg.counters)
+        return {}
 
     def result(self, counters: dict[str, dict[str, int]] | None = None) -> EngineResult:
         counters = counters or {}
@@ -278,4 +407,6 @@ class Supervisor:
         table = {c: np.array([[counters.get(r, {}).get(c, 0) for r in self.ids]])
                  for c in names}
         t = np.arange(self.sc.ticks) * self.sc.dt
-        return EngineResult(self.sc, np.array([self.sc.seed]), t, self.data, table, self.events)
+        # what was flown: the scenario with every live change (flexform sim replays it)
+        flown = self.live.effective(self.ref_sent)
+        return EngineResult(flown, np.array([self.sc.seed]), t, self.data, table, self.events)
