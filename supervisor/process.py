@@ -212,7 +212,7 @@ class Supervisor:
     def _drive(self, action: str, tick: int) -> str:
         v, omega = self.live.drive(action, tick)
         text = f"drive {action}: target v {v:+.2f} m/s, omega {omega:+.2f} rad/s from tick {tick}"
-        self.live_event(tick, "drive", text)
+        self.live_event(tick, text)
         return text
 
     def _switch(self, args: dict[str, Any], tick: int) -> str:
@@ -223,13 +223,13 @@ class Supervisor:
         if self.live.time_mode == "lockstep":
             self._await_tick = tick
         text = f"formation {before} -> {phase.name} at tick {tick}"
-        self.live_event(tick, "formation", text)
+        self.live_event(tick, text)
         return text
 
-    def live_event(self, tick: int, kind: str, text: str) -> None:
+    def live_event(self, tick: int, text: str) -> None:
         """A live change: a Rerun event, and a line in the run's log (stderr)."""
         t = tick * self.sc.dt
-        self.event(t, "live", f"{kind}: {text}")
+        self.event(t, "live", text)
         print(f"flexform supervisor: t {t:.2f} s: live {text}", file=sys.stderr, flush=True)
 
     def _reply(self, request_id: int, ok: bool, text: str, at_tick: int) -> None:

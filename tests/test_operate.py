@@ -1,0 +1,170 @@
+"""Operating a running swarm (issue 15): real processes on a localhost router.
+
+- a lockstep session: an invalid phase file is refused in one line and
+  changes nothing; a live switch from paper scenario 2's delta to its
+  rectangle converges like the scheduled switch; a drive key; the recording
+  replays in the engine to the same trajectory;
+- ``flexform drive`` under tmux against a realtime swarm: the reference's
+  (v, ω) follows the keys within the scenario's limits.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from swarm_helpers import SwarmRun, wait_until
+
+from bus.codec import Counters, StateMsg, try_decode
+from bus.session import BusConfig
+from cli.operator import Operator
+from engine.simulate import simulate
+from model.live import DriveLimits
+from model.scenario import Phase, load_scenario, with_duration
+from recording.files import read_trajectory
+from recording.live import REPLAY_FILE
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
+BAD_PHASE = """name = "wedge"
+[[subgroups]]
+leader = "1"
+members = [{ robot = "2", offset = -1.0 }, { robot = "9", offset = 1.0 }]
+"""
+
+
+def _operator(run: SwarmRun) -> Operator:
+    return Operator(BusConfig(mode="client", connect=(run.endpoint,), swarm=run.swarm),
+                    open_timeout=20)
+
+
+def _wait_for_tick(op: Operator, tick: int, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while op.status is None or op.status.tick < tick:
+        assert time.monotonic() < deadline, f"the swarm never reached tick {tick}"
+        op.poll(0.2)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
+                          timeout=60, cwd=ROOT)
+
+
+def test_a_live_lockstep_session_is_refused_switched_driven_and_replayed(tmp_path):
+    full = with_duration(load_scenario(SCENARIO2), 14.0)
+    # the scheduled rectangle moved past the live switch (the live switch drops it)
+    scenario = full.replace(phases=(full.phases[0],
+                                    Phase(13.0, "rectangle", full.phases[1].subgroups)))
+    run = SwarmRun(scenario, tmp_path / "run", swarm="operate")
+    (tmp_path / "bad.toml").write_text(BAD_PHASE)
+    with _operator(run) as op:
+        _wait_for_tick(op, 100)
+        refused = _cli("formation", "set", "--file", str(tmp_path / "bad.toml"),
+                       "--connect", run.endpoint, "--swarm", run.swarm)
+        _wait_for_tick(op, 590)  # near the scheduled 6 s: both start from a settled delta
+        switch = op.request("formation", {"name": "rectangle"})
+        _wait_for_tick(op, 1200)
+        drive = op.request("drive", {"action": "faster"})
+    result = run.join()
+
+    # the invalid file: one line, exit 2, and nothing changed
+    lines = refused.stderr.strip().splitlines()
+    assert refused.returncode == 2 and len(lines) == 1, refused.stderr
+    assert lines[0] == (f"flexform formation: error: {tmp_path / 'bad.toml'}: "
+                        f"subgroups[0].members[1].robot: unknown robot id '9'")
+    live = [text for _, kind, text in result.events if kind == "live"]
+    assert len(live) == 2 and "wedge" not in " ".join(live), live
+
+    # the switch landed where the supervisor said, and the recording says so
+    assert switch.ok and drive.ok, (switch.text, drive.text)
+    s = switch.at_tick
+    assert [(p.name, p.start) for p in result.scenario.phases] == [
+        ("delta", 0.0), ("rectangle", s * scenario.dt)]
+
+    # converges like the scheduled switch at 6 s (the engine equals a lockstep swarm):
+    # the robots that move to a new slot (2: 1 m -> 2 m out, 4: 2.5 m -> 2 m) follow the
+    # same error curve over the 4 s after the switch (robot 3 is left out: the
+    # reference's turn reverses at 10 s, at another moment after each switch)
+    assert abs(s - 600) <= 60, f"the switch landed at tick {s}, far from the scheduled 600"
+    e_l = np.abs(result.data["e_l"][0])
+    scheduled = np.abs(simulate(full).data["e_l"][0])
+    movers = [scenario.robot_ids.index(r) for r in ("2", "4")]
+    after_live, after_sched = e_l[s:s + 400, movers], scheduled[600:1000, movers]
+    assert np.abs(after_live - after_sched).max() < 0.1
+    assert (after_live[-50:].max(axis=0) < 0.6 * after_live[:50].max(axis=0)).all()  # decays
+    assert after_live[:50, 0].max() > 0.5  # robot 2 did have a new slot to reach
+
+    # the recording replays in the engine to the same trajectory
+    replay = load_scenario(tmp_path / "run" / REPLAY_FILE)
+    engine = simulate(replay)
+    recorded = read_trajectory(tmp_path / "run" / "trajectory.csv")
+    for name in ("x", "y", "theta", "e_l", "e_theta", "v", "omega"):
+        worst = np.nanmax(np.abs(engine.data[name][0] - recorded.data[name][0]))
+        assert worst <= 1e-9, f"{name}: the replay differs by {worst:g}"
+    assert replay.segments[-1].v == pytest.approx(0.6)  # the drive key is in the replay
+
+
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
+def test_drive_under_tmux_steers_the_reference_within_the_limits(tmp_path):
+    scenario = with_duration(load_scenario(SCENARIO2), 25.0)
+    limits = DriveLimits.of(scenario)
+    run = SwarmRun(scenario, tmp_path / "run", mode="realtime", swarm="drive")
+    socket = f"flexform-test-{os.getpid()}"
+    tmux = ["tmux", "-L", socket]
+    observer = run.observer()
+    samples: dict[int, tuple[float, float]] = {}
+
+    def collect() -> None:
+        counters = Counters()
+        for item in observer.drain():
+            msg = try_decode(item.payload, counters, "state", "ref")
+            if isinstance(msg, StateMsg):
+                samples[msg.seq] = (msg.ref_v, msg.ref_omega)
+
+    def screen() -> str:
+        return subprocess.run([*tmux, "capture-pane", "-p", "-t", "drive"], text=True,
+                              capture_output=True).stdout
+
+    try:
+        observer.subscribe("ref", observer.keys.reference())
+        command = (f"cd {ROOT} && {sys.executable} -m cli drive --connect {run.endpoint} "
+                   f"--swarm {run.swarm}")
+        subprocess.run([*tmux, "new-session", "-d", "-s", "drive", "-x", "120", "-y", "12",
+                        command], check=True)
+        assert wait_until(lambda: "reference  v +0.500" in screen(), 60), screen()
+        for key in ("w", "w", "Left"):
+            subprocess.run([*tmux, "send-keys", "-t", "drive", key], check=True)
+            time.sleep(0.2)
+        assert wait_until(lambda: "target     v +0.700" in screen(), 10), screen()
+        # 0.2 m/s at v_accel = 0.5 m/s² takes 0.4 s
+        assert wait_until(lambda: "reference  v +0.700" in screen(), 5), screen()
+        collect()
+        subprocess.run([*tmux, "send-keys", "-t", "drive", "q"], check=True)
+        assert wait_until(lambda: subprocess.run([*tmux, "has-session", "-t", "drive"],
+                                                 capture_output=True).returncode != 0, 10)
+    finally:
+        subprocess.run([*tmux, "kill-server"], capture_output=True)
+        observer.close()
+    result = run.join()
+
+    seqs = sorted(samples)
+    v = np.array([samples[k][0] for k in seqs])
+    omega = np.array([samples[k][1] for k in seqs])
+    gaps = np.diff(seqs)
+    dv, dw = np.abs(np.diff(v)) / gaps, np.abs(np.diff(omega)) / gaps
+    assert dv.max() <= limits.v_accel * scenario.dt + 1e-9, dv.max()
+    assert dw.max() <= limits.omega_accel * scenario.dt + 1e-9, dw.max()
+    assert np.abs(v).max() <= limits.v_max and v[-1] == pytest.approx(0.7)
+    driven = [text for _, kind, text in result.events if kind == "live"]
+    assert [t.split(":")[0] for t in driven] == ["drive faster", "drive faster", "drive left"]
+    assert all(t.startswith("drive") for _, kind, t in result.events if kind == "live")
+    # the formation keeps up with the driven reference
+    assert np.nanmax(np.abs(result.data["e_l"][0][-100:])) < 0.3
+
