@@ -257,13 +257,21 @@ class Supervisor:
         """Lockstep: before the reference of a switch's tick goes out (so before
         the world publishes that tick's odometry), wait until every live agent
         says it holds every live change, so all change upstream at that tick."""
-        self._await_tick = None
+        tick, self._await_tick = self._await_tick, None
         wanted = len(self.live.changes)
-        deadline = time.monotonic() + PROCESS_WAIT
+        started = time.monotonic()
         waiting = set(self.alive)
-        while waiting and time.monotonic() < deadline:
+        while waiting and time.monotonic() < started + PROCESS_WAIT:
             waiting = {rid for rid in waiting
                        if self._agent_status(rid, 0.5).get("live", -1) < wanted}
+        waited = f"{(time.monotonic() - started) * 1e3:.0f} ms"
+        if waiting:  # it learns the switch from the next plan, late
+            print(f"flexform supervisor: tick {tick}: agent(s) {', '.join(sorted(waiting))} did "
+                  f"not confirm the switch within {waited}; going on", file=sys.stderr,
+                  flush=True)
+        else:
+            print(f"flexform supervisor: tick {tick}: every agent has the switch (waited "
+                  f"{waited})", file=sys.stderr, flush=True)
 
     def _sender(self, item: Inbound) -> str | None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, wait_until
 
-from bus.codec import Counters, StateMsg, try_decode
+from bus.codec import Counters, StateMsg, StatusMsg, try_decode
 from bus.session import BusConfig
 from cli.operator import Operator
 from engine.simulate import simulate
@@ -50,6 +50,15 @@ def _wait_for_tick(op: Operator, tick: int, timeout: float = 120.0) -> None:
     while op.status is None or op.status.tick < tick:
         assert time.monotonic() < deadline, f"the swarm never reached tick {tick}"
         op.poll(0.2)
+
+
+def _agent_status(node, rid: str) -> tuple[int, int] | None:
+    """(live changes it holds, its phase index) from an agent's status queryable."""
+    for payload in node.query(node.keys.status(rid), timeout=1.0):
+        msg = try_decode(payload, Counters(), "status", rid)
+        if isinstance(msg, StatusMsg):
+            return msg.counters.get("live", 0), msg.phase
+    return None
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -146,6 +155,12 @@ def test_drive_under_tmux_steers_the_reference_within_the_limits(tmp_path):
         # 0.2 m/s at v_accel = 0.5 m/s² takes 0.4 s
         assert wait_until(lambda: "reference  v +0.700" in screen(), 5), screen()
         collect()
+        # and a realtime switch, while the drive screen stays up
+        switched = _cli("formation", "set", "delta", "--connect", run.endpoint,
+                        "--swarm", run.swarm)
+        assert switched.returncode == 0, switched.stderr
+        assert wait_until(lambda: all(_agent_status(observer, rid) == (1, 1)
+                                      for rid in scenario.robot_ids), 10)
         subprocess.run([*tmux, "send-keys", "-t", "drive", "q"], check=True)
         assert wait_until(lambda: subprocess.run([*tmux, "has-session", "-t", "drive"],
                                                  capture_output=True).returncode != 0, 10)
@@ -162,9 +177,10 @@ def test_drive_under_tmux_steers_the_reference_within_the_limits(tmp_path):
     assert dv.max() <= limits.v_accel * scenario.dt + 1e-9, dv.max()
     assert dw.max() <= limits.omega_accel * scenario.dt + 1e-9, dw.max()
     assert np.abs(v).max() <= limits.v_max and v[-1] == pytest.approx(0.7)
-    driven = [text for _, kind, text in result.events if kind == "live"]
-    assert [t.split(":")[0] for t in driven] == ["drive faster", "drive faster", "drive left"]
-    assert all(t.startswith("drive") for _, kind, t in result.events if kind == "live")
+    live = [text for _, kind, text in result.events if kind == "live"]
+    assert [t.split(":")[0] for t in live[:3]] == ["drive faster", "drive faster", "drive left"]
+    assert len(live) == 4 and live[3].startswith("formation ") and "-> delta" in live[3]
+    assert result.scenario.phases[-1].name == "delta"
     # the formation keeps up with the driven reference
     assert np.nanmax(np.abs(result.data["e_l"][0][-100:])) < 0.3
 
