@@ -24,10 +24,11 @@ REALTIME_LEAD = 0.3
 class LiveControl:
     """Drive and phase switches of one run, in ticks of ``scenario``.
 
-    ``time_mode`` decides the tick a change lands at: lockstep, the first
-    reference not yet published (the supervisor holds that reference until
-    every agent has the change, so it lands exactly there); realtime,
-    :data:`REALTIME_LEAD` later than the world's clock.
+    ``time_mode`` decides the tick s a change lands at. Lockstep: one after
+    the first reference not yet published, s - 1; the world publishes the
+    odometry of tick s only once it has reference s - 1, and the supervisor
+    holds that reference until every agent has the change, so it lands
+    exactly at s. Realtime: :data:`REALTIME_LEAD` later than the world's clock.
     """
 
     def __init__(self, scenario: Scenario, time_mode: str) -> None:
@@ -38,7 +39,7 @@ class LiveControl:
 
     def landing_tick(self, clock_tick: int, ref_sent: int) -> int:
         if self.time_mode == "lockstep":
-            return ref_sent + 1
+            return ref_sent + 2
         return max(clock_tick, ref_sent) + math.ceil(REALTIME_LEAD / self.sc.dt)
 
     def sample(self, k: int) -> tuple[float, ...]:
@@ -77,6 +78,16 @@ class LiveControl:
     def switch(self, tick: int, phase: Phase) -> None:
         self.changes.append((tick, phase))
         self.flown = with_live_phase(self.flown, tick, phase)
+
+    def view(self, tick: int, ref_sent: int) -> dict[str, Any]:
+        """The reference and the formation as the operator sees them: the (v, ω)
+        published last, the target, the phase at ``tick`` (OperatorMsg fields)."""
+        last, ref = max(ref_sent, 0), self.reference.ref
+        v, omega = float(ref.v[last]), float(ref.omega[last])
+        target = self.reference.target if self.reference.driven else (v, omega)
+        phase = self.flown.phases[self.flown.phase_at(tick * self.sc.dt)]
+        return {"v": v, "omega": omega, "target_v": target[0], "target_omega": target[1],
+                "phase": phase.name[:256]}
 
     def plan_entries(self) -> list[dict[str, Any]]:
         """The live changes as plain values for the start plan (agents adopt them)."""

@@ -221,7 +221,7 @@ class Supervisor:
         self.live.switch(tick, phase)
         self.announce()
         if self.live.time_mode == "lockstep":
-            self._await_tick = tick
+            self._await_tick = tick - 1  # odometry of `tick` waits for this reference
         text = f"formation {before} -> {phase.name} at tick {tick}"
         self.live_event(tick, text)
         return text
@@ -233,19 +233,12 @@ class Supervisor:
         print(f"flexform supervisor: t {t:.2f} s: live {text}", file=sys.stderr, flush=True)
 
     def _reply(self, request_id: int, ok: bool, text: str, at_tick: int) -> None:
-        last = max(self.ref_sent, 0)
-        ref = self.live.reference.ref
-        worst = int(np.argmax(np.abs(self.worst_e_l)))
-        phase = self.live.flown.phases[self.live.flown.phase_at(max(self.tick, 0) * self.sc.dt)]
-        target = self.live.reference.target if self.live.reference.driven else (
-            float(ref.v[last]), float(ref.omega[last]))
+        tick, worst = max(self.tick, 0), int(np.argmax(np.abs(self.worst_e_l)))
         self.node.publish(self.node.keys.operator(), OperatorMsg(
-            id=request_id, ok=ok, text=text[:256], tick=max(self.tick, 0),
-            t=max(self.tick, 0) * self.sc.dt, v=float(ref.v[last]), omega=float(ref.omega[last]),
-            target_v=target[0], target_omega=target[1],
+            id=request_id, ok=ok, text=text[:256], tick=tick, t=tick * self.sc.dt,
             worst_e_l=float(min(abs(self.worst_e_l[worst]), 1e6)), worst_robot=self.ids[worst],
-            alive=len(self.alive), robots=len(self.ids), phase=phase.name[:256],
-            at_tick=max(at_tick, 0)))
+            alive=len(self.alive), robots=len(self.ids), at_tick=max(at_tick, 0),
+            **self.live.view(tick, self.ref_sent)))
 
     def _publish_status(self) -> None:
         now = time.monotonic()
@@ -254,10 +247,11 @@ class Supervisor:
             self._reply(0, True, "", self.ref_sent)
 
     def _await_switch(self) -> None:
-        """Lockstep: before the reference of a switch's tick goes out (so before
-        the world publishes that tick's odometry), wait until every live agent
-        says it holds every live change, so all change upstream at that tick."""
-        tick, self._await_tick = self._await_tick, None
+        """Lockstep: before the reference of the tick before a switch goes out
+        (the world publishes the switch tick's odometry only after it), wait
+        until every live agent says it holds every live change, so all change
+        upstream at that tick."""
+        tick, self._await_tick = (self._await_tick or 0) + 1, None
         wanted = len(self.live.changes)
         started = time.monotonic()
         waiting = set(self.alive)

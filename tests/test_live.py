@@ -150,7 +150,7 @@ def test_a_named_phase_must_exist_and_land_before_the_end(sc2) -> None:
 
 
 def test_landing_tick_by_time_mode(sc2) -> None:
-    assert LiveControl(sc2, "lockstep").landing_tick(100, 101) == 102
+    assert LiveControl(sc2, "lockstep").landing_tick(100, 101) == 103
     assert LiveControl(sc2, "realtime").landing_tick(100, 101) == 101 + 30
 
 
