@@ -113,12 +113,15 @@ class LiveReference:
     def drive(self, action: str, tick: int) -> tuple[float, float]:
         """Apply one key from ``tick`` on (the first sample not yet published);
         the target starts from the (v, ω) published last."""
+        target = self.target
+        if self.driven_from is None:
+            prev = max(tick - 1, 0)
+            target = (float(self.ref.v[prev]), float(self.ref.omega[prev]))
+        target = drive_target(action, *target, self.limits)  # ValueError: nothing changes
         if self.driven_from is None:
             self.driven_from, self.ready = tick, tick - 1
-            prev = max(tick - 1, 0)
-            self.target = (float(self.ref.v[prev]), float(self.ref.omega[prev]))
-        self.target = drive_target(action, *self.target, self.limits)
-        return self.target
+        self.target = target
+        return target
 
     def sample(self, k: int, widest: float) -> tuple[float, ...]:
         """(t, x, y, θ, v, ω) of tick k. A driven tick is computed when first asked

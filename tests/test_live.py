@@ -185,9 +185,9 @@ def test_an_agent_takes_its_new_slot_when_its_upstream_stays(sc2) -> None:
     node = _QuietNode()
     agent = Agent(sc2, "2", node, "lockstep")
     agent._set_role(agent._role_for(0.0), tick=-1)
-    assert agent.params[0] == -1.0
+    assert agent.hops.params[0] == -1.0
     agent._set_role(agent._role_for(7.0), tick=700)
-    assert agent.params[0] == -2.0 and len(node.subscribed) == 1
+    assert agent.hops.params[0] == -2.0 and len(node.subscribed) == 1
 
 
 def test_an_agent_adopts_the_live_phases_of_the_plan(sc2) -> None:
@@ -201,3 +201,53 @@ def test_an_agent_adopts_the_live_phases_of_the_plan(sc2) -> None:
     garbage = {"tick": 300, "phase": {"subgroups": "garbage"}}
     agent._adopt_live([*control.plan_entries(), garbage])  # counted, ignored
     assert agent.bus_counters.reasons == {"plan": 1} and agent.live_changes == 1
+
+
+# ---------------------------------------------------------------- the supervisor, no Zenoh
+
+def _supervisor(sc):
+    from bus.memory import MemoryBus
+    from supervisor.process import Supervisor
+
+    bus = MemoryBus("live")
+    sup = Supervisor(sc, bus.node(), time_mode="lockstep")
+    sup.start()
+    operator = bus.node()
+    operator.subscribe("operator", bus.keys.operator())
+    return bus, sup, operator
+
+
+def _ask(sup, operator, request_id: int, command: str, args: dict):
+    from bus.codec import OperatorMsg, RequestMsg, decode
+
+    operator.publish(operator.keys.request(), RequestMsg(id=request_id, command=command,
+                                                         args=args))
+    while (item := sup.node.next(0)) is not None:
+        sup.handle(item)
+    replies = [decode(i.payload, "operator") for i in operator.drain()]
+    return [r for r in replies if isinstance(r, OperatorMsg) and r.id == request_id]
+
+
+def test_the_supervisor_refuses_applies_and_answers_once(sc2) -> None:
+    bus, sup, operator = _supervisor(sc2)
+    sup.ref_sent = 300  # as if the run were at tick 300
+    [bad] = _ask(sup, operator, 1, "formation", {"phase": {"subgroups": []}, "source": "x"})
+    assert not bad.ok and bad.text.startswith("x: ") and sup.live.changes == []
+    [unknown] = _ask(sup, operator, 2, "drive", {"action": "warp"})
+    assert not unknown.ok and "unknown drive action" in unknown.text
+    assert not sup.live.reference.driven
+    [good] = _ask(sup, operator, 3, "formation", {"name": "rectangle"})
+    assert good.ok and good.at_tick == 302 and [t for t, _ in sup.live.changes] == [302]
+    [again] = _ask(sup, operator, 3, "formation", {"name": "rectangle"})  # resent: not twice
+    assert again.text == good.text and len(sup.live.changes) == 1
+    [drive] = _ask(sup, operator, 4, "drive", {"action": "faster"})
+    assert drive.ok and drive.target_v == pytest.approx(0.6) and sup.live.reference.driven
+    # garbage on the request key is counted, never a crash
+    bus.put(bus.keys.request(), b"\x93garbage")
+    while (item := sup.node.next(0)) is not None:
+        sup.handle(item)
+    assert sup.counters.rejected == 1
+    # the plan every process hears carries the live switch
+    from bus.codec import PlanMsg, decode
+    plans = [decode(p, "plan") for k, p in bus.published if k == bus.keys.plan()]
+    assert isinstance(plans[-1], PlanMsg) and plans[-1].args["live"][0]["tick"] == 302
