@@ -9,8 +9,9 @@ always closes.
 Precedence, lowest first: built-in defaults, the ``FLEXFORM_*``
 environment variables (read when the parser is built), command-line flags.
 A zenoh config file (``--config``) is the base of the zenoh configuration;
-the BusConfig's mode and endpoints are written over it, and multicast
-scouting is always switched off.
+its connect and listen endpoints are the defaults (flags win), the
+BusConfig's mode and endpoints are written over it, and multicast scouting
+is always switched off.
 """
 
 from __future__ import annotations
@@ -116,8 +117,13 @@ class BusConfig:
         if self.mode not in ZENOH_MODES:
             raise ValueError(f"mode must be one of {ZENOH_MODES}, got {self.mode!r}")
         router = self.mode == "router"
-        connect = _endpoints(self.connect, () if router else (DEFAULT_ENDPOINT,), listen=False)
-        listen = _endpoints(self.listen, (DEFAULT_ENDPOINT,) if router else (), listen=True)
+        # a config file's own endpoints are the defaults: a host's file says
+        # where its router is, flags still win (docs/multihost.md)
+        file_connect, file_listen = _file_endpoints(self.config_file, self.mode)
+        connect = _endpoints(self.connect, file_connect if file_connect is not None
+                             else () if router else (DEFAULT_ENDPOINT,), listen=False)
+        listen = _endpoints(self.listen, file_listen if file_listen is not None
+                            else (DEFAULT_ENDPOINT,) if router else (), listen=True)
         if self.mode == "client" and not connect:
             raise ValueError("a client needs at least one connect endpoint")
         object.__setattr__(self, "connect", connect)
@@ -138,6 +144,29 @@ def _endpoints(
         return default
     items = _split([value] if isinstance(value, str) else value)
     return tuple(validate_endpoint(item, listen=listen) for item in items)
+
+
+def _file_endpoints(
+    path: str | None, mode: str
+) -> tuple[tuple[str, ...] | None, tuple[str, ...] | None]:
+    """The connect and listen endpoints a zenoh config file sets (None: not set).
+
+    Zenoh also takes a per-mode map (``{router: [...], peer: [...]}``): then
+    the list for ``mode``.
+    """
+    if path is None:
+        return None, None
+    try:
+        conf = zenoh.Config.from_file(path)
+    except zenoh.ZError:
+        return None, None  # zenoh_config names the problem when the session opens
+    found: list[tuple[str, ...] | None] = []
+    for key in ("connect/endpoints", "listen/endpoints"):
+        value = json.loads(conf.get_json(key))
+        if isinstance(value, dict):
+            value = value.get(mode)
+        found.append(tuple(str(v) for v in value) if isinstance(value, list) and value else None)
+    return found[0], found[1]
 
 
 def _split(values: Iterable[str]) -> tuple[str, ...]:

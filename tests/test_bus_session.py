@@ -134,6 +134,24 @@ def test_config_file_is_base_but_multicast_stays_off(tmp_path: Path) -> None:
         zenoh_config(BusConfig(config_file=str(tmp_path / "missing.json5")))
 
 
+def test_config_file_endpoints_are_the_defaults_and_flags_win(tmp_path: Path) -> None:
+    """A host's zenoh file says where its router is (docs/multihost.md)."""
+    path = tmp_path / "router.json5"
+    path.write_text('{ mode: "router", connect: { endpoints: ["tcp/127.1.1.1:7447"] },'
+                    ' listen: { endpoints: { router: ["tcp/127.0.0.1:7999"] } },'
+                    ' transport: { link: { tx: { lease: 3000 } } } }')
+    cfg = BusConfig(mode="router", config_file=str(path))
+    assert cfg.connect == ("tcp/127.1.1.1:7447",) and cfg.listen == ("tcp/127.0.0.1:7999",)
+    conf = as_json(cfg)
+    assert conf["connect"]["endpoints"] == ["tcp/127.1.1.1:7447"]
+    assert conf["transport"]["link"]["tx"]["lease"] == 3000
+    cfg = BusConfig(mode="router", config_file=str(path), connect=("udp/127.1.1.1:7447",))
+    assert cfg.connect == ("udp/127.1.1.1:7447",) and cfg.listen == ("tcp/127.0.0.1:7999",)
+    empty = tmp_path / "empty.json5"
+    empty.write_text("{}")
+    assert BusConfig(config_file=str(empty)).connect == (DEFAULT_ENDPOINT,)
+
+
 # --- command line -----------------------------------------------------------------------
 
 
