@@ -1,0 +1,242 @@
+"""The swarm across hosts: network namespaces, one Zenoh router per host.
+
+``scripts/multihost-smoke`` (root) builds a base host (router, world,
+supervisor, an observer) and three robot hosts (robot 1 | robots 2, 3 |
+robot 4), each with its own router connected to the base's router, every
+agent a client of its own host's router; every process is started with the
+plain CLI (``python -m cli router|world|agent|supervisor``) and the zenoh
+config file of its host, as on real machines (docs/multihost.md). Then it
+runs paper scenario 1 in realtime under real network faults and checks:
+
+- converge: no fault, the formation converges (the realtime tolerance);
+- loss: nft drops 10/30/50 % of what robot 4's host receives, over TCP and
+  UDP; receivers' counters and robot 4's error next to the in-process engine
+  with the simulated link model at the same rate on the link 2->4;
+- partition: robot 1's host cut off for 5 s: robot 2 re-attaches to the
+  reference, the world safe-stops robot 1, it rejoins, the run completes;
+- router: the router of robots 2 and 3 killed and restarted: they reconnect.
+
+Everything is removed at the end, also on failure or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from launcher.multihost_checks import CHECKS, Outcome, write_loss_figure
+from launcher.netns import Testbed, available
+from model.scenario import load_scenario, to_toml, with_duration
+
+HOSTS = {"h1": ("1",), "h2": ("2", "3"), "h3": ("4",)}
+"""Robot hosts and their robots (paper scenario 1: 1 <- 2 <- {3, 4})."""
+
+PORT = 7447
+LEASE_MS = 2000
+"""Zenoh link lease: a silent link (a partition) is closed after this long, so
+liveliness tokens behind it go and downstream robots re-attach (default 10 s)."""
+
+SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper-scenario1-delta.toml"
+
+
+def zenoh_files(tb: Testbed, out: Path, proto: str) -> dict[str, dict[str, Path]]:
+    """Per host: router.json5 and client.json5, the files a real machine would
+    carry (only the addresses differ there)."""
+    common = {"scouting": {"multicast": {"enabled": False}},
+              "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": 4}}}}
+    retry = {"timeout_ms": -1, "exit_on_failure": False,
+             "retry": {"period_init_ms": 250, "period_max_ms": 1000,
+                       "period_increase_factor": 2}}
+    files: dict[str, dict[str, Path]] = {}
+    for name, host in tb.hosts.items():
+        local = f"tcp/127.0.0.1:{PORT}"
+        if host is tb.base:
+            listen = [local, *(f"{p}/{a}:{PORT}" for a in host.link_addrs for p in ("tcp", "udp"))]
+            router = {"mode": "router", "listen": {"endpoints": listen}, **common}
+        else:
+            router = {"mode": "router", "listen": {"endpoints": [local]},
+                      "connect": {"endpoints": [f"{proto}/{host.base_addr}:{PORT}"], **retry},
+                      **common}
+        client = {"mode": "client", "connect": {"endpoints": [local], **retry}, **common}
+        folder = out / "hosts" / name
+        folder.mkdir(parents=True, exist_ok=True)
+        files[name] = {}
+        for kind, conf in (("router", router), ("client", client)):
+            path = folder / f"{kind}.json5"
+            path.write_text(f"// zenoh {kind} config of host {name} (flexform multihost)\n"
+                            + json.dumps(conf, indent=2) + "\n", encoding="utf-8")
+            files[name][kind] = path
+    return files
+
+
+@dataclass
+class Fault:
+    at: float  #: simulated time [s]
+    what: str  #: loss | partition | heal | kill_router | start_router
+    host: str
+    arg: int = 0
+
+
+@dataclass
+class Run:
+    """One realtime run of the scenario across the testbed."""
+
+    name: str
+    scenario: Path
+    proto: str = "tcp"
+    faults: list[Fault] = field(default_factory=list)
+    timeout: float = 180.0
+
+    def execute(self, tb: Testbed, out: Path, swarm: str) -> dict[str, Any]:
+        out.mkdir(parents=True, exist_ok=True)
+        files = zenoh_files(tb, out, self.proto)
+        py = [sys.executable, "-m", "cli"]
+        sc, bus = str(self.scenario), ["--swarm", swarm]
+        logs = out / "logs"
+        routers = {}
+        def router(host: str) -> None:
+            routers[host] = tb.spawn(host, [*py, "router", "--config",
+                                            str(files[host]["router"]), *bus],
+                                     logs / f"router-{host}.log")
+        for host in tb.hosts:
+            router(host)
+        client = {h: ["--config", str(f["client"]), *bus] for h, f in files.items()}
+        for host, robots in HOSTS.items():
+            for rid in robots:
+                tb.spawn(host, [*py, "agent", sc, "--robot", rid, "--time-mode", "realtime",
+                                *client[host]], logs / f"agent-{rid}.log")
+        tb.spawn("base", [*py, "world", sc, "--time-mode", "realtime", *client["base"]],
+                 logs / "world.log")
+        observer = out / "observer.json"
+        tb.spawn("base", [sys.executable, "-m", "launcher.observe", sc, "--out", str(observer),
+                          *client["base"]], logs / "observer.log")
+        sup = tb.spawn("base", [*py, "supervisor", sc, "--out", str(out / "run"),
+                                *client["base"]], logs / "supervisor.log")
+        actions: dict[str, Callable[[Fault], None]] = {
+            "loss": lambda f: tb.loss(f.host, f.arg),
+            "partition": lambda f: tb.partition(f.host),
+            "heal": lambda f: tb.heal(f.host),
+            "kill_router": lambda f: tb.stop(routers[f.host], signal.SIGKILL),
+            "start_router": lambda f: router(f.host),
+        }
+        pending = sorted(self.faults, key=lambda f: f.at)
+        done: list[tuple[float, str, str]] = []
+        deadline = time.monotonic() + self.timeout
+        while sup.poll() is None and time.monotonic() < deadline:
+            t = _sim_time(observer.with_suffix(".clock"))
+            while pending and t >= pending[0].at:
+                fault = pending.pop(0)
+                actions[fault.what](fault)
+                done.append((t, fault.what, fault.host))
+            time.sleep(0.05)
+        timed_out = sup.poll() is None
+        tb.stop(sup, grace=10.0)
+        time.sleep(1.5)  # the observer lingers a moment after the clock's end
+        return {"name": self.name, "proto": self.proto, "supervisor_rc": sup.returncode,
+                "timed_out": timed_out, "faults_done": done, "out": str(out),
+                "observer": _read_json(observer), "metrics": _read_json(out / "run" /
+                                                                       "metrics.json")}
+
+
+def _sim_time(path: Path) -> float:
+    try:
+        return float(path.read_text())
+    except (OSError, ValueError):
+        return -1.0
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+def plan_runs(checks: list[str], scenario: Path, rates: list[int]) -> list[tuple[str, Run]]:
+    runs: list[tuple[str, Run]] = []
+    if "converge" in checks:
+        runs.append(("converge", Run("converge", scenario)))
+    if "loss" in checks:
+        for proto in ("tcp", "udp"):
+            runs += [("loss", Run(f"loss-{proto}-{p}", scenario, proto, [Fault(0.0, "loss", "h3",
+                                                                              p)]))
+                     for p in rates]
+    if "partition" in checks:
+        runs.append(("partition", Run("partition", scenario, faults=[
+            Fault(12.0, "partition", "h1"), Fault(17.0, "heal", "h1")])))
+    if "router" in checks:
+        runs.append(("router", Run("router", scenario, faults=[
+            Fault(12.0, "kill_router", "h2"), Fault(14.0, "start_router", "h2")])))
+    return runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="scripts/multihost-smoke", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checks", default="converge,loss,partition,router",
+                   help="comma-separated subset of converge,loss,partition,router")
+    p.add_argument("--rates", default="10,30,50", help="kernel loss rates [%%]")
+    p.add_argument("--duration", type=float, default=None,
+                   help="cut the scenario to this many seconds (default: all 50 s)")
+    p.add_argument("--out", type=Path, default=Path(f"runs/multihost-{time.strftime('%H%M%S')}"))
+    args = p.parse_args(argv)
+    checks = [c.strip() for c in args.checks.split(",") if c.strip()]
+    unknown = sorted(set(checks) - set(CHECKS))
+    if unknown:
+        p.error(f"unknown check(s) {unknown}; choose from {', '.join(CHECKS)}")
+    why = available()
+    if why is not None:
+        print(f"multihost-smoke: cannot run: {why}", file=sys.stderr)
+        return 2
+    scenario = load_scenario(SCENARIO)
+    if args.duration is not None:
+        scenario = with_duration(scenario, args.duration)
+    args.out.mkdir(parents=True, exist_ok=True)
+    scenario_file = (args.out / "scenario.toml").resolve()
+    scenario_file.write_text(to_toml(scenario), encoding="utf-8")
+    rates = [int(r) for r in args.rates.split(",")]
+    return run_checks(checks, plan_runs(checks, scenario_file, rates), scenario, args.out)
+
+
+def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
+               out: Path) -> int:
+    """Run every planned run on a fresh testbed, judge, print one line per check."""
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    results: dict[str, list[dict[str, Any]]] = {c: [] for c in checks}
+    outcomes: list[Outcome] = []
+    left: list[str] = []
+    try:
+        for i, (check, run) in enumerate(runs):
+            print(f"multihost-smoke: run {i + 1}/{len(runs)}: {run.name}", flush=True)
+            tb = Testbed(list(HOSTS))
+            try:
+                with tb:
+                    results[check].append(run.execute(tb, out / run.name, f"mh{i}"))
+            finally:
+                left += tb.leftovers()
+        for check in checks:
+            outcomes.append(CHECKS[check](results[check], scenario))
+    except KeyboardInterrupt:
+        print("multihost-smoke: interrupted; everything removed", file=sys.stderr)
+        return 130
+    if "loss" in checks and results["loss"]:
+        write_loss_figure(outcomes[checks.index("loss")], out / "loss.png")
+    outcomes.append(Outcome("cleanup", not left, f"left behind: {left or 'nothing'}"))
+    (out / "results.json").write_text(json.dumps(
+        {"results": results, "outcomes": [o.__dict__ for o in outcomes]}, indent=1,
+        default=str), encoding="utf-8")
+    for o in outcomes:
+        print(f"{'PASS' if o.ok else 'FAIL'} {o.check}: {o.text}", flush=True)
+    print(f"multihost-smoke: outputs in {out}")
+    return 0 if all(o.ok for o in outcomes) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

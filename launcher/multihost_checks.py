@@ -1,0 +1,188 @@
+"""Judging the multi-host runs (launcher/multihost.py): one verdict per check.
+
+Each check takes the records of its runs (the supervisor's metrics.json, the
+observer's report) and returns an :class:`Outcome`: pass or fail, one line
+of figures, and the figures themselves for docs/multihost.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from model.links import REFERENCE, LinkFault
+from model.metrics import CONVERGENCE_TOLERANCE, compute_metrics
+from model.scenario import Scenario
+
+LOSS_ROBOT, LOSS_LINK = "4", "2->4"
+"""The robot whose host gets kernel loss, and the one link of the link model
+that carries the same loss in the simulation (robot 4 hears robot 2)."""
+
+SIM_SEEDS = 4
+
+
+@dataclass
+class Outcome:
+    check: str
+    ok: bool
+    text: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+def _settled(metrics: dict[str, Any]) -> dict[str, tuple[float | None, float | None]]:
+    return {rid: (m.get("settled_max_e_l"), m.get("settled_max_e_theta"))
+            for rid, m in metrics.get("robots", {}).items()}
+
+
+def _converged(metrics: dict[str, Any]) -> tuple[bool, str]:
+    tol_l, tol_th = CONVERGENCE_TOLERANCE["realtime"]
+    settled = _settled(metrics)
+    if not settled:
+        return False, "no metrics.json"
+    ok = all(e is not None and th is not None and e <= tol_l and th <= tol_th
+             for e, th in settled.values())
+    worst = max((e for e, _ in settled.values() if e is not None), default=float("nan"))
+    worst_th = max((th for _, th in settled.values() if th is not None), default=float("nan"))
+    return ok, (f"settled max e_l {worst:.3f} m, e_θ {worst_th:.3f} rad "
+                f"(tolerance {tol_l} m, {tol_th} rad)")
+
+
+def _completed(run: dict[str, Any]) -> bool:
+    return not run["timed_out"] and bool(run["observer"].get("ended")) and bool(run["metrics"])
+
+
+def check_converge(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    run = runs[0]
+    ok, text = _converged(run["metrics"])
+    ok &= _completed(run) and run["supervisor_rc"] == 0
+    return Outcome("converge", ok, f"{len(sc.robot_ids)} robots on 3 hosts: {text}",
+                   {"settled": _settled(run["metrics"])})
+
+
+def _gaps(times: list[float], dt: float) -> list[tuple[float, float]]:
+    """Contiguous intervals of a sorted list of tick times."""
+    out: list[tuple[float, float]] = []
+    for t in times:
+        if out and t - out[-1][1] <= 1.5 * dt:
+            out[-1] = (out[-1][0], t)
+        else:
+            out.append((t, t))
+    return out
+
+
+def simulated_loss(sc: Scenario, rate: float) -> dict[str, float]:
+    """Robot 4's error in the engine with the link model dropping ``rate`` on 2->4."""
+    from engine.simulate import simulate
+
+    faulty = sc.replace(link_faults=(LinkFault(link=LOSS_LINK, drop=rate),) if rate else ())
+    result = simulate(faulty, seeds=np.arange(SIM_SEEDS) + sc.seed)
+    trials = [compute_metrics(result, b)["robots"][LOSS_ROBOT] for b in range(SIM_SEEDS)]
+    def mean(key: str) -> float | None:
+        values = [m[key] for m in trials if m[key] is not None]
+        return float(np.mean(values)) if values else None
+    return {"rms_e_l": mean("rms_e_l"), "settled_max_e_l": mean("settled_max_e_l"),
+            "dropped": float(result.counters["dropped"][:, -1].mean())}
+
+
+def check_loss(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    rows = []
+    for run in runs:
+        rate = int(run["name"].rsplit("-", 1)[1])  # loss-<proto>-<rate>
+        status = run["observer"].get("status", {}).get(LOSS_ROBOT, {})
+        sent = run["observer"].get("states_seen", {}).get("2", 0)
+        robot = run["metrics"].get("robots", {}).get(LOSS_ROBOT, {})
+        rows.append({"proto": run["proto"], "rate": rate, "completed": _completed(run),
+                     "sent": sent, "received": status.get("received", 0),
+                     "lost": max(sent - status.get("received", 0), 0),
+                     "late": status.get("late", 0), "stale": status.get("stale", 0),
+                     "rms_e_l": robot.get("rms_e_l"),
+                     "settled_max_e_l": robot.get("settled_max_e_l")})
+    sim = {rate: simulated_loss(sc, rate / 100) for rate in sorted({0, *(r["rate"] for r in rows)})}
+    ok = bool(rows) and all(r["completed"] for r in rows)
+    udp = [r for r in rows if r["proto"] == "udp" and r["rate"] > 0]
+    ok &= all(r["lost"] > 0 for r in udp)  # the kernel's loss reached the receiver
+    text = "; ".join(f"{r['proto']} {r['rate']}%: lost {r['lost']}/{r['sent']} late {r['late']} "
+                     f"stale {r['stale']} rms e_l {_f(r['rms_e_l'])} (sim "
+                     f"{_f(sim[r['rate']]['rms_e_l'])})" for r in rows)
+    return Outcome("loss", ok, text, {"rows": rows, "sim": sim})
+
+
+def _f(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def check_partition(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    run, obs = runs[0], runs[0]["observer"]
+    changes = [(t, u) for t, rid, u in obs.get("upstream_changes", []) if rid == "2"]
+    reattached = [t for t, u in changes if u == REFERENCE]
+    back = [t for t, u in changes if u == "1" and reattached and t > reattached[0]]
+    stops = _gaps(obs.get("uncommanded", {}).get("1", []), sc.dt)
+    long_stops = [(a, b) for a, b in stops if b - a >= 1.0]
+    tokens = [(t, kind) for t, rid, kind in obs.get("tokens", []) if rid == "1"]
+    rejoined = any(k == "up" for _, k in tokens[[k for _, k in tokens].index("gone"):]) \
+        if any(k == "gone" for _, k in tokens) else False
+    ok = bool(reattached) and bool(back) and bool(long_stops) and rejoined and _completed(run)
+    conv, text = _converged(run["metrics"])
+    stop = f"{long_stops[0][0]:.2f}-{long_stops[0][1]:.2f} s" if long_stops else "none"
+    return Outcome("partition", ok,
+                   f"robot 2 re-attached to the reference at {_f(reattached[0] if reattached else None)} s, "
+                   f"back to robot 1 at {_f(back[0] if back else None)} s; robot 1 safe-stopped "
+                   f"{stop}; token of robot 1 back: {rejoined}; at the end {text}"
+                   f"{'' if conv else ' (not converged)'}",
+                   {"reattached": reattached, "back": back, "stops": long_stops,
+                    "converged": conv})
+
+
+def check_router(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    run, obs = runs[0], runs[0]["observer"]
+    back = {}
+    for rid in ("2", "3"):
+        events = [(t, k) for t, r, k in obs.get("tokens", []) if r == rid]
+        gone = [t for t, k in events if k == "gone"]
+        up = [t for t, k in events if k == "up" and gone and t >= gone[0]]
+        back[rid] = (gone[0] if gone else None, up[0] if up else None)
+    reconnected = all(g is not None and u is not None for g, u in back.values())
+    conv, text = _converged(run["metrics"])
+    ok = reconnected and _completed(run)
+    return Outcome("router", ok,
+                   "; ".join(f"agent {r} gone {_f(g)} s, back {_f(u)} s" for r, (g, u) in
+                             back.items()) + f"; at the end {text}"
+                   f"{'' if conv else ' (not converged)'}",
+                   {"tokens": back, "converged": conv})
+
+
+CHECKS: dict[str, Callable[[list[dict[str, Any]], Scenario], Outcome]] = {
+    "converge": check_converge, "loss": check_loss, "partition": check_partition,
+    "router": check_router}
+
+
+def write_loss_figure(outcome: Outcome, path: Path) -> None:
+    """Robot 4's error against the loss rate: simulated link model vs kernel loss."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, sim = outcome.data.get("rows", []), outcome.data.get("sim", {})
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
+    for ax, key, label in ((axes[0], "rms_e_l", "RMS e_l [m]"),
+                           (axes[1], "settled_max_e_l", "settled max e_l [m]")):
+        rates = sorted(sim)
+        ax.plot(rates, [sim[r][key] for r in rates], "o-", label="simulated (link model, engine)")
+        for proto, style in (("tcp", "s--"), ("udp", "^--")):
+            pts = sorted((r["rate"], r[key]) for r in rows
+                         if r["proto"] == proto and r[key] is not None)
+            if pts:
+                ax.plot(*zip(*pts, strict=True), style, label=f"real: nft loss, zenoh {proto}")
+        ax.set_xlabel(f"loss on robot {LOSS_ROBOT}'s receive side [%]")
+        ax.set_ylabel(f"robot {LOSS_ROBOT} {label}")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Paper scenario 1: simulated link loss vs real kernel loss")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
