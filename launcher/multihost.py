@@ -8,7 +8,7 @@ plain CLI (``python -m cli router|world|agent|supervisor``) and the zenoh
 config file of its host, as on real machines (docs/multihost.md). Then it
 runs paper scenario 1 in realtime under real network faults and checks:
 
-- converge: no fault, the formation converges (the realtime tolerance);
+- converge: no fault, the formation converges (`make demo`'s tolerance);
 - loss: nft drops 10/30/50 % of what robot 4's host receives, over TCP and
   UDP; receivers' counters and robot 4's error next to the in-process engine
   with the simulated link model at the same rate on the link 2->4;
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from launcher.multihost_checks import CHECKS, Outcome, write_loss_figure
+from launcher.multihost_checks import CHECKS, Outcome, loss_table, write_loss_figure
 from launcher.netns import Testbed, available
 from model.scenario import load_scenario, to_toml, with_duration
 
@@ -42,6 +42,13 @@ PORT = 7447
 LEASE_MS = 2000
 """Zenoh link lease: a silent link (a partition) is closed after this long, so
 liveliness tokens behind it go and downstream robots re-attach (default 10 s)."""
+
+BLOCK_CLOSE_US = 500_000
+"""A router closes a link it could not send on for this long [µs] (zenoh's
+default 5 s). flexform publishes with congestion control BLOCK (lockstep
+must not lose a message); a router whose link to a partitioned host is full
+then blocks the routing of everything, and the world's own puts block behind
+it: measured, the whole swarm stood still for 20 s of a 5 s partition."""
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper-scenario1-delta.toml"
 
@@ -54,16 +61,19 @@ def zenoh_files(tb: Testbed, out: Path, proto: str) -> dict[str, dict[str, Path]
     retry = {"timeout_ms": -1, "exit_on_failure": False,
              "retry": {"period_init_ms": 250, "period_max_ms": 1000,
                        "period_increase_factor": 2}}
+    routers = {**common, "transport": {"link": {"tx": {
+        **common["transport"]["link"]["tx"],
+        "queue": {"congestion_control": {"block": {"wait_before_close": BLOCK_CLOSE_US}}}}}}}
     files: dict[str, dict[str, Path]] = {}
     for name, host in tb.hosts.items():
         local = f"tcp/127.0.0.1:{PORT}"
         if host is tb.base:
             listen = [local, *(f"{p}/{a}:{PORT}" for a in host.link_addrs for p in ("tcp", "udp"))]
-            router = {"mode": "router", "listen": {"endpoints": listen}, **common}
+            router = {"mode": "router", "listen": {"endpoints": listen}, **routers}
         else:
             router = {"mode": "router", "listen": {"endpoints": [local]},
                       "connect": {"endpoints": [f"{proto}/{host.base_addr}:{PORT}"], **retry},
-                      **common}
+                      **routers}
         client = {"mode": "client", "connect": {"endpoints": [local], **retry}, **common}
         folder = out / "hosts" / name
         folder.mkdir(parents=True, exist_ok=True)
@@ -133,8 +143,8 @@ class Run:
             t = _sim_time(observer.with_suffix(".clock"))
             while pending and t >= pending[0].at:
                 fault = pending.pop(0)
+                done.append((t, fault.what, fault.host, time.time()))
                 actions[fault.what](fault)
-                done.append((t, fault.what, fault.host))
             time.sleep(0.05)
         timed_out = sup.poll() is None
         tb.stop(sup, grace=10.0)
@@ -147,8 +157,8 @@ class Run:
 
 def _sim_time(path: Path) -> float:
     try:
-        return float(path.read_text())
-    except (OSError, ValueError):
+        return float(path.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
         return -1.0
 
 
@@ -159,7 +169,8 @@ def _read_json(path: Path) -> dict[str, Any]:
         return {}
 
 
-def plan_runs(checks: list[str], scenario: Path, rates: list[int]) -> list[tuple[str, Run]]:
+def plan_runs(checks: list[str], scenario: Path, rates: list[int],
+              cut: float = 5.0) -> list[tuple[str, Run]]:
     runs: list[tuple[str, Run]] = []
     if "converge" in checks:
         runs.append(("converge", Run("converge", scenario)))
@@ -170,7 +181,7 @@ def plan_runs(checks: list[str], scenario: Path, rates: list[int]) -> list[tuple
                      for p in rates]
     if "partition" in checks:
         runs.append(("partition", Run("partition", scenario, faults=[
-            Fault(12.0, "partition", "h1"), Fault(17.0, "heal", "h1")])))
+            Fault(12.0, "partition", "h1"), Fault(12.0 + cut, "heal", "h1")])))
     if "router" in checks:
         runs.append(("router", Run("router", scenario, faults=[
             Fault(12.0, "kill_router", "h2"), Fault(14.0, "start_router", "h2")])))
@@ -185,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rates", default="10,30,50", help="kernel loss rates [%%]")
     p.add_argument("--duration", type=float, default=None,
                    help="cut the scenario to this many seconds (default: all 50 s)")
+    p.add_argument("--partition", type=float, default=5.0, help="length of the cut [s]")
     p.add_argument("--out", type=Path, default=Path(f"runs/multihost-{time.strftime('%H%M%S')}"))
     args = p.parse_args(argv)
     checks = [c.strip() for c in args.checks.split(",") if c.strip()]
@@ -202,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     scenario_file = (args.out / "scenario.toml").resolve()
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
     rates = [int(r) for r in args.rates.split(",")]
-    return run_checks(checks, plan_runs(checks, scenario_file, rates), scenario, args.out)
+    runs = plan_runs(checks, scenario_file, rates, args.partition)
+    return run_checks(checks, runs, scenario, args.out)
 
 
 def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
@@ -228,6 +241,7 @@ def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
         return 130
     if "loss" in checks and results["loss"]:
         write_loss_figure(outcomes[checks.index("loss")], out / "loss.png")
+        (out / "loss.md").write_text(loss_table(outcomes[checks.index("loss")]), encoding="utf-8")
     outcomes.append(Outcome("cleanup", not left, f"left behind: {left or 'nothing'}"))
     (out / "results.json").write_text(json.dumps(
         {"results": results, "outcomes": [o.__dict__ for o in outcomes]}, indent=1,

@@ -38,8 +38,9 @@ def _settled(metrics: dict[str, Any]) -> dict[str, tuple[float | None, float | N
             for rid, m in metrics.get("robots", {}).items()}
 
 
-def _converged(metrics: dict[str, Any]) -> tuple[bool, str]:
-    tol_l, tol_th = CONVERGENCE_TOLERANCE["realtime"]
+def _converged(metrics: dict[str, Any], mode: str = "realtime") -> tuple[bool, str]:
+    """Every robot's settled error within CONVERGENCE_TOLERANCE[mode]."""
+    tol_l, tol_th = CONVERGENCE_TOLERANCE[mode]
     settled = _settled(metrics)
     if not settled:
         return False, "no metrics.json"
@@ -57,7 +58,8 @@ def _completed(run: dict[str, Any]) -> bool:
 
 def check_converge(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
     run = runs[0]
-    ok, text = _converged(run["metrics"])
+    # `make demo`'s tolerance (lockstep), stricter than the realtime one
+    ok, text = _converged(run["metrics"], "lockstep")
     ok &= _completed(run) and run["supervisor_rc"] == 0
     return Outcome("converge", ok, f"{len(sc.robot_ids)} robots on 3 hosts: {text}",
                    {"settled": _settled(run["metrics"])})
@@ -115,43 +117,67 @@ def _f(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
 
+def _fault_walls(run: dict[str, Any]) -> dict[str, tuple[float, float]]:
+    """Each network fault carried out: what -> (sim time, wall time)."""
+    return {what: (t, wall) for t, what, _host, wall in run["faults_done"]}
+
+
 def check_partition(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    """Robot 1's host cut off: robot 2 re-attaches *during* the partition (wall
+    time: sim time stands still when the world is held up), the world
+    safe-stops robot 1, robot 1's token comes back after the heal, the run ends."""
     run, obs = runs[0], runs[0]["observer"]
-    changes = [(t, u) for t, rid, u in obs.get("upstream_changes", []) if rid == "2"]
-    reattached = [t for t, u in changes if u == REFERENCE]
-    back = [t for t, u in changes if u == "1" and reattached and t > reattached[0]]
-    stops = _gaps(obs.get("uncommanded", {}).get("1", []), sc.dt)
-    long_stops = [(a, b) for a, b in stops if b - a >= 1.0]
-    tokens = [(t, kind) for t, rid, kind in obs.get("tokens", []) if rid == "1"]
-    rejoined = any(k == "up" for _, k in tokens[[k for _, k in tokens].index("gone"):]) \
-        if any(k == "gone" for _, k in tokens) else False
-    ok = bool(reattached) and bool(back) and bool(long_stops) and rejoined and _completed(run)
+    faults = _fault_walls(run)
+    (t_cut, w_cut), (_, w_heal) = faults.get("partition", (0, 0)), faults.get("heal", (0, 0))
+    changes = [(w, u) for _t, rid, u, w in obs.get("upstream_changes", []) if rid == "2"]
+    reattached = [w for w, u in changes if u == REFERENCE and w_cut <= w <= w_heal]
+    back = [w for w, u in changes if u == "1" and reattached and w > reattached[0]]
+    stops = [(a, b) for a, b in _gaps(obs.get("uncommanded", {}).get("1", []), sc.dt)
+             if b - a >= 1.0 and a >= t_cut - 0.5]
+    tokens = [(w, k) for _t, rid, k, w in obs.get("tokens", []) if rid == "1" and w >= w_cut]
+    gone = [w for w, k in tokens if k == "gone"]
+    up = [w for w, k in tokens if k == "up" and gone and w > gone[0]]
+    ok = bool(reattached and back and stops and up) and _completed(run)
     conv, text = _converged(run["metrics"])
-    stop = f"{long_stops[0][0]:.2f}-{long_stops[0][1]:.2f} s" if long_stops else "none"
+    stop = f"{stops[0][0]:.2f}-{stops[0][1]:.2f} s (sim)" if stops else "never"
     return Outcome("partition", ok,
-                   f"robot 2 re-attached to the reference at {_f(reattached[0] if reattached else None)} s, "
-                   f"back to robot 1 at {_f(back[0] if back else None)} s; robot 1 safe-stopped "
-                   f"{stop}; token of robot 1 back: {rejoined}; at the end {text}"
-                   f"{'' if conv else ' (not converged)'}",
-                   {"reattached": reattached, "back": back, "stops": long_stops,
-                    "converged": conv})
+                   f"cut {w_heal - w_cut:.1f} s; robot 2 re-attached to the reference "
+                   f"{_after(reattached, w_cut)} after the cut, back to robot 1 "
+                   f"{_after(back, w_heal)} after the heal; robot 1 safe-stopped {stop}, its "
+                   f"token gone {_after(gone, w_cut)} after the cut, back {_after(up, w_heal)} "
+                   f"after the heal; at the end {text}{'' if conv else ' (not converged)'}",
+                   {"reattached_after": _delay(reattached, w_cut), "back_after_heal":
+                    _delay(back, w_heal), "stops": stops, "converged": conv})
+
+
+def _delay(walls: list[float], since: float) -> float | None:
+    return walls[0] - since if walls else None
+
+
+def _after(walls: list[float], since: float) -> str:
+    d = _delay(walls, since)
+    return "never" if d is None else f"{d:.2f} s"
 
 
 def check_router(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    """The router of robots 2 and 3 killed, restarted: both tokens go and come back."""
     run, obs = runs[0], runs[0]["observer"]
-    back = {}
+    faults = _fault_walls(run)
+    w_kill, w_start = faults.get("kill_router", (0, 0))[1], faults.get("start_router", (0, 0))[1]
+    back: dict[str, tuple[float | None, float | None]] = {}
     for rid in ("2", "3"):
-        events = [(t, k) for t, r, k in obs.get("tokens", []) if r == rid]
-        gone = [t for t, k in events if k == "gone"]
-        up = [t for t, k in events if k == "up" and gone and t >= gone[0]]
-        back[rid] = (gone[0] if gone else None, up[0] if up else None)
+        events = [(w, k) for _t, r, k, w in obs.get("tokens", []) if r == rid and w >= w_kill]
+        gone = [w for w, k in events if k == "gone"]
+        up = [w for w, k in events if k == "up" and gone and w > gone[0]]
+        back[rid] = (_delay(gone, w_kill), _delay(up, w_start))
     reconnected = all(g is not None and u is not None for g, u in back.values())
     conv, text = _converged(run["metrics"])
     ok = reconnected and _completed(run)
     return Outcome("router", ok,
-                   "; ".join(f"agent {r} gone {_f(g)} s, back {_f(u)} s" for r, (g, u) in
-                             back.items()) + f"; at the end {text}"
-                   f"{'' if conv else ' (not converged)'}",
+                   f"down {w_start - w_kill:.1f} s; " + "; ".join(
+                       f"agent {r} gone {_f(g)} s after the kill, back {_f(u)} s after the "
+                       f"restart" for r, (g, u) in back.items())
+                   + f"; at the end {text}{'' if conv else ' (not converged)'}",
                    {"tokens": back, "converged": conv})
 
 
@@ -186,3 +212,18 @@ def write_loss_figure(outcome: Outcome, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def loss_table(outcome: Outcome) -> str:
+    """The loss check's figures as a markdown table (for docs/multihost.md)."""
+    rows, sim = outcome.data.get("rows", []), outcome.data.get("sim", {})
+    lines = ["| transport | loss | robot 2 sent | robot 4 received | lost | late | stale | "
+             "robot 4 RMS e_l [m] (sim) | robot 4 settled max e_l [m] (sim) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s = sim.get(r["rate"], {})
+        lines.append(f"| {r['proto']} | {r['rate']} % | {r['sent']} | {r['received']} | "
+                     f"{r['lost']} | {r['late']} | {r['stale']} | {_f(r['rms_e_l'])} "
+                     f"({_f(s.get('rms_e_l'))}) | {_f(r['settled_max_e_l'])} "
+                     f"({_f(s.get('settled_max_e_l'))}) |")
+    return "\n".join(lines) + "\n"

@@ -36,14 +36,16 @@ class Observer:
         self.node, self.ids, self.out = node, ids, out
         self.t = -1.0
         self.upstream: dict[str, str] = {}
-        self.upstream_changes: list[tuple[float, str, str]] = []
-        self.tokens: list[tuple[float, str, str]] = []
+        # (sim time, robot, upstream or up/gone, wall time): sim time stands
+        # still whenever the world is held up, so the checks judge wall time
+        self.upstream_changes: list[tuple[float, str, str, float]] = []
+        self.tokens: list[tuple[float, str, str, float]] = []
         self.uncommanded: dict[str, list[float]] = {r: [] for r in ids}
         self.states: dict[str, int] = dict.fromkeys(ids, 0)
         self.status: dict[str, dict[str, int]] = {}
         self.counters = Counters()
         self.ended = False
-        self._polled = 0.0
+        self._polled = self._written = 0.0
 
     def start(self) -> None:
         k = self.node.keys
@@ -66,7 +68,7 @@ class Observer:
                 self.states[msg.robot] += 1
                 if self.upstream.get(msg.robot) != msg.upstream:
                     self.upstream[msg.robot] = msg.upstream
-                    self.upstream_changes.append((msg.t, msg.robot, msg.upstream))
+                    self.upstream_changes.append((msg.t, msg.robot, msg.upstream, time.time()))
         elif item.tag == "truth":
             msg = try_decode(item.payload, self.counters, "truth")
             if isinstance(msg, TruthMsg) and msg.robots == self.ids and msg.tick > 0:
@@ -75,12 +77,15 @@ class Observer:
                         self.uncommanded[rid].append(round(msg.t, 3))
         elif item.tag == "alive":
             rid = item.key.rsplit("/", 1)[-1]
-            self.tokens.append((self.t, rid, "gone" if item.kind == DELETE else "up"))
+            self.tokens.append((self.t, rid, "gone" if item.kind == DELETE else "up",
+                                time.time()))
 
     def poll_status(self) -> None:
         """Every agent's counters, newest first kept (a cut-off host keeps its last)."""
-        for rid in self.ids:
-            for reply in self.node.session.get(self.node.keys.status(rid), timeout=0.3):
+        asked = [(rid, self.node.session.get(self.node.keys.status(rid), timeout=0.3))
+                 for rid in self.ids]  # all at once: a cut-off host costs one timeout
+        for rid, replies in asked:
+            for reply in replies:
                 if reply.ok is None:
                     continue
                 try:
@@ -98,12 +103,14 @@ class Observer:
             if item is not None:
                 self.handle(item)
             now = time.monotonic()
+            if now - self._written > 0.05:
+                self._written = now
+                tmp = clock_file.with_suffix(".tmp")
+                tmp.write_text(f"{self.t} {time.time()}\n")
+                os.replace(tmp, clock_file)
             if now - self._polled > 1.0:
                 self._polled = now
                 self.poll_status()
-                tmp = clock_file.with_suffix(".tmp")
-                tmp.write_text(f"{self.t}\n")
-                os.replace(tmp, clock_file)
             if self.ended and end_at is None:
                 self.poll_status()
                 end_at = time.monotonic() + linger
