@@ -56,7 +56,7 @@ SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper-scenari
 def zenoh_files(tb: Testbed, out: Path, proto: str) -> dict[str, dict[str, Path]]:
     """Per host: router.json5 and client.json5, the files a real machine would
     carry (only the addresses differ there)."""
-    common = {"scouting": {"multicast": {"enabled": False}},
+    common = {"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
               "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": 4}}}}
     retry = {"timeout_ms": -1, "exit_on_failure": False,
              "retry": {"period_init_ms": 250, "period_max_ms": 1000,
