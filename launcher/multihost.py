@@ -8,7 +8,8 @@ plain CLI (``python -m cli router|world|agent|supervisor``) and the zenoh
 config file of its host, as on real machines (docs/multihost.md). Then it
 runs paper scenario 1 in realtime under real network faults and checks:
 
-- converge: no fault, the formation converges (`make demo`'s tolerance);
+- converge: no fault, the formation converges (judged as `make demo`'s summary
+  judges a realtime run);
 - loss: nft drops 10/30/50 % of what robot 4's host receives, over TCP and
   UDP; receivers' counters and robot 4's error next to the in-process engine
   with the simulated link model at the same rate on the link 2->4;

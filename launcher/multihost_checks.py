@@ -57,12 +57,16 @@ def _completed(run: dict[str, Any]) -> bool:
 
 
 def check_converge(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
+    """Judged as `make demo`'s summary judges a run of its time mode (realtime
+    here); whether the stricter lockstep bound held too is reported."""
     run = runs[0]
-    # `make demo`'s tolerance (lockstep), stricter than the realtime one
-    ok, text = _converged(run["metrics"], "lockstep")
+    ok, text = _converged(run["metrics"], "realtime")
+    strict, _ = _converged(run["metrics"], "lockstep")
     ok &= _completed(run) and run["supervisor_rc"] == 0
-    return Outcome("converge", ok, f"{len(sc.robot_ids)} robots on 3 hosts: {text}",
-                   {"settled": _settled(run["metrics"])})
+    tol = CONVERGENCE_TOLERANCE["lockstep"]
+    return Outcome("converge", ok, f"{len(sc.robot_ids)} robots on 3 hosts: {text}; the "
+                   f"lockstep bound {tol[0]} m, {tol[1]} rad {'held' if strict else 'did not'}",
+                   {"settled": _settled(run["metrics"]), "lockstep_bound_held": strict})
 
 
 def _gaps(times: list[float], dt: float) -> list[tuple[float, float]]:
