@@ -219,10 +219,14 @@ def main(argv: list[str] | None = None) -> int:
     return run_checks(checks, runs, scenario, args.out)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
                out: Path) -> int:
     """Run every planned run on a fresh testbed, judge, print one line per check."""
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM cleans up as Ctrl-C does
     results: dict[str, list[dict[str, Any]]] = {c: [] for c in checks}
     outcomes: list[Outcome] = []
     left: list[str] = []
