@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from launcher import netns
 from launcher.multihost import HOSTS, zenoh_files
 from launcher.multihost_checks import check_partition, check_router
-from launcher import netns
 from model.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
