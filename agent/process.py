@@ -17,6 +17,7 @@ import heapq
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +37,7 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import parse_robot_key
-from bus.node import DELETE, Inbound, Node, update_alive
+from bus.node import DELETE, BusNode, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
     add_bus_arguments,
@@ -69,7 +70,16 @@ class _Pose:
 
 
 class Agent:
-    def __init__(self, scenario: Scenario, robot: str, node: Node, mode: str,
+    """One robot's agent process: hears its odometry and exactly one data key (its
+    upstream's state or the formation reference), keeps what it heard through the
+    receive side (model/uplink.py: the link fault model, noise, the held state), and
+    each tick publishes its own state downstream and a command to the world.
+
+    Lockstep: the tick waits for the upstream message the link model says is due;
+    realtime: it acts on the newest odometry with whatever has arrived. A lost upstream
+    (its liveliness token gone) makes it re-attach further up (model/hierarchy.py)."""
+
+    def __init__(self, scenario: Scenario, robot: str, node: BusNode, mode: str,
                  seed: int | None = None) -> None:
         if robot not in scenario.robot_ids:
             raise ValueError(f"robot {robot!r} is not in scenario {scenario.name}")
@@ -94,6 +104,9 @@ class Agent:
         self.joined = False
         self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
+        self._handlers: dict[str, Callable[[Inbound], None]] = {
+            "data": self._on_data, "odom": self._on_odom, "alive": self._on_alive,
+            "plan": self._on_plan_item, "faults": self._on_faults_item}
 
     # ------------------------------------------------------------ set-up
     def start(self) -> None:
@@ -158,23 +171,24 @@ class Agent:
 
     # ------------------------------------------------------------ inbox
     def handle(self, item: Inbound) -> None:
-        if item.tag == "data":
-            self._on_data(item)
-        elif item.tag == "odom":
-            msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
-            if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
-                self.pose = _Pose(msg.tick, msg.t, msg.x, msg.y, msg.theta)
-                self.on_tick()
-        elif item.tag == "alive":
-            self._on_alive(item)
-        elif item.tag == "plan":
-            msg = try_decode(item.payload, self.bus_counters, "plan")
-            if isinstance(msg, PlanMsg):
-                self._on_plan(msg)
-        elif item.tag == "faults":
-            msg = try_decode(item.payload, self.bus_counters, "faults")
-            if isinstance(msg, FaultsMsg):
-                self._on_faults(msg)
+        """One inbox item, by the tag of the subscription it came from."""
+        self._handlers[item.tag](item)
+
+    def _on_odom(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
+        if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
+            self.pose = _Pose(msg.tick, msg.t, msg.x, msg.y, msg.theta)
+            self.on_tick()
+
+    def _on_plan_item(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.bus_counters, "plan")
+        if isinstance(msg, PlanMsg):
+            self._on_plan(msg)
+
+    def _on_faults_item(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.bus_counters, "faults")
+        if isinstance(msg, FaultsMsg):
+            self._on_faults(msg)
 
     def _on_alive(self, item: Inbound) -> None:
         rid = update_alive(self.alive, item)
@@ -232,12 +246,9 @@ class Agent:
 
     def _drop_backlog(self) -> None:
         """After a freeze: forget the odometry that piled up, keep the rest."""
-        items = []
-        while (item := self.node.next(timeout=0)) is not None:
-            items.append(item)
+        items = self.node.drain()
         odoms = [i for i in items if i.tag == "odom"]
-        for item in [i for i in items if i.tag != "odom"] + odoms[-1:]:
-            self.node.inbox.put(item)
+        self.node.requeue([i for i in items if i.tag != "odom"] + odoms[-1:])
 
     def _on_faults(self, msg: FaultsMsg) -> None:
         """Runtime faults: their start/end count from now (this agent's sim time)."""
@@ -290,8 +301,7 @@ class Agent:
                 deferred.append(item)  # a later tick's odometry (the world gave up on us)
                 continue
             self.handle(item)
-        for item in deferred:
-            self.node.inbox.put(item)
+        self.node.requeue(deferred)
         msg = self.pending.get(seq)
         if msg is None:
             self.missing += 1
@@ -350,9 +360,7 @@ class Agent:
     def _handle_batch(self, first: Inbound) -> None:
         """Realtime: take everything waiting, act once on the newest odometry,
         so a robot that fell behind catches up instead of working off a backlog."""
-        items = [first]
-        while (item := self.node.next(timeout=0)) is not None:
-            items.append(item)
+        items = [first, *self.node.drain()]
         odoms = [i for i in items if i.tag == "odom"]
         for item in items:
             if item.tag != "odom":

@@ -362,8 +362,7 @@ class Supervisor:
                 deferred.append(item)
             else:
                 self.handle(item)
-        for item in deferred:
-            self.node.inbox.put(item)
+        self.node.requeue(deferred)
 
     def loop(self, stop_after: float = 3.0) -> None:
         """Until the world's clock ends (then collect stragglers for a moment)."""

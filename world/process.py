@@ -37,7 +37,7 @@ from bus.codec import (
     try_decode,
 )
 from bus.keys import REF_ID, parse_robot_key
-from bus.node import DELETE, Inbound, Node, update_alive
+from bus.node import DELETE, BusNode, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
     add_bus_arguments,
@@ -60,7 +60,15 @@ START_WAIT = 60.0
 
 
 class World:
-    def __init__(self, scenario: Scenario, node: Node, mode: str,
+    """The sim-world process: integrates every robot's unicycle (1) on the commands it
+    hears, publishes each robot's odometry, the clock and one truth message per tick,
+    and safe-stops a robot whose agent has gone silent (model/actuation.py).
+
+    Lockstep: a tick advances once every live agent's command for it has arrived (and
+    the reference for the next one); realtime: ticks follow the wall clock and a
+    command that missed its tick counts as late."""
+
+    def __init__(self, scenario: Scenario, node: BusNode, mode: str,
                  log: bool = True) -> None:
         self.sc, self.node, self.mode, self.log = scenario, node, mode, log
         self.ids = scenario.robot_ids
@@ -82,6 +90,9 @@ class World:
         self.late_commands = 0  # of those, commands that missed their tick
         self.unpublishable = 0  # odometry or truth the codec could not carry
         self.running = True
+        self._handlers: dict[str, Callable[[Inbound], None]] = {
+            "cmd": self._on_cmd, "agents": self._on_agents, "supervisor": self._on_supervisor,
+            "ref": self._on_ref, "plan": self._on_plan}
 
     def start(self) -> None:
         k = self.node.keys
@@ -101,22 +112,26 @@ class World:
 
     # ------------------------------------------------------------ inbox
     def handle(self, item: Inbound) -> None:
-        if item.tag == "cmd":
-            self._on_cmd(item)
-        elif item.tag == "agents":
-            update_alive(self.alive_agents, item)
-        elif item.tag == "supervisor":
-            self.supervisor_alive = item.kind != DELETE
-        elif item.tag == "ref":
-            msg = try_decode(item.payload, self.counters, "state", REF_ID)
-            if isinstance(msg, StateMsg):
-                self.ref_tick = max(self.ref_tick, msg.seq)
-        elif item.tag == "plan":
-            msg = try_decode(item.payload, self.counters, "plan")
-            if isinstance(msg, PlanMsg) and msg.command == "stop":
-                self.running = False
-            elif isinstance(msg, PlanMsg) and msg.command == "start":
-                check_start_plan(msg.args, self.sc)  # a wrong scenario file ends the world
+        """One inbox item, by the tag of the subscription it came from."""
+        self._handlers[item.tag](item)
+
+    def _on_agents(self, item: Inbound) -> None:
+        update_alive(self.alive_agents, item)
+
+    def _on_supervisor(self, item: Inbound) -> None:
+        self.supervisor_alive = item.kind != DELETE
+
+    def _on_ref(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "state", REF_ID)
+        if isinstance(msg, StateMsg):
+            self.ref_tick = max(self.ref_tick, msg.seq)
+
+    def _on_plan(self, item: Inbound) -> None:
+        msg = try_decode(item.payload, self.counters, "plan")
+        if isinstance(msg, PlanMsg) and msg.command == "stop":
+            self.running = False
+        elif isinstance(msg, PlanMsg) and msg.command == "start":
+            check_start_plan(msg.args, self.sc)  # a wrong scenario file ends the world
 
     def _on_cmd(self, item: Inbound) -> None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)
