@@ -55,7 +55,7 @@ OPEN_TIMEOUT = 10.0
 """Default deadline of :func:`open_session`, s."""
 
 _ENDPOINT_RE = re.compile(
-    r"(?P<proto>tcp|udp)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>[0-9]{1,5})"
+    r"(?P<proto>tcp|udp|tls)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>[0-9]{1,5})"
 )
 
 
@@ -64,7 +64,7 @@ class BusError(RuntimeError):
 
 
 def validate_endpoint(endpoint: str, *, listen: bool = False) -> str:
-    """Return ``endpoint`` if it looks like ``tcp/HOST:PORT`` or ``udp/HOST:PORT``.
+    """Return ``endpoint`` if it looks like ``tcp/HOST:PORT`` (or ``udp/``, ``tls/``).
 
     Port 0 (any free port) is accepted for listen endpoints only.
 
@@ -75,7 +75,7 @@ def validate_endpoint(endpoint: str, *, listen: bool = False) -> str:
     """
     match = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
     if match is None:
-        expected = "expected tcp/HOST:PORT or udp/HOST:PORT"
+        expected = "expected tcp/HOST:PORT, udp/HOST:PORT or tls/HOST:PORT"
         raise ValueError(f"bad zenoh endpoint {endpoint!r}: {expected}")
     port = int(match["port"])
     if port > 65535 or (port == 0 and not listen):

@@ -23,6 +23,7 @@ COMMANDS = {
     "world": "world.process",
     "agent": "agent.process",
     "router": "cli.router",
+    "keys": "cli.keys",
     "faults": "cli.faults",
     "formation": "cli.formation",
     "drive": "cli.drive",

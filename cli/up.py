@@ -13,6 +13,7 @@ from bus.session import add_time_mode_argument, free_tcp_port, install_signal_ha
 from cli.args import local_endpoint, output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
+from model.errors import UsageError
 from model.scenario import load_scenario, with_duration
 from recording.rerun_log import VIEWER_MODES
 
@@ -30,6 +31,8 @@ class UpConfig:
     viewer: str = "none"
     quiet: bool = False
     router: str | None = None  #: the router's endpoint (None: a free port on 127.0.0.1)
+    secure: bool = False  #: an identity per process, the router's access control
+    tls: bool = False  #: with secure: mutual TLS as well
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -52,13 +55,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--router", type=local_endpoint, default=None, metavar="ENDPOINT",
                    help="the router's endpoint, for operators (flexform drive, flexform "
                         "formation set --connect ENDPOINT; default: a free port on 127.0.0.1)")
+    p.add_argument("--secure", action="store_true",
+                   help="an identity per process (written to OUT/keys, OUT/observer.json5 for "
+                        "watching read-only) and the router's access control from the scenario "
+                        "(docs/security.md)")
+    p.add_argument("--tls", action="store_true",
+                   help="with --secure: mutual TLS on the router link as well")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=from_args)
 
 
 def from_args(args: argparse.Namespace) -> int:
+    if args.tls and not args.secure:
+        raise UsageError("--tls needs --secure")
     return main(UpConfig(args.scenario, args.out, args.time_mode, args.duration, args.seed,
-                         args.swarm, args.viewer, args.quiet, args.router))
+                         args.swarm, args.viewer, args.quiet, args.router, args.secure,
+                         args.tls))
 
 
 def main(config: UpConfig) -> int:
@@ -68,7 +80,8 @@ def main(config: UpConfig) -> int:
         scenario = with_duration(scenario, config.duration)
     if config.seed is not None:
         scenario = scenario.replace(seed=config.seed)
-    endpoint = config.router or f"tcp/127.0.0.1:{free_tcp_port()}"
+    proto = "tls" if config.tls else "tcp"
+    endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
           f"or flexform formation set --connect {endpoint} --swarm {config.swarm})",
           file=sys.stderr, flush=True)
@@ -76,7 +89,8 @@ def main(config: UpConfig) -> int:
     interrupted = False
     try:
         result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
-                           swarm=config.swarm, viewer=config.viewer, endpoint=endpoint)
+                           swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
+                           secure=config.secure, tls=config.tls)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
         result = None
@@ -89,4 +103,7 @@ def main(config: UpConfig) -> int:
     print(text)
     print(f"{scenario.duration:.1f} s simulated in {wall:.1f} s wall "
           f"({scenario.duration / wall:.1f}x); outputs in {config.out}")
+    if config.secure:
+        print(f"watch a secure run read-only with {config.out / 'observer.json5'} "
+              f"(docs/security.md)")
     return 0 if ok else 1

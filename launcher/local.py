@@ -28,6 +28,7 @@ from bus.session import (
     express_from_env,
     free_tcp_port,
 )
+from launcher.secure import KeyDir, prepare_run
 from model.result import EngineResult
 from model.scenario import Scenario, to_toml
 from recording.live import finish_recording, live_recorder
@@ -45,17 +46,19 @@ class LocalProcesses:
     the supervisor uses for the scenario's process faults."""
 
     def __init__(self, scenario_file: Path, endpoint: str, time_mode: str, log_dir: Path,
-                 swarm: str) -> None:
+                 swarm: str, keydir: KeyDir | None = None) -> None:
         self.scenario_file, self.endpoint, self.time_mode = scenario_file, endpoint, time_mode
-        self.log_dir, self.swarm = log_dir, swarm
+        self.log_dir, self.swarm, self.keydir = log_dir, swarm, keydir
         self.children: dict[str, subprocess.Popen] = {}
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def _argv(self, name: str) -> list[str]:
         base = [sys.executable, "-m", "cli"]
-        bus = ["--connect", self.endpoint, "--swarm", self.swarm]
+        # a secure run: each child's identity is a config file, never a password on argv
+        own = ["--config", str(self.keydir.process_config(name))] if self.keydir else []
+        bus = ["--connect", self.endpoint, "--swarm", self.swarm, *own]
         if name == "router":
-            return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm]
+            return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm, *own]
         common = [str(self.scenario_file), "--time-mode", self.time_mode, *bus]
         if name == "world":
             return [*base, "world", *common]
@@ -135,11 +138,14 @@ class Progress:
 def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | None = None,
               quiet: bool = True, *, swarm: str = "default",
               endpoint: str | None = None, viewer: str = "none",
-              live_recording: bool = False) -> EngineResult:
+              live_recording: bool = False, secure: bool = False,
+              tls: bool = False) -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
-    to ``out_dir`` (a temporary folder if None).
+    to ``out_dir`` (a temporary folder if None). ``secure``: every process
+    gets its own identity (keys/, observer.json5; launcher/secure.py) and the
+    router enforces the scenario's access control; ``tls`` adds mutual TLS.
     """
     import tempfile
 
@@ -149,16 +155,20 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
     out.mkdir(parents=True, exist_ok=True)
     scenario_file = out / "scenario.toml"
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
-    endpoint = endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
-    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm)
+    if tls and not secure:
+        raise ValueError("tls needs secure")
+    endpoint = endpoint or f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_tcp_port()}"
+    keydir = prepare_run(out, scenario, swarm, endpoint, tls) if secure else None
+    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir)
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)
     result = None
     try:
         procs.spawn("router")
+        own = str(keydir.process_config("supervisor")) if keydir else None
         node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm,
-                              express=express_from_env()), open_timeout=20)
+                              express=express_from_env(), config_file=own), open_timeout=20)
         try:
             sup = Supervisor(scenario, node, procs, progress, recorder, time_mode)
             sup.start()
