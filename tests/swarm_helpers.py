@@ -18,24 +18,34 @@ class SwarmRun:
     """``run_swarm`` in a background thread, with its endpoint known."""
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = "lockstep",
-                 swarm: str = "test") -> None:
+                 swarm: str = "test", secure: bool = False) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        self.swarm = swarm
+        self.swarm, self.out, self.secure = swarm, out, secure
         self.result: EngineResult | None = None
         self.error: BaseException | None = None
 
         def target() -> None:
             try:
                 self.result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm,
-                                        endpoint=self.endpoint)
+                                        endpoint=self.endpoint, secure=secure)
             except BaseException as err:  # re-raised in join()
                 self.error = err
         self.thread = threading.Thread(target=target, daemon=True)
         self.thread.start()
 
     def observer(self) -> Node:
-        return Node(BusConfig(mode="client", connect=(self.endpoint,), swarm=self.swarm),
-                    open_timeout=20)
+        """A client of the run; in a secure run with the observer's identity."""
+        return self.client("observer" if self.secure else None)
+
+    def client(self, identity: str | None) -> Node:
+        """A client with ``identity``'s config from the run's keys/ (None: no credentials)."""
+        config = None
+        if identity is not None:
+            done = self.out / "observer.json5"  # written after every identity
+            assert wait_until(done.exists, timeout=30), f"{done} never appeared"
+            config = str(self.out / "keys" / f"{identity}.json5")
+        return Node(BusConfig(mode="client", connect=(self.endpoint,), swarm=self.swarm,
+                              config_file=config), open_timeout=20)
 
     def join(self, timeout: float = 240.0) -> EngineResult:
         self.thread.join(timeout)
