@@ -27,6 +27,7 @@ from model.scenario import load_scenario  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "docker-compose.yml"
 FAULTS = ROOT / "docker-compose.faults.yml"
+SECURE = ROOT / "docker-compose.secure.yml"
 #: the image's WORKDIR; compose mounts ./scenarios and ./runs under it
 WORKDIR = "/opt/flexform"
 ROBOT_SERVICE = re.compile(r"^robot(.+)$")
@@ -63,7 +64,7 @@ def merged(*paths: Path) -> dict:
     return interpolate(out)
 
 
-CONFIGS = {"plain": (BASE,), "faults": (BASE, FAULTS)}
+CONFIGS = {"plain": (BASE,), "faults": (BASE, FAULTS), "secure": (BASE, SECURE)}
 
 
 @pytest.fixture(params=sorted(CONFIGS))
@@ -95,7 +96,7 @@ def scenario_file(args) -> Path:
 
 def endpoint_host(endpoint: str) -> str:
     proto, _, rest = endpoint.partition("/")
-    assert proto == "tcp", endpoint
+    assert proto in ("tcp", "tls"), endpoint
     return rest.rsplit(":", 1)[0]
 
 
@@ -103,12 +104,30 @@ def endpoint_host(endpoint: str) -> str:
 
 
 def test_files_parse_without_name_or_version_key():
-    for path in (BASE, FAULTS):
+    for path in (BASE, FAULTS, SECURE):
         doc = load(path)
         assert isinstance(doc, dict) and "services" in doc, path
         # docker-compose 1.29 rejects a top-level name:, compose v2 warns on version:
         assert "name" not in doc and "version" not in doc, path
     assert set(load(FAULTS)["services"]) <= set(load(BASE)["services"])
+    assert set(load(SECURE)["services"]) <= set(load(BASE)["services"])
+
+
+def test_secure_override_gives_every_process_its_own_identity_over_tls():
+    services = swarm_services(merged(BASE, SECURE))
+    for name, service in services.items():
+        args = parse(service)
+        robot = ROBOT_SERVICE.match(name)
+        identity = f"robot-{robot.group(1)}" if robot else name
+        assert args.config == f"keys/{identity}.json5", (name, args.config)
+        assert f"./keys:{WORKDIR}/keys:ro" in service["volumes"], name
+        endpoints = args.listen if name == "router" else args.connect
+        assert all(e.startswith("tls/127.0.0.1:") for e in endpoints), (name, endpoints)
+    # `flexform keys init keys ...` writes exactly the files the services name
+    from launcher.secure import identities
+    scenario = load_scenario(ROOT / "scenarios" / "compose-demo.toml")
+    named = {Path(parse(s).config).stem for s in services.values()}
+    assert named == {"router", *identities(scenario)} - {"observer"}
 
 
 def test_services(config):
