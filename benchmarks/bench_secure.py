@@ -139,8 +139,9 @@ def p2_secure(duration: float, repeats: int) -> None:
           f"({scenario.ticks} ticks), median of {repeats} interleaved runs:")
     for variant in VARIANTS:
         loop = statistics.median(loops[variant])
+        each = ", ".join(f"{x:.2f}" for x in loops[variant])
         print(f"   {variant:7s} loop {loop:6.2f} s -> {duration / loop:5.1f} sim s per wall s  "
-              f"(ratio to plain {loop / plain:.2f}; runs {', '.join(f'{x:.2f}' for x in loops[variant])})")
+              f"(ratio to plain {loop / plain:.2f}; runs {each})")
 
 
 def main() -> None:
