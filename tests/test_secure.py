@@ -155,6 +155,21 @@ def test_forged_state_and_observer_puts_are_refused_at_the_router(router):
     assert [decode(p, "state").robot for p in heard_by_sup] == ["3"]
 
 
+def test_the_observer_cannot_pose_as_an_agent(router):
+    observer, supervisor = router.identity("observer"), router.identity("supervisor")
+    seen: list[str] = []
+    supervisor.liveliness().declare_subscriber(K.all_alive("agent"),
+                                               lambda s: seen.append(str(s.key_expr)))
+    token = observer.liveliness().declare_token(K.alive("agent", "3"))
+    robot1 = router.identity("robot-1")
+    own = robot1.liveliness().declare_token(K.alive("agent", "1"))
+    assert wait_until(lambda: K.alive("agent", "1") in seen, timeout=5)
+    time.sleep(0.3)
+    assert seen == [K.alive("agent", "1")]
+    token.undeclare()
+    own.undeclare()
+
+
 def test_the_observer_reads_everything_and_asks_for_status(router):
     robot1, observer = router.identity("robot-1"), router.identity("observer")
     seen = _collect(observer, f"{K.root}/**")
@@ -208,6 +223,11 @@ def test_keys_init_rotates_with_force(tmp_path, capsys):
 # --- flexform up --secure -------------------------------------------------------------
 
 
+def test_up_tls_needs_secure(tmp_path, capsys):
+    assert main(["up", str(SCENARIO1), "--tls", "--out", str(tmp_path / "o")]) == 2
+    assert "--tls needs --secure" in capsys.readouterr().err
+
+
 def _forge_until_done(run: SwarmRun, stop: threading.Event, refused: list[int]) -> None:
     """Robot 3's identity puts forged robot-2 states at every tick it might use."""
     forger = run.client("robot-3")
@@ -225,6 +245,7 @@ def _forge_until_done(run: SwarmRun, stop: threading.Event, refused: list[int]) 
 def test_secure_lockstep_equals_engine_while_robot_3_forges_robot_2(tmp_path):
     scenario = with_duration(load_scenario(SCENARIO1), 12.0)
     run = SwarmRun(scenario, tmp_path / "run", swarm=SWARM, secure=True)
+    raw, raw_keys = _raw_observer(run)
     observer = run.observer()
     heard = []
     observer.session.declare_subscriber(
@@ -238,13 +259,34 @@ def test_secure_lockstep_equals_engine_while_robot_3_forges_robot_2(tmp_path):
         stop.set()
         forger.join(10)
         observer.close()
+        raw.close()
+    assert {K.state("1"), K.odom("4"), K.truth()} <= set(raw_keys)
     assert sent[0] > 100
     assert heard and 50.0 not in heard  # robot 2's real states only, at the observer
     engine = simulate(scenario)
     for name in ("x", "y", "theta", "e_l"):
         np.testing.assert_allclose(result.data[name][0], engine.data[name][0], atol=1e-6,
                                    err_msg=name)
-    assert (tmp_path / "run" / "observer.json5").exists()
+
+
+
+def _raw_observer(run: SwarmRun) -> tuple[object, list[str]]:
+    """observer.json5 alone, as any zenoh tool would use it (no flexform code)."""
+    import zenoh
+
+    path = run.out / "observer.json5"
+    assert wait_until(path.exists, timeout=30)
+    deadline = time.monotonic() + 30
+    while True:  # the router may not listen yet
+        try:
+            session = zenoh.open(zenoh.Config.from_file(str(path)))
+            break
+        except zenoh.ZError:
+            assert time.monotonic() < deadline, "observer.json5 never connected"
+            time.sleep(0.2)
+    keys: list[str] = []
+    session.declare_subscriber(f"{K.root}/**", lambda s: keys.append(str(s.key_expr)))
+    return session, keys
 
 
 @pytest.mark.slow
