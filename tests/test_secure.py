@@ -310,3 +310,15 @@ def test_secure_run_robots_3_and_4_reattach_when_robot_2_dies(tmp_path):
         node.close()
     result = run.join()
     np.testing.assert_allclose(result.data["x"][0], simulate(scenario).data["x"][0], atol=1e-6)
+
+
+def test_relative_key_folder_works_from_its_working_directory(tmp_path, monkeypatch):
+    """As in compose: `flexform keys init keys` in the repo, mounted at ./keys."""
+    monkeypatch.chdir(tmp_path)
+    r = _Router(Path("keys"), tls=True)
+    try:
+        conf = json.loads(Path("keys/robot-1.json5").read_text())
+        assert conf["transport"]["link"]["tls"]["connect_certificate"] == "keys/robot-1.pem"
+        r.identity("robot-1")
+    finally:
+        r.close()
