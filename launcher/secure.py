@@ -122,8 +122,10 @@ class _CA:
         self.cert = (
             self._builder(_name("flexform CA"), self.key.public_key())
             .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-            .add_extension(x509.KeyUsage(False, False, False, False, False, True, True, False,
-                                         False), critical=True)
+            .add_extension(x509.KeyUsage(
+                digital_signature=False, content_commitment=False, key_encipherment=False,
+                data_encipherment=False, key_agreement=False, key_cert_sign=True, crl_sign=True,
+                encipher_only=False, decipher_only=False), critical=True)
             .sign(self.key, hashes.SHA256()))
 
     def _builder(self, subject: x509.Name, public_key: ec.EllipticCurvePublicKey
