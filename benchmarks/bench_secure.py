@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from msgspec.structs import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +43,7 @@ VARIANTS = ("plain", "secure", "tls")
 
 ECHO = r"""
 import sys, time
-from dataclasses import replace
+from msgspec.structs import replace
 from bus.codec import decode
 from bus.node import Node
 from bus.session import BusConfig
