@@ -23,8 +23,9 @@ import subprocess
 import sys
 import tempfile
 import time
-from msgspec.structs import replace
 from pathlib import Path
+
+from msgspec.structs import replace
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
