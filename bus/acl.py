@@ -25,7 +25,7 @@ from bus.keys import REF_ID, Keys
 ROBOT_USER_PREFIX = "robot-"
 """A robot's user name is ``robot-<id>``."""
 
-SERVICE_USERS = ("world", "supervisor", "observer")
+SERVICE_USERS = ("world", "supervisor", "observer", "operator")
 """The user names of the other identities."""
 
 
@@ -156,8 +156,9 @@ def supervisor_grant(keys: Keys, robot_ids: Iterable[str]) -> Grant:
     ids = tuple(robot_ids)
     return Grant(
         user="supervisor",
-        writes=(keys.plan(), keys.reference(), keys.faults()),
-        reads=(keys.clock(), keys.all_states(), keys.truth(), keys.faults()),  # robot/*/state
+        writes=(keys.plan(), keys.reference(), keys.faults(), keys.operator()),
+        reads=(keys.clock(), keys.all_states(), keys.truth(), keys.faults(),  # robot/*/state
+               keys.request()),
         tokens=(keys.alive("supervisor", "supervisor"),),
         watches=(keys.all_alive("agent"), keys.all_alive("world")),
         asks=(*(keys.status(r) for r in ids), keys.status("world")),
@@ -172,11 +173,19 @@ def observer_grant(keys: Keys) -> Grant:
                  discovers=(every,))
 
 
+def operator_grant(keys: Keys) -> Grant:
+    """The operator (``flexform drive``, ``flexform formation set``): asks the
+    supervisor on ctl/request and hears its answers and status on ctl/operator;
+    it steers only through the supervisor, which applies the scenario's limits."""
+    return Grant(user="operator", writes=(keys.request(),), reads=(keys.operator(),),
+                 discovers=(_every(keys),))
+
+
 def swarm_grants(keys: Keys, upstreams: Mapping[str, Iterable[str]]) -> list[Grant]:
     """Every identity of a swarm whose robots may listen to ``upstreams[id]``."""
     ids = list(upstreams)
     return [*(robot_grant(keys, r, upstreams[r]) for r in ids), world_grant(keys, ids),
-            supervisor_grant(keys, ids), observer_grant(keys)]
+            supervisor_grant(keys, ids), observer_grant(keys), operator_grant(keys)]
 
 
 # --- config blocks ---------------------------------------------------------------------

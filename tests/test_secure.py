@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, wait_until
 
-from bus.acl import observer_grant, robot_grant
+from bus.acl import observer_grant, operator_grant, robot_grant, supervisor_grant
 from bus.codec import StateMsg, decode, encode
 from bus.keys import REF_ID, Keys
 from bus.session import BusConfig, BusError, free_tcp_port, open_session
@@ -67,6 +67,14 @@ def test_a_robot_writes_only_its_own_keys_and_the_observer_nothing():
     assert not obs.writes and not obs.tokens and not obs.serves
 
 
+def test_the_operator_only_asks_the_supervisor():
+    """drive / formation set: a request out, the supervisor's answers in; nothing else."""
+    op, sup = operator_grant(K), supervisor_grant(K, ["1", "2"])
+    assert op.writes == (K.request(),) and op.reads == (K.operator(),)
+    assert not op.tokens and not op.serves and not op.asks
+    assert K.request() in sup.reads and K.operator() in sup.writes
+
+
 def test_key_folder_is_private_and_refuses_to_overwrite(tmp_path):
     scenario = load_scenario(SCENARIO1)
     keydir = init_keys(tmp_path / "k", scenario, SWARM)
@@ -75,6 +83,7 @@ def test_key_folder_is_private_and_refuses_to_overwrite(tmp_path):
         assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
     names = {f.name for f in keydir.path.glob("*.json5")}
     assert names == {"router.json5", "world.json5", "supervisor.json5", "observer.json5",
+                     "operator.json5",
                      *(f"robot-{r}.json5" for r in scenario.robot_ids)}
     with pytest.raises(FileExistsError):
         init_keys(tmp_path / "k", scenario, SWARM)
@@ -322,3 +331,17 @@ def test_relative_key_folder_works_from_its_working_directory(tmp_path, monkeypa
         r.identity("robot-1")
     finally:
         r.close()
+
+
+def test_the_operator_reaches_the_supervisor_and_nothing_else(router):
+    operator, supervisor = router.identity("operator"), router.identity("supervisor")
+    observer = router.identity("observer")
+    asked = _collect(supervisor, K.request())
+    seen = _collect(observer, f"{K.root}/**")
+    time.sleep(0.5)  # subscriptions reach the router and the publishers
+    operator.put(K.state("2"), b"steer robot 3 myself")
+    operator.put(K.reference(), b"a reference of my own")
+    operator.put(K.request(), b"faster, please")
+    assert wait_until(lambda: len(asked) >= 1, timeout=5)
+    time.sleep(0.5)
+    assert asked == [b"faster, please"] and seen == [b"faster, please"]
