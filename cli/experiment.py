@@ -6,28 +6,34 @@ import argparse
 import sys
 from pathlib import Path
 
+from bus.session import install_signal_handlers
 from cli.args import output_dir, whole
+from experiment.executor import Executor
 from experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
 from experiment.spec import SpecError, load_spec
 
 
 def main(config: argparse.Namespace) -> int:
+    executor = Executor(jobs=config.jobs, cluster=config.cluster, scheduler=config.scheduler)
+    # SIGTERM -> SystemExit, so that a local Dask cluster and a process pool are shut down
+    install_signal_handlers()
     if config.regenerate_docs:
         from experiment.docs import regenerate_docs
         if config.spec is not None:
             raise SpecError("--regenerate-docs runs every spec under --specs; give no SPEC")
         regenerate_docs(Path(config.specs), Path(config.out or DEFAULT_OUT_ROOT),
-                        Path(config.docs), jobs=config.jobs, quiet=config.quiet)
+                        Path(config.docs), executor=executor, quiet=config.quiet)
         return 0
     if config.spec is None:
         raise SpecError("SPEC: missing (an experiment spec .toml, or --regenerate-docs)")
     spec = load_spec(config.spec)
     out = Path(config.out) if config.out else DEFAULT_OUT_ROOT / spec.name
-    summary = run_experiment(spec, out, jobs=config.jobs, runner=config.runner, quiet=config.quiet,
-                             swarm_subset=config.swarm_subset)
+    summary = run_experiment(spec, out, runner=config.runner, quiet=config.quiet,
+                             swarm_subset=config.swarm_subset, executor=executor)
     if not config.quiet:
         print(f"{spec.name}: {summary.trials} trials ({summary.ran} run now, "
-              f"{summary.skipped} already done) in {summary.seconds:.1f} s; swarm: "
+              f"{summary.skipped} already done) in {summary.seconds:.1f} s on "
+              f"{executor.describe()}; swarm: "
               f"{summary.swarm}; report: {summary.report}", file=sys.stderr)
     return 0
 
@@ -44,6 +50,13 @@ def add_parser(subparsers) -> None:
                         "--regenerate-docs the root of the runs)")
     p.add_argument("--jobs", type=whole(0), default=1,
                    help="worker processes for engine batches (default 1)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--cluster", metavar="local:N",
+                       help="run engine batches on a local Dask cluster of N worker processes "
+                            "(127.0.0.1 only; shut down with the command)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="run engine batches on a running Dask scheduler's workers (each "
+                            "with flexform installed)")
     p.add_argument("--runner", choices=RUNNERS, default="engine",
                    help="engine: every trial in the in-process engine, plus the spec's swarm "
                         "subset as real processes; swarm: every trial as real processes")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from experiment.executor import Executor
 from experiment.report import DOC_INTRO, draw_figures, render, results_header, write_report
 from experiment.run import run_experiment
 from experiment.spec import SpecError, load_spec
@@ -12,7 +13,7 @@ from experiment.store import ResultsStore
 
 
 def regenerate_docs(spec_dir: Path, out_root: Path, docs: Path, *, jobs: int = 1,
-                    quiet: bool = False) -> Path:
+                    quiet: bool = False, executor: Executor | None = None) -> Path:
     specs = sorted(spec_dir.glob("*.toml"))
     if not specs:
         raise SpecError(f"{spec_dir}: no experiment specs (*.toml) there")
@@ -22,7 +23,8 @@ def regenerate_docs(spec_dir: Path, out_root: Path, docs: Path, *, jobs: int = 1
     for path in specs:
         spec = load_spec(path)
         out = out_root / spec.name
-        summary = run_experiment(spec, out, jobs=jobs, quiet=quiet, report=False)
+        summary = run_experiment(spec, out, jobs=jobs, quiet=quiet, report=False,
+                                 executor=executor)
         store = ResultsStore.open(out / "results.csv", list(results_header(spec)))
         made = draw_figures(spec, out, store)
         shown = {}

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from experiment import breaking
+from experiment.grid import AXIS_LABELS, axis_text, setting_text
 from experiment.spec import AXES, ExperimentSpec, GridPoint
 from experiment.store import ResultsStore, trace_path
 
@@ -37,10 +39,6 @@ DEGRADATION_ROWS = (("rms_e_l", "RMS e_l [m]\n(robots' own view)"),
                     ("rms_e_true", "RMS e_true [m]\n(against true upstream)"),
                     ("within", "time within tol.\n(e_l)"),
                     ("within_true", "time within tol.\n(e_true)"))
-AXIS_LABELS = {"drop": "drop rate", "latency": "latency [s]", "jitter": "jitter [s]",
-               "burst_length": "mean loss burst [msgs]", "noise": "noise [m, m/s]",
-               "down": "link down [s]", "links": "links", "process": "process faults"}
-
 
 def _figure(size: tuple[float, float]):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -89,13 +87,7 @@ def _cell(values: np.ndarray, fmt: str = ".3f", nan_note: str = "–") -> str:
     return text + (f" ({missing}× {nan_note})" if missing else "")
 
 
-def _axis_value(point: GridPoint, axis: str) -> str:
-    value = point.params()[axis]
-    if axis == "noise" and value == "":
-        return "base"
-    if axis == "down" and value == "":
-        return "none"
-    return f"{value:g}" if isinstance(value, float) else str(value)
+_axis_value = axis_text
 
 
 # ---------------------------------------------------------------- figures
@@ -280,9 +272,12 @@ def describe(spec: ExperimentSpec) -> list[str]:
              f"t = {spec.settle:g} s; tolerance {spec.tolerance:g} m"]
     for axis in AXES:
         values = spec.axes[axis]
-        if axis == "links":
+        if axis == "links" or (axis == "set" and values == ((),)):
             continue
-        if axis == "process":
+        if axis == "set":
+            text = "; ".join(", ".join(f"`{k} = {setting_text(v)}`" for k, v in combo)
+                             for combo in values)
+        elif axis == "process":
             text = "; ".join(f"**{a.label}**" + (": " + ", ".join(
                 f"{f.action} robot {f.target} at {f.at:g} s" +
                 (f" for {f.duration:g} s" if f.duration else "") for f in a.faults)
@@ -325,6 +320,9 @@ def render(spec: ExperimentSpec, store: ResultsStore, figures: dict[str, str], s
         lines += [f"![degradation: {spec.name}]({figures['degradation']})", ""]
     if "recovery" in figures:
         lines += [f"![recovery: {spec.name}]({figures['recovery']})", ""]
+    lines += [f"{h}# Breaking point", "", *breaking.summary(spec, rows), ""]
+    if "breaking" in figures:
+        lines += [f"![breaking point: {spec.name}]({figures['breaking']})", ""]
     lines += ["Per grid point, median [10 %, 90 %] over seeds; e_l and e_θ after "
               f"t = {spec.settle:g} s; within tol. = fraction of that time every robot has "
               f"e_l < {spec.tolerance:g} m; messages summed over the robots of a trial.", ""]
@@ -346,6 +344,8 @@ def draw_figures(spec: ExperimentSpec, out: Path, store: ResultsStore) -> dict[s
         made["degradation"] = out / "degradation.png"
     if recovery_figure(spec, out, out / "recovery.png"):
         made["recovery"] = out / "recovery.png"
+    if breaking.figure(spec, rows, out / "breaking.png"):
+        made["breaking"] = out / "breaking.png"
     return made
 
 
@@ -399,6 +399,5 @@ time (the start-up transient left out):
 
 
 def results_header(spec: ExperimentSpec) -> list[str]:
-    from experiment.metrics import metric_columns
-    from experiment.store import columns
-    return columns(metric_columns(spec.base.robot_ids))
+    from experiment.store import spec_columns
+    return spec_columns(spec)

@@ -4,7 +4,8 @@ A spec (scenarios/experiments/README.md) names a base scenario, a grid of
 link and process faults, noise levels and seeds. Every grid point is one
 scenario; its seeds run as one batch of the in-process engine
 (:func:`engine.simulate.simulate`, seeds vectorized), batches in parallel
-over ``--jobs`` worker processes (spawn). Each finished batch's rows go to
+over ``--jobs`` worker processes (spawn) or a Dask cluster
+(experiment/executor.py). Each finished batch's rows go to
 ``results.csv`` at once (experiment/store.py), so a sweep that
 is killed resumes where it stopped. The first ``swarm_subset`` grid points
 also run as the real distributed swarm in lockstep
@@ -18,20 +19,20 @@ rewrites docs/experiments.md and its figures.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from experiment.metrics import FIELDS, masked, metric_columns, trial_rows
+from experiment.executor import Executor
+from experiment.metrics import FIELDS, masked, trial_rows
 from experiment.spec import ExperimentSpec, GridPoint, SpecError, Trial
-from experiment.store import ResultsStore, columns, trace_path
+from experiment.store import ResultsStore, spec_columns, trace_path
 
 #: what runs the trials: the in-process engine, or real processes (launcher/local.py)
 RUNNERS = ("engine", "swarm")
@@ -141,16 +142,6 @@ def _clean_scenario(spec: ExperimentSpec, point: GridPoint):
     return spec.scenario(spec.clean_point(point)) if spec.fault_ends(point) else None
 
 
-def _results(batches: list[_Batch], jobs: int) -> Iterator[tuple[int, list[dict], float]]:
-    if jobs <= 1 or len(batches) <= 1:
-        for batch in batches:
-            yield run_batch(batch)
-        return
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(jobs, len(batches))) as pool:
-        yield from pool.imap_unordered(run_batch, batches)
-
-
 # ---------------------------------------------------------------- progress
 
 class Progress:
@@ -226,12 +217,16 @@ def run_swarm_trials(spec: ExperimentSpec, trials: Sequence[Trial], store: Resul
 
 def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, runner: str = "engine",
                    quiet: bool = False, swarm_subset: int | None = None,
-                   report: bool = True) -> Summary:
-    """Run (or resume) a sweep into ``out``; write figures and report.md."""
+                   report: bool = True, executor: Executor | None = None) -> Summary:
+    """Run (or resume) a sweep into ``out``; write figures and report.md.
+
+    Engine batches run on ``executor`` (experiment/executor.py; default: ``jobs``
+    local processes)."""
+    executor = executor if executor is not None else Executor(jobs=jobs)
     if runner not in RUNNERS:
         raise SpecError(f"--runner: must be one of {', '.join(RUNNERS)}, got {runner!r}")
     started = time.monotonic()
-    store = ResultsStore.open(out / RESULTS, columns(metric_columns(spec.base.robot_ids)))
+    store = ResultsStore.open(out / RESULTS, spec_columns(spec))
     done = store.done()
     ran = skipped = 0
     swarm_note = "not requested"
@@ -242,7 +237,7 @@ def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, runner: st
         progress = Progress(len(trials), spec.name, quiet)
         if todo < len(trials):
             progress.update(len(trials) - todo)
-        for _, rows, _ in _results(batches, jobs):
+        for _, rows, _ in executor.map(run_batch, batches):
             ran += store.append(rows)
             progress.update(len(rows))
         skipped = len(trials) - ran

@@ -3,213 +3,50 @@
 The format is documented in scenarios/experiments/README.md. :func:`load_spec`
 validates everything and raises :class:`SpecError` (a ScenarioError, so the
 CLI prints it as one line and exits 2) naming the spec file and the field.
-:meth:`ExperimentSpec.points` expands the grid into :class:`GridPoint`
-values, each with the scenario it runs; a :class:`Trial` is a point and a
-seed, identified by a stable hash of everything that decides its row.
+The grid, its points and trials live in experiment/grid.py (re-exported here).
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from model.links import REFERENCE, FaultSpecError, LinkFault, MeasurementNoise
+from experiment.grid import (
+    ALL_LINKS,
+    AXES,
+    DEFAULT_HOLD,
+    DEFAULT_SETTLE,
+    DEFAULT_TOLERANCE,
+    TOP_KEYS,
+    ExperimentSpec,
+    GridPoint,
+    ProcessAlternative,
+    Settings,
+    SpecError,
+    Trial,
+    burst_params,
+)
+from model.links import REFERENCE, FaultSpecError, LinkFault
 from model.scenario import (
     PROCESS_ACTIONS,
     ProcessFault,
     Scenario,
     ScenarioError,
     load_scenario,
+    parse_scenario,
     read_toml,
 )
 
-#: default "within formation" tolerance on every robot's e_l [m]
-DEFAULT_TOLERANCE = 0.2
-#: default start of the settled period the metrics cover [s]
-DEFAULT_SETTLE = 20.0
-#: the links a grid disturbs unless told otherwise: every data-plane link,
-#: the reference's link to the formation leader included
-ALL_LINKS = "*->*"
-#: order in which grid axes nest; the last varies fastest
-AXES = ("links", "process", "noise", "down", "burst_length", "jitter", "latency", "drop")
-TOP_KEYS = {"name", "description", "base", "duration", "seeds", "tolerance", "settle",
-            "swarm_subset", "swarm_seeds", "reading", "window", "grid"}
-
-
-class SpecError(ScenarioError):
-    """An experiment spec is invalid; ``str(err)`` is one line: 'file: field: reason'."""
-
-
-@dataclass(frozen=True)
-class ProcessAlternative:
-    """One value of the grid's process-fault axis: a label and its faults."""
-
-    label: str
-    faults: tuple[ProcessFault, ...] = ()
-
-
-@dataclass(frozen=True)
-class GridPoint:
-    """One combination of the grid's axes (``index`` in grid order)."""
-
-    index: int
-    links: tuple[str, ...]
-    process: ProcessAlternative
-    noise: float | None  #: position/velocity amplitude; None: the base scenario's
-    down: tuple[float, float] | None
-    burst_length: float
-    jitter: float
-    latency: float
-    drop: float
-
-    def params(self) -> dict[str, Any]:
-        """The point's parameters as plain values (the CSV's parameter columns)."""
-        return {
-            "links": ";".join(self.links),
-            "process": self.process.label,
-            "noise": "" if self.noise is None else self.noise,
-            "down": "" if self.down is None else f"{self.down[0]:g}-{self.down[1]:g}",
-            "burst_length": self.burst_length,
-            "jitter": self.jitter,
-            "latency": self.latency,
-            "drop": self.drop,
-        }
-
-    def canonical(self) -> dict[str, Any]:
-        """Everything about the point that decides a trial's outcome (for ids)."""
-        return {
-            "links": list(self.links),
-            "process": [[f.action, f.target, f.at, f.duration] for f in self.process.faults],
-            "noise": self.noise, "down": list(self.down) if self.down else None,
-            "burst_length": self.burst_length, "jitter": self.jitter,
-            "latency": self.latency, "drop": self.drop,
-        }
-
-
-@dataclass(frozen=True)
-class Trial:
-    point: GridPoint
-    seed: int
-    mode: str  #: "engine" or "swarm"
-    id: str
-
-
-@dataclass(frozen=True)
-class ExperimentSpec:
-    name: str
-    description: str
-    path: Path
-    base_path: Path
-    base: Scenario
-    seeds: tuple[int, ...]
-    tolerance: float
-    settle: float
-    window: tuple[float, float]
-    axes: dict[str, tuple]
-    swarm_points: tuple[int, ...]
-    swarm_seeds: int
-    reading: str
-    fingerprint: str  #: hash of the base scenario's resolved content and metric settings
-
-    @property
-    def size(self) -> int:
-        return math.prod(len(v) for v in self.axes.values())
-
-    def points(self) -> list[GridPoint]:
-        values = itertools.product(*(self.axes[a] for a in AXES))
-        return [GridPoint(i, *combo) for i, combo in enumerate(values)]
-
-    def varying(self) -> list[str]:
-        """Axes with more than one value."""
-        return [a for a in AXES if len(self.axes[a]) > 1]
-
-    def trial_id(self, point: GridPoint, seed: int, mode: str) -> str:
-        key = json.dumps({"spec": self.fingerprint, "point": point.canonical(), "seed": seed,
-                          "mode": mode}, sort_keys=True)
-        return hashlib.sha256(key.encode()).hexdigest()[:16]
-
-    def trials(self, mode: str = "engine") -> list[Trial]:
-        return [Trial(p, s, mode, self.trial_id(p, s, mode))
-                for p in self.points() for s in self.seeds]
-
-    def swarm_trials(self) -> list[Trial]:
-        points = self.points()
-        return [Trial(points[i], s, "swarm", self.trial_id(points[i], s, "swarm"))
-                for i in self.swarm_points for s in self.seeds[:self.swarm_seeds]]
-
-    def scenario(self, point: GridPoint) -> Scenario:
-        """The base scenario with the point's faults and noise."""
-        start, end = self.window
-        faults = list(self.base.link_faults)
-        if point.drop or point.latency or point.jitter or point.burst_length:
-            burst = burst_params(point.drop, point.burst_length)
-            for link in point.links:
-                faults.append(LinkFault(link=link, start=start, end=end,
-                                        latency=point.latency, jitter=point.jitter, **burst))
-        if point.down is not None:
-            for link in point.links:
-                faults.append(LinkFault(link=link, start=point.down[0], end=point.down[1],
-                                        down=True))
-        noise = self.base.noise
-        if point.noise is not None:
-            noise = MeasurementNoise(position=point.noise, velocity=point.noise,
-                                     angular=noise.angular, heading=noise.heading)
-        return self.base.replace(link_faults=tuple(faults), noise=noise,
-                                 process_faults=self.base.process_faults + point.process.faults)
-
-    def clean_point(self, point: GridPoint) -> GridPoint:
-        """The point with every fault removed (same links and noise)."""
-        from dataclasses import replace
-        return replace(point, process=ProcessAlternative("none"), down=None, burst_length=0.0,
-                       jitter=0.0, latency=0.0, drop=0.0)
-
-    def fault_ends(self, point: GridPoint) -> list[float]:
-        """Ends of the point's faults before the end of the run."""
-        duration = self.base.duration
-        return sorted({e for _, e in self.fault_intervals(point) if e < duration - 1e-9})
-
-    def fault_intervals(self, point: GridPoint) -> list[tuple[float, float]]:
-        """[start, end) of each of the point's faults that starts inside the run, sorted;
-        end = the run's duration for a fault that lasts to the end, end = start for a
-        restart."""
-        duration = self.base.duration
-        out = []
-        if point.drop or point.latency or point.jitter or point.burst_length:
-            out.append(self.window)
-        if point.down is not None:
-            out.append(point.down)
-        for f in point.process.faults:
-            if f.action == "restart":
-                out.append((f.at, f.at))
-            else:
-                out.append((f.at, duration if f.duration is None else f.at + f.duration))
-        return sorted((s, min(e, duration)) for s, e in out if s < duration)
-
-
-def burst_params(drop: float, burst_length: float) -> dict[str, float]:
-    """LinkFault loss fields for a mean loss rate and a mean loss-burst length.
-
-    ``burst_length`` 0: independent losses with probability ``drop``. Else a
-    Gilbert-Elliott chain that loses every message in the bad state and
-    stays there ``burst_length`` messages on average: exit = 1/L and
-    enter = p / (L (1 - p)), so the stationary loss rate is p. L = 1/(1-p)
-    is the same process as independent loss; longer L is burstier.
-    """
-    if burst_length == 0 or drop == 0:
-        return {"drop": drop}
-    if drop >= 1.0:
-        return {"drop": 1.0}
-    exit_ = 1.0 / burst_length
-    return {"burst_enter": drop * exit_ / (1.0 - drop), "burst_exit": exit_, "burst_loss": 1.0}
-
-
-# ---------------------------------------------------------------- parsing
+__all__ = ["AXES", "ExperimentSpec", "GridPoint", "ProcessAlternative", "SpecError", "Trial",
+           "burst_params", "load_spec", "parse_spec"]
+#: scenario keys a ``[grid.set]`` axis may not change (the spec's own fields decide them)
+FIXED_KEYS = ("duration", "dt", "robots", "reference", "phases", "faults")
 
 class _Fields:
     """Typed access to the spec's tables with errors naming file and field."""
@@ -284,7 +121,11 @@ def parse_spec(raw: Mapping[str, Any], path: Path) -> ExperimentSpec:
         raise f.fail("settle", f"must be before the end of the run ({base.duration:g} s), "
                                f"got {settle:g}")
     window = _window(f, raw.get("window", {}), base.duration)
-    axes = _grid(f, raw.get("grid", {}), base, window)
+    grid = raw.get("grid", {})
+    axes = _grid(f, {k: v for k, v in grid.items() if k != "set"}
+                 if isinstance(grid, Mapping) else grid, base, window)
+    axes["set"], variants = _set_axis(f, grid.get("set") if isinstance(grid, Mapping) else None,
+                                      base_path, base.duration)
     size = math.prod(len(v) for v in axes.values())
     swarm_points = _swarm_points(f, raw.get("swarm_subset", 0), size)
     swarm_seeds = f.integer("swarm_seeds", raw.get("swarm_seeds", 1), low=1)
@@ -299,7 +140,7 @@ def parse_spec(raw: Mapping[str, Any], path: Path) -> ExperimentSpec:
         path=path, base_path=base_path, base=base, seeds=seeds, tolerance=tolerance,
         settle=settle, window=window, axes=axes, swarm_points=swarm_points,
         swarm_seeds=swarm_seeds, reading=f.text("reading", raw.get("reading", "")).strip(),
-        fingerprint=fingerprint)
+        fingerprint=fingerprint, variants=variants, hold=_hold(f, raw.get("breaking", {})))
 
 
 def _seeds(f: _Fields, value: Any) -> tuple[int, ...]:
@@ -464,3 +305,55 @@ def _swarm_points(f: _Fields, value: Any, size: int) -> tuple[int, ...]:
     if count > size:
         raise f.fail("swarm_subset", f"must not exceed the grid's {size} points, got {count}")
     return tuple(range(count))
+
+
+def _hold(f: _Fields, table: Any) -> float:
+    if not isinstance(table, Mapping):
+        raise f.fail("breaking", "must be a table with hold")
+    f.keys(table, {"hold"}, "breaking")
+    return f.number("breaking.hold", table.get("hold", DEFAULT_HOLD), low=1e-9, high=1.0)
+
+
+def _set_axis(f: _Fields, table: Any, base_path: Path, duration: float
+              ) -> tuple[tuple[Settings, ...], dict[Settings, Scenario]]:
+    """``[grid.set]``: dotted scenario keys, each with an array of values; the axis
+    is their product. Each combination is applied to the base scenario's TOML and
+    validated as a scenario file (an unknown key or a bad value is an error)."""
+    if table is None:
+        return ((),), {}
+    if not isinstance(table, Mapping) or not table:
+        raise f.fail("grid.set", 'must be a table of "dotted.key" = [values]')
+    choices = []
+    for key, values in table.items():
+        name = f'grid.set."{key}"'
+        parts = key.split(".")
+        if not all(parts) or parts[0] in FIXED_KEYS:
+            raise f.fail(name, f"must be a dotted scenario key outside {', '.join(FIXED_KEYS)} "
+                               f"(e.g. control.predict, gains.k_l)")
+        for i, v in enumerate(f.values(name, values)):
+            if not isinstance(v, bool | int | float | str):
+                raise f.fail(f"{name}[{i}]", f"must be a number, string or boolean, got {v!r}")
+        choices.append([(key, v) for v in values])
+    raw = read_toml(base_path, SpecError)
+    combos = tuple(tuple(c) for c in itertools.product(*choices))
+    variants = {}
+    for i, combo in enumerate(combos):
+        changed = copy.deepcopy(raw)
+        for key, value in combo:
+            _set_key(f, changed, key, value)
+        try:
+            sc = parse_scenario(changed, str(base_path))
+        except ScenarioError as err:
+            raise f.fail(f"grid.set (combination {i}: {dict(combo)})", str(err)) from None
+        variants[combo] = sc.replace(duration=duration)
+    return combos, variants
+
+
+def _set_key(f: _Fields, raw: dict, key: str, value: Any) -> None:
+    *tables, last = key.split(".")
+    node = raw
+    for name in tables:
+        node = node.setdefault(name, {})
+        if not isinstance(node, dict):
+            raise f.fail(f'grid.set."{key}"', f"{name} is not a table in the base scenario")
+    node[last] = value

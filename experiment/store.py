@@ -20,6 +20,7 @@ import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from experiment.metrics import metric_columns
 from experiment.spec import ExperimentSpec, GridPoint, SpecError
 
 KEY_COLUMNS = ("id", "spec", "point", "seed", "mode")
@@ -30,8 +31,13 @@ TEXT_COLUMNS = {"id", "spec", "mode", "links", "process", "down", "fault_ends", 
                 "recovery_clean"}
 
 
-def columns(metric_columns: Sequence[str]) -> list[str]:
-    return [*KEY_COLUMNS, *PARAM_COLUMNS, *metric_columns]
+def columns(metric_columns: Sequence[str], set_keys: Sequence[str] = ()) -> list[str]:
+    """results.csv's header: keys, the ``[grid.set]`` keys, the fault parameters, metrics."""
+    return [*KEY_COLUMNS, *set_keys, *PARAM_COLUMNS, *metric_columns]
+
+
+def spec_columns(spec: ExperimentSpec) -> list[str]:
+    return columns(metric_columns(spec.base.robot_ids), spec.set_keys)
 
 
 def _cell(value) -> str:
@@ -43,7 +49,7 @@ def _cell(value) -> str:
 
 
 def parse_cell(name: str, text: str):
-    if name in TEXT_COLUMNS:
+    if name in TEXT_COLUMNS or "." in name:  # dotted: a [grid.set] scenario key
         return text
     if text == "":
         return math.nan

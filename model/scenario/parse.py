@@ -94,12 +94,21 @@ def _omega(seg: TableReader) -> OmegaProfile:
     value = seg.table.get("omega", 0.0)
     if isinstance(value, Mapping):
         prof = seg.sub("omega", value)
+        if "sin" in value or "period" in value:
+            return _omega_sine(prof)
         prof.check_keys({"tanh", "t0"})
         scale = prof.number("tanh", low=-MAX_OMEGA, high=MAX_OMEGA, unit=" rad/s")
         return OmegaProfile(scale=scale,
                             t0=prof.number("t0", low=0.0))
     return OmegaProfile(constant=seg.number("omega", 0.0, low=-MAX_OMEGA, high=MAX_OMEGA,
                                             unit=" rad/s"))
+
+
+def _omega_sine(prof: TableReader) -> OmegaProfile:
+    """``{ sin = a, period = T }``: ω(t) = a sin(2π t / T), t the scenario's time."""
+    prof.check_keys({"sin", "period"})
+    return OmegaProfile(sine=prof.number("sin", low=-MAX_OMEGA, high=MAX_OMEGA, unit=" rad/s"),
+                        period=prof.number("period", low=1e-3, high=1e6, unit=" s"))
 
 
 def _reference(top: TableReader, duration: float) -> tuple[tuple[float, float, float],

@@ -6,12 +6,12 @@ scenarios/README.md.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from model.errors import UsageError
 from model.links import LinkFault, MeasurementNoise
+from model.omega import OmegaProfile
 from model.params import Gains
 
 PROCESS_ACTIONS = ("kill", "pause", "restart")
@@ -25,27 +25,6 @@ class ScenarioError(UsageError, ValueError):
 class Robot:
     id: str
     start: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class OmegaProfile:
-    """ω(t): a constant, or ``scale · tanh(t - t0)`` (paper scenario 2)."""
-
-    constant: float = 0.0
-    scale: float = 0.0
-    t0: float | None = None
-
-    def __call__(self, t: float) -> float:
-        if self.t0 is None:
-            return self.constant
-        return self.scale * math.tanh(t - self.t0)
-
-    def max_abs(self, t_from: float, t_to: float) -> float:
-        if self.t0 is None:
-            return abs(self.constant)
-        # tanh is monotonic: the largest |ω| is at an end of the interval
-        ends = (math.tanh(t_from - self.t0), math.tanh(t_to - self.t0))
-        return abs(self.scale) * max(abs(e) for e in ends)
 
 
 @dataclass(frozen=True)

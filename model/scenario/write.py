@@ -40,10 +40,8 @@ def to_toml(scenario: Scenario) -> str:
         out += ["", "[[robots]]", _kv("id", r.id), _kv("start", r.start)]
     out += ["", "[reference]", _kv("start", scenario.reference_start)]
     for s in scenario.segments:
-        omega: Any = (s.omega.constant if s.omega.t0 is None
-                      else {"tanh": s.omega.scale, "t0": s.omega.t0})
         out += ["", "[[reference.segments]]", _kv("until", s.until),
-                _kv("v", s.v), _kv("omega", omega)]
+                _kv("v", s.v), _kv("omega", s.omega.to_toml())]
     for p in scenario.phases:
         out += ["", "[[phases]]", _kv("name", p.name), _kv("start", p.start)]
         for g in p.subgroups:

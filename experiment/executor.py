@@ -1,0 +1,122 @@
+"""Where a sweep's engine batches run: in this process, a local process pool
+(``--jobs N``), or a Dask cluster (``--cluster local:N``, ``--scheduler ADDR``).
+
+Every executor runs the same :func:`experiment.run.run_batch` on the same
+batches, and a batch's rows depend only on the batch, so the rows are the
+same whichever runs them; only the order in which batches finish differs, and
+results.csv is keyed by trial id. The caller appends each finished batch at
+once (experiment/store.py), so resume works as with ``--jobs``.
+
+Dask: ``local:N`` starts a ``LocalCluster`` of N single-threaded worker
+processes whose scheduler, workers and nannies listen on 127.0.0.1 only
+(no dashboard), and closes it when the sweep ends, fails or is interrupted
+(SIGINT, or SIGTERM turned into SystemExit by the CLI). ``tcp://HOST:PORT``
+connects to a running scheduler (``dask scheduler`` / ``dask worker`` on
+real machines, each with flexform installed); the cluster is left running.
+A worker that dies mid-batch loses its batch; the scheduler hands it to
+another worker (up to ``distributed.scheduler.allowed-failures`` deaths per
+batch, default 3), and its rows are written once, when it finishes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import re
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from experiment.grid import SpecError
+
+_LOCAL = re.compile(r"^local:([1-9][0-9]{0,3})$")
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://\S+$")
+
+
+@dataclass(frozen=True)
+class Executor:
+    """How to run batches: ``jobs`` processes, or a Dask cluster."""
+
+    jobs: int = 1
+    cluster: str | None = None  #: "local:N"
+    scheduler: str | None = None  #: "tcp://HOST:PORT"
+
+    def __post_init__(self) -> None:
+        if self.cluster is not None and self.scheduler is not None:
+            raise SpecError("--cluster and --scheduler: give one of them")
+        if self.cluster is not None and not _LOCAL.match(self.cluster):
+            raise SpecError(f"--cluster: must be local:N (N workers, 1-9999), got "
+                            f"{self.cluster!r}")
+        if self.scheduler is not None and not _ADDRESS.match(self.scheduler):
+            raise SpecError(f"--scheduler: must be an address such as tcp://HOST:PORT, got "
+                            f"{self.scheduler!r}")
+
+    @property
+    def dask(self) -> bool:
+        return self.cluster is not None or self.scheduler is not None
+
+    def describe(self) -> str:
+        if self.cluster:
+            return f"dask {self.cluster}"
+        if self.scheduler:
+            return f"dask scheduler {self.scheduler}"
+        return f"--jobs {self.jobs}"
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        """``fn`` of every item, in the order they finish."""
+        if not items:
+            return iter(())
+        if self.dask:
+            return _dask_map(self, fn, items)
+        return _pool_map(self.jobs, fn, items)
+
+
+def _pool_map(jobs: int, fn: Callable, items: Sequence) -> Iterator:
+    if jobs <= 1 or len(items) <= 1:
+        for item in items:
+            yield fn(item)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(jobs, len(items))) as pool:
+        yield from pool.imap_unordered(fn, items)
+
+
+@contextlib.contextmanager
+def dask_client(executor: Executor) -> Iterator[Any]:
+    """A connected ``distributed.Client``; a local cluster lives as long as the block."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as err:  # a broken install: say so in one line
+        raise SpecError(f"--cluster/--scheduler need dask.distributed ({err})") from None
+    if executor.scheduler is not None:
+        try:
+            client = Client(executor.scheduler, timeout="10s")
+        except (OSError, TimeoutError) as err:
+            raise SpecError(f"--scheduler {executor.scheduler}: cannot connect ({err})") from None
+        with client:
+            yield client
+        return
+    n = int(_LOCAL.match(executor.cluster or "").group(1))
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      host="127.0.0.1", scheduler_port=0, dashboard_address=None,
+                      worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def _dask_map(executor: Executor, fn: Callable, items: Sequence) -> Iterator:
+    from distributed import as_completed
+
+    with dask_client(executor) as client:
+        # pure=False: a batch run twice (after a worker died) is the same work again,
+        # not a cached result; keys name the batch for the dashboard of a real cluster
+        run = uuid.uuid4().hex[:8]  # two sweeps on one scheduler never share a key
+        futures = [client.submit(fn, item, pure=False, key=f"flexform-batch-{run}-{i}")
+                   for i, item in enumerate(items)]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            client.cancel(futures)
