@@ -156,6 +156,12 @@ BAD_SPECS = [
     ("[[grid.process]]\nfaults = [{ action = 'pause', target = '2', at = 5.0 }]\n",
      "grid.process[0].faults[0].duration"),
     ("swarm_subset = 99\n", "swarm_subset"),
+    ("[grid.set]\n'duration' = [10.0]\n", 'grid.set."duration"'),
+    ("[grid.set]\n'control.predict' = []\n", 'grid.set."control.predict"'),
+    ("[grid.set]\n'control.predict' = [[true]]\n", 'grid.set."control.predict"[0]'),
+    ("[grid.set]\n'control..predict' = [true]\n", 'grid.set."control..predict"'),
+    ("[breaking]\nhold = 1.5\n", "breaking.hold"),
+    ("[breaking]\nlevel = 0.5\n", "breaking.level"),
 ]
 
 
@@ -197,3 +203,265 @@ def test_recovery_waits_until_out_of_tolerance_for_good():
     # the horizon is the next fault's start: the late excursion of row 2 is its doing
     rec = recovery_times(t, bad, ends=[2.0], starts=[1.0, 8.0], duration=10.0)
     assert rec[2, 0] == 1.0
+
+
+# ---------------------------------------------------------------- scenario-key axes
+
+SET_SPEC = f"""
+name = "set"
+base = "{BASE}"
+duration = 3.0
+seeds = 2
+settle = 1.0
+[grid]
+set = {{ "control.predict" = [true, false], "gains.k_l" = [1.5, 2.0] }}
+drop = [0.0, 0.5]
+"""
+
+
+def test_a_scenario_key_is_a_grid_axis(tmp_path):
+    spec = load_spec(write_spec(tmp_path, SET_SPEC))
+    assert spec.size == 8 and spec.set_keys == ("control.predict", "gains.k_l")
+    seen = set()
+    for p in spec.points():
+        sc = spec.scenario(p)
+        settings = dict(p.settings)
+        assert sc.control.predict is settings["control.predict"]
+        assert sc.gains.k_l == settings["gains.k_l"]
+        assert sc.duration == 3.0  # the spec's duration, not the base file's
+        assert p.params()["control.predict"] in ("true", "false")
+        seen.add((sc.control.predict, sc.gains.k_l, p.drop))
+    assert len(seen) == 8
+    # the set axis nests outermost: a settings combination's fault grid is contiguous
+    assert [dict(p.settings)["control.predict"] for p in spec.points()[:4]] == [True] * 4
+    assert len({t.id for t in spec.trials()}) == 16
+
+
+def test_specs_without_a_set_axis_keep_their_ids(tmp_path):
+    spec = load_spec(write_spec(tmp_path, SMALL))
+    assert all("set" not in p.canonical() for p in spec.points())
+    assert spec.set_keys == () and spec.axes["set"] == ((),)
+
+
+def test_an_unknown_scenario_key_is_a_one_line_error(tmp_path, capsys):
+    spec = write_spec(tmp_path, f'base = "{BASE}"\n[grid.set]\n"gains.k_x" = [1.0]\n')
+    assert cli_main.main(["experiment", str(spec), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and ": grid.set (combination 0" in err and "k_x" in err, err
+
+
+@pytest.mark.parametrize("flags", [["--cluster", "local:0"], ["--cluster", "remote:2"],
+                                   ["--scheduler", "localhost:8786"]])
+def test_bad_executor_flags_are_one_line_errors(tmp_path, capsys, flags):
+    spec = write_spec(tmp_path, SMALL)
+    assert cli_main.main(["experiment", str(spec), "--out", str(tmp_path / "o"), "--quiet",
+                          *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and flags[0] in err, err
+
+
+def test_cluster_and_scheduler_exclude_each_other(tmp_path):
+    spec = write_spec(tmp_path, SMALL)
+    with pytest.raises(SystemExit):
+        cli_main.main(["experiment", str(spec), "--cluster", "local:2",
+                       "--scheduler", "tcp://127.0.0.1:8786"])
+
+
+# ---------------------------------------------------------------- breaking point
+
+BREAK_SPEC = f"""
+name = "brk"
+base = "{BASE}"
+duration = 3.0
+seeds = 3
+settle = 1.0
+tolerance = 0.5
+[breaking]
+hold = 0.8
+[grid]
+set = {{ "control.predict" = [true, false] }}
+latency = [0.0, 0.5, 1.0]
+drop = [0.0, 0.5, 0.9]
+"""
+
+
+def _synthetic_rows(spec, within) -> dict[int, list[dict]]:
+    """Rows whose within_true is ``within(point)`` for every seed (seeds spread ±0.01)."""
+    return {p.index: [{"within_true": within(p) + d, "rms_e_true": 1.0 - within(p)}
+                      for d in (-0.01, 0.0, 0.01)] for p in spec.points()}
+
+
+def test_breaking_point_of_a_latency_x_loss_grid(tmp_path):
+    from experiment import breaking
+
+    spec = load_spec(write_spec(tmp_path, BREAK_SPEC))
+
+    def within(p):  # prediction on: breaks only at latency >= 1 s with 90 % loss
+        on = dict(p.settings)["control.predict"]
+        bad = (p.latency >= 1.0 and p.drop >= 0.9) if on else p.latency + p.drop >= 0.9
+        return 0.5 if bad else 0.95
+
+    rows = _synthetic_rows(spec, within)
+    assert breaking.holds(spec, rows[0]) is True
+    lines = breaking.summary(spec, rows)
+    on = next(line for line in lines if "control.predict = true" in line)
+    off = next(line for line in lines if "control.predict = false" in line)
+    assert "without drop it holds at every latency" in on
+    assert "latency 0 s: holds up to the largest drop" in on
+    assert "latency 1 s: breaks at drop ≥ 0.9" in on
+    assert "without drop the formation breaks at latency 1 s" in off
+    assert "latency 0 s: breaks at drop ≥ 0.9" in off
+    assert "latency 0.5 s: breaks at drop ≥ 0.5" in off
+    assert breaking.figure(spec, rows, tmp_path / "b.png")
+    assert (tmp_path / "b.png").stat().st_size > 5000
+
+
+def test_breaking_point_along_one_axis_and_none(tmp_path):
+    from experiment import breaking
+
+    text = BREAK_SPEC.replace("latency = [0.0, 0.5, 1.0]\n", "")
+    spec = load_spec(write_spec(tmp_path, text))
+    rows = _synthetic_rows(spec, lambda p: 0.5 if p.drop >= 0.5 else 0.95)
+    lines = breaking.summary(spec, rows)
+    assert sum("breaks at drop 0.5; holds at drop 0" in line for line in lines) == 2, lines
+    rows = _synthetic_rows(spec, lambda p: 0.95)
+    lines = breaking.summary(spec, rows)
+    assert "No grid point breaks in this range." in lines
+    assert all("holds over the whole range (up to drop 0.9)" in line
+               for line in lines if line.startswith("- "))
+    assert breaking.figure(spec, rows, tmp_path / "c.png")
+
+
+def test_a_point_at_the_hold_fraction_holds(tmp_path):
+    from experiment import breaking
+
+    spec = load_spec(write_spec(tmp_path, BREAK_SPEC))
+    assert breaking.holds(spec, [{"within_true": 0.8}]) is True
+    assert breaking.holds(spec, [{"within_true": 0.79}, {"within_true": 0.9},
+                                 {"within_true": 0.7}]) is False
+    assert breaking.holds(spec, []) is None
+
+
+# ---------------------------------------------------------------- dask executor
+
+TINY = f"""
+name = "tiny"
+base = "{REPO / 'scenarios' / 'paper-scenario1-sine.toml'}"
+duration = 5.0
+seeds = 2
+settle = 2.0
+tolerance = 0.6
+[window]
+start = 1.0
+[grid]
+set = {{ "control.predict" = [true, false] }}
+drop = [0.0, 0.9]
+latency = [0.0, 1.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_reference(tmp_path_factory) -> tuple[Path, list[list[str]]]:
+    folder = tmp_path_factory.mktemp("tiny")
+    spec = write_spec(folder, TINY)
+    run_experiment(load_spec(spec), folder / "j1", jobs=1, quiet=True, report=False)
+    return spec, read_rows(folder / "j1" / "results.csv")[1]
+
+
+@pytest.mark.slow
+def test_local_cluster_gives_the_rows_of_jobs_1(tiny_reference, tmp_path, capsys):
+    from experiment.executor import Executor, dask_client
+
+    spec, reference = tiny_reference
+    with dask_client(Executor(cluster="local:2")) as client:
+        info = client.scheduler_info()
+        addresses = [info["address"], *info["workers"],
+                     *(w.get("nanny") or "tcp://127.0.0.1:" for w in info["workers"].values())]
+    assert all(a.startswith("tcp://127.0.0.1:") for a in addresses), addresses
+    run_experiment(load_spec(spec), tmp_path, quiet=False, report=False,
+                   executor=Executor(cluster="local:2"))
+    assert "16/16 trials" in capsys.readouterr().err
+    assert sorted(read_rows(tmp_path / "results.csv")[1]) == sorted(reference)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_sweep_loses_no_trial_and_writes_none_twice(tiny_reference,
+                                                                        tmp_path):
+    import threading
+
+    from distributed import Client, LocalCluster
+
+    from experiment.executor import Executor
+
+    spec, reference = tiny_reference
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        pids = client.run(os.getpid)
+        done = threading.Event()
+        errors: list[BaseException] = []
+
+        def sweep() -> None:
+            try:
+                run_experiment(load_spec(spec), tmp_path, quiet=True, report=False,
+                               executor=Executor(scheduler=cluster.scheduler_address))
+            except BaseException as err:  # reported by the assertion below
+                errors.append(err)
+            finally:
+                done.set()
+
+        thread = threading.Thread(target=sweep)
+        thread.start()
+        killed = None
+        deadline = time.monotonic() + 120
+        while killed is None and not done.is_set() and time.monotonic() < deadline:
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            results = tmp_path / "results.csv"
+            if busy and results.exists() and results.read_bytes().count(b"\n") >= 3:
+                killed = pids[busy[0]]
+                os.kill(killed, signal.SIGKILL)  # mid-batch: its batch is lost with it
+            time.sleep(0.02)
+        thread.join(timeout=180)
+    assert not errors, errors
+    assert killed is not None, "the sweep ended before a worker could be killed"
+    rows = read_rows(tmp_path / "results.csv")[1]
+    assert len(rows) == len({r[0] for r in rows}) == 16  # none lost, none twice
+    assert sorted(rows) == sorted(reference)
+
+
+def _session_members(sid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[3]) == sid:  # field 6: session id
+            out.append(int(entry.name))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_local_cluster_stops_with_the_command(tmp_path, sig):
+    spec = write_spec(tmp_path, TINY.replace("seeds = 2", "seeds = 4"))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", "experiment", str(spec), "--out", str(tmp_path / "o"),
+         "--cluster", "local:2", "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, start_new_session=True)
+    results = tmp_path / "o" / "results.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if results.exists() and results.read_bytes().count(b"\n") >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, f"the sweep ended before the signal: {proc.stderr.read()}"
+    assert len(_session_members(proc.pid)) >= 3  # the command and its two workers
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=60)
+    proc.stderr.close()
+    deadline = time.monotonic() + 20
+    while _session_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _session_members(proc.pid) == [], "orphan worker processes"
