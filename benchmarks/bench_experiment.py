@@ -13,6 +13,14 @@ Python overhead, dominates. The swarm figure is one lockstep trial of real
 processes (``launcher.local.run_swarm``), start-up included, when that
 function exists.
 
+``--executors PxS`` (e.g. 100x100: 10,000 trials) instead compares where the
+batches run: the same sweep (drop rates 0 … 0.9 x latency 0 / 0.5 s on every
+link, ``--duration`` seconds per trial) with ``--jobs 2`` and with
+``--cluster local:2`` (a local Dask cluster, start-up and shut-down included),
+in the order jobs, cluster, jobs, cluster; it prints each run's wall time, the
+cluster's throughput as a fraction of the pool's, and whether the two
+results.csv hold the same rows.
+
 Not a test: it prints figures; nothing asserts on them.
 """
 
@@ -96,6 +104,55 @@ def bench_swarm(duration: float) -> dict | None:
             "per_min": 60 / wall}
 
 
+def _executor_spec(folder: Path, points: int, seeds: int, duration: float) -> Path:
+    drops = ", ".join(f"{0.9 * i / max(points // 2 - 1, 1):.4f}" for i in range(points // 2))
+    path = folder / f"exec-{points}x{seeds}.toml"
+    path.write_text(f"""
+name = "exec-{points}x{seeds}"
+base = "{BASE}"
+duration = {duration}
+seeds = {seeds}
+settle = {duration / 2}
+[window]
+start = {duration / 5}
+[grid]
+latency = [0.0, 0.5]
+drop = [{drops}]
+""", encoding="utf-8")
+    return path
+
+
+def bench_executors(points: int, seeds: int, duration: float, rounds: int = 2) -> None:
+    from experiment.executor import Executor
+    from experiment.run import run_experiment
+    from experiment.spec import load_spec
+
+    executors = {"--jobs 2": Executor(jobs=2), "--cluster local:2": Executor(cluster="local:2")}
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = load_spec(_executor_spec(Path(tmp), points, seeds, duration))
+        trials = len(spec.trials())
+        print(f"{trials} trials ({spec.size} points x {seeds} seeds, {duration:g} s simulated "
+              f"each), paper scenario 1:")
+        walls: dict[str, list[float]] = {name: [] for name in executors}
+        rows: dict[str, list[str]] = {}
+        for r in range(rounds):
+            for name, executor in executors.items():
+                out = Path(tmp) / f"{name.strip('-').replace(' ', '_')}-{r}"
+                started = time.perf_counter()
+                run_experiment(spec, out, quiet=True, report=False, executor=executor)
+                wall = time.perf_counter() - started
+                walls[name].append(wall)
+                rows[name] = sorted((out / "results.csv").read_text().splitlines()[1:])
+                print(f"  round {r + 1}: {name:<18} {wall:7.1f} s  {trials / wall * 60:8.0f} "
+                      f"trials/min  (load {os.getloadavg()[0]:.1f})", flush=True)
+        pool, dask = (sum(walls[n]) for n in executors)
+        print(f"  cluster throughput / pool throughput: {pool / dask:.3f} (sum of {rounds} "
+              f"rounds; per round: "
+              + ", ".join(f"{a / b:.3f}" for a, b in zip(*walls.values(), strict=True)) + ")")
+        same = rows["--jobs 2"] == rows["--cluster local:2"]
+        print(f"  same rows: {same} ({len(rows['--jobs 2'])} rows)")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=50.0,
@@ -105,8 +162,15 @@ def main() -> int:
     parser.add_argument("--swarm-duration", type=float, default=10.0,
                         help="simulated seconds of the swarm trial (default 10)")
     parser.add_argument("--no-swarm", action="store_true")
+    parser.add_argument("--executors", metavar="PxS",
+                        help="compare --jobs 2 with --cluster local:2 on P points x S seeds")
     args = parser.parse_args()
     print(f"cpus: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
+    if args.executors:
+        points, _, seeds = args.executors.partition("x")
+        bench_executors(int(points), int(seeds), args.duration)
+        print(f"load average after: {os.getloadavg()[0]:.1f}")
+        return 0
     rows = bench_engine([_case(c) for c in args.cases.split(",")], args.duration)
     print(f"engine, paper scenario 1, {args.duration:g} s simulated per trial:")
     for r in rows:

@@ -98,10 +98,15 @@ def dask_client(executor: Executor) -> Iterator[Any]:
         with client:
             yield client
         return
+    import dask
+
     n = int(_LOCAL.match(executor.cluster or "").group(1))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", scheduler_port=0, dashboard_address=None,
-                      worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+    # forkserver: workers fork from a server that imported dask once, 2-7x faster to
+    # start and stop than spawn (measured under load, docs/performance.md)
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         scheduler_port=0, dashboard_address=None,
+                         worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
         yield client
 
