@@ -135,11 +135,15 @@ def _panel_text(spec: ExperimentSpec, pts: list[GridPoint], axes: list[str],
         if len(axes) > 2:  # more than two swept axes: the fastest one per row only
             row = [p for p in row if all(magnitude(p, a, spec) == magnitude(row[0], a, spec)
                                          for a in axes[:-2])]
-        _, bad = first_break(spec, row, fast, rows)
+        ok, bad = first_break(spec, row, fast, rows)
         broke |= bad is not None
-        parts.append(f"{_value_text(slow, value)}: " +
-                     ("holds up to the largest " + fast if bad is None
-                      else f"breaks at {fast} ≥ {bad:g}"))
+        if bad is None:
+            text = f"holds up to {_value_text(fast, max(magnitude(p, fast, spec) for p in row))}"
+        elif ok is None:
+            text = f"breaks at every {fast}"
+        else:
+            text = f"breaks at {fast} ≥ {bad:g}"
+        parts.append(f"{_value_text(slow, value)}: {text}")
     zero_row = [p for p in pts if magnitude(p, fast, spec) == min(
         magnitude(q, fast, spec) for q in pts)]
     _, bad_slow = first_break(spec, zero_row, slow, rows)
@@ -181,6 +185,9 @@ def _heatmaps(spec, groups, slow: str, fast: str, rows):
     grid = fig.subplots(2, len(groups), squeeze=False)
     ys = sorted({magnitude(p, slow, spec) for p in spec.points()})
     xs = sorted({magnitude(p, fast, spec) for p in spec.points()})
+    # one colour scale of RMS e_true for every panel, so that panels compare
+    top = max([median(r, "rms_e_true") for r in rows.values() if r] + [1e-9])
+    top = top if math.isfinite(top) else None
     for c, (title, pts) in enumerate(groups):
         within = np.full((len(ys), len(xs)), np.nan)
         rms = np.full_like(within, np.nan)
@@ -194,7 +201,7 @@ def _heatmaps(spec, groups, slow: str, fast: str, rows):
                 (within, "within tol. (e_true)", "RdYlGn", "{:.2f}"),
                 (rms, "RMS e_true [m]", "viridis_r", "{:.2g}"))):
             ax = grid[r, c]
-            kw = {"vmin": 0.0, "vmax": 1.0} if r == 0 else {}
+            kw = {"vmin": 0.0, "vmax": 1.0} if r == 0 else {"vmin": 0.0, "vmax": top}
             im = ax.imshow(data, origin="lower", cmap=cmap, aspect="auto", **kw)
             for (i, j), value in np.ndenumerate(data):
                 if not math.isnan(value):

@@ -307,7 +307,7 @@ def test_breaking_point_of_a_latency_x_loss_grid(tmp_path):
     on = next(line for line in lines if "control.predict = true" in line)
     off = next(line for line in lines if "control.predict = false" in line)
     assert "without drop it holds at every latency" in on
-    assert "latency 0 s: holds up to the largest drop" in on
+    assert "latency 0 s: holds up to drop 0.9" in on
     assert "latency 1 s: breaks at drop ≥ 0.9" in on
     assert "without drop the formation breaks at latency 1 s" in off
     assert "latency 0 s: breaks at drop ≥ 0.9" in off
