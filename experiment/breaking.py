@@ -186,8 +186,7 @@ def _heatmaps(spec, groups, slow: str, fast: str, rows):
     ys = sorted({magnitude(p, slow, spec) for p in spec.points()})
     xs = sorted({magnitude(p, fast, spec) for p in spec.points()})
     # one colour scale of RMS e_true for every panel, so that panels compare
-    top = max([median(r, "rms_e_true") for r in rows.values() if r] + [1e-9])
-    top = top if math.isfinite(top) else None
+    top = float(np.nanmax([median(r, "rms_e_true") for r in rows.values() if r] + [1e-9]))
     for c, (title, pts) in enumerate(groups):
         within = np.full((len(ys), len(xs)), np.nan)
         rms = np.full_like(within, np.nan)
