@@ -108,7 +108,18 @@ def summary(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
         text, broke = _panel_text(spec, pts, axes, rows)
         broke_any |= broke
         lines.append(f"- **{title}**: {text}")
-    if not broke_any:
+    clean = [p for p in spec.points() if not spec.fault_intervals(p)
+             and holds(spec, rows.get(p.index, [])) is False]
+    if clean:
+        values = ", ".join(f"{median(rows[p.index], 'within_true'):.2f}" for p in clean)
+        many = len(clean) > 1
+        lines += ["", f"The fault-free grid point{'s' if many else ''} "
+                      f"({', '.join(str(p.index) for p in clean)}) already "
+                      f"break{'' if many else 's'} "
+                      f"(within tol. {values}): the tolerance of {spec.tolerance:g} m is tighter "
+                      f"than the fault-free formation holds, so at this tolerance the spec has "
+                      f"no breaking point of the faults' making."]
+    elif not broke_any:
         lines += ["", "No grid point breaks in this range."]
     return lines
 

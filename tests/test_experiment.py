@@ -465,3 +465,15 @@ def test_a_local_cluster_stops_with_the_command(tmp_path, sig):
     while _session_members(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert _session_members(proc.pid) == [], "orphan worker processes"
+
+
+def test_a_fault_free_point_that_breaks_is_called_out(tmp_path):
+    from experiment import breaking
+
+    text = BREAK_SPEC.replace("[window]", "").replace("latency = [0.0, 0.5, 1.0]\n", "")
+    spec = load_spec(write_spec(tmp_path, text))
+    rows = _synthetic_rows(spec, lambda p: 0.5)  # everything breaks, drop 0 included
+    lines = breaking.summary(spec, rows)
+    assert any("already break" in line and "tolerance of 0.5 m is tighter" in line
+               for line in lines), lines
+    assert "No grid point breaks in this range." not in lines
