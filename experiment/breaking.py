@@ -108,7 +108,10 @@ def summary(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
         text, broke = _panel_text(spec, pts, axes, rows)
         broke_any |= broke
         lines.append(f"- **{title}**: {text}")
+    # fault-free: no link or process fault and the least noise of the grid
+    least = min(magnitude(p, "noise", spec) for p in spec.points())
     clean = [p for p in spec.points() if not spec.fault_intervals(p)
+             and magnitude(p, "noise", spec) == least
              and holds(spec, rows.get(p.index, [])) is False]
     if clean:
         values = ", ".join(f"{median(rows[p.index], 'within_true'):.2f}" for p in clean)
