@@ -187,7 +187,7 @@ def figure(spec: ExperimentSpec, rows: dict[int, list[dict]], path: Path) -> boo
         fig = _heatmaps(spec, groups, axes[-2], axes[-1], rows)
     else:
         fig = _curves(spec, groups, axes[0] if axes else None, rows)
-    fig.suptitle(f"{spec.name}: median over {len(spec.seeds)} seeds; breaks (hatched / ×) "
+    fig.suptitle(f"{spec.name}: median over {len(spec.seeds)} seeds; breaks (hatched, ×, dashed) "
                  f"where within tol. (e_true < {spec.tolerance:g} m) < {spec.hold:.0%}",
                  fontsize=10)
     fig.savefig(path)
