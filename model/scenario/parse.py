@@ -94,7 +94,8 @@ def _omega(seg: TableReader) -> OmegaProfile:
     value = seg.table.get("omega", 0.0)
     if isinstance(value, Mapping):
         prof = seg.sub("omega", value)
-        if "sin" in value or "period" in value:
+        # the kind by its keys: tanh first, so a stray key in a tanh profile is named
+        if "tanh" not in value and "t0" not in value and ("sin" in value or "period" in value):
             return _omega_sine(prof)
         prof.check_keys({"tanh", "t0"})
         scale = prof.number("tanh", low=-MAX_OMEGA, high=MAX_OMEGA, unit=" rad/s")
