@@ -13,7 +13,8 @@
 #
 # The key files are mode 0600: run the containers as their owner
 # (FLEXFORM_UID/FLEXFORM_GID, as above). keys/observer.json5 watches the swarm
-# read-only from the host (its connect endpoint is tls/127.0.0.1:7447).
+# read-only from the host (its connect endpoint is tls/127.0.0.1:7447), and
+# keys/operator.json5 is the identity of flexform drive / formation set.
 # Rotate: `flexform keys init keys ... --force`, then restart everything
 # (docs/security.md, "Rotation").
 #

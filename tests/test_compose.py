@@ -127,7 +127,7 @@ def test_secure_override_gives_every_process_its_own_identity_over_tls():
     from launcher.secure import identities
     scenario = load_scenario(ROOT / "scenarios" / "compose-demo.toml")
     named = {Path(parse(s).config).stem for s in services.values()}
-    assert named == {"router", *identities(scenario)} - {"observer"}
+    assert named == {"router", *identities(scenario)} - {"observer", "operator"}
 
 
 def test_services(config):
