@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from bus.session import install_signal_handlers
@@ -13,7 +14,31 @@ from experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
 from experiment.spec import SpecError, load_spec
 
 
-def main(config: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What ``flexform experiment`` runs: one spec, or every spec with --regenerate-docs."""
+
+    spec: Path | None
+    out: Path | None = None  #: None: runs/experiments/<name>
+    jobs: int = 1
+    cluster: str | None = None  #: "local:N"
+    scheduler: str | None = None  #: "tcp://HOST:PORT"
+    runner: str = "engine"  #: one of RUNNERS
+    swarm_subset: int | None = None
+    quiet: bool = False
+    regenerate_docs: bool = False
+    specs: Path = Path("scenarios/experiments")
+    docs: Path = Path("docs")
+
+
+def from_args(args: argparse.Namespace) -> int:
+    return main(ExperimentConfig(
+        None if args.spec is None else Path(args.spec), args.out, args.jobs, args.cluster,
+        args.scheduler, args.runner, args.swarm_subset, args.quiet, args.regenerate_docs,
+        Path(args.specs), Path(args.docs)))
+
+
+def main(config: ExperimentConfig) -> int:
     executor = Executor(jobs=config.jobs, cluster=config.cluster, scheduler=config.scheduler)
     # SIGTERM -> SystemExit, so that a local Dask cluster and a process pool are shut down
     install_signal_handlers()
@@ -68,4 +93,4 @@ def add_parser(subparsers) -> None:
     p.add_argument("--specs", default="scenarios/experiments",
                    help="folder of specs for --regenerate-docs")
     p.add_argument("--docs", default="docs", help="docs folder for --regenerate-docs")
-    p.set_defaults(func=main)
+    p.set_defaults(func=from_args)
