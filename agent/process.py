@@ -45,7 +45,7 @@ from bus.session import (
     bus_config_from_args,
     run_until_signal,
 )
-from model.controller import control_step, own_point_if_none
+from model.command import command, route_slots
 from model.errors import UsageError
 from model.formation import HopChain
 from model.hierarchy import Role, hop_arrays, max_depth, roles_without
@@ -90,7 +90,8 @@ class Agent:
         self.live_changes = 0
         self.depth = max_depth(scenario.phases)
         self.uplink = Uplink((), self.depth, LinkModel(scenario.link_faults), scenario.noise,
-                             self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY)
+                             self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY,
+                             route_capacity=route_slots(scenario))
         self.bus_counters = Counters()
         self.alive: set[str] = set()
         self.seen: set[str] = set()  # robots whose token we have seen at some point
@@ -331,9 +332,7 @@ class Agent:
 
     def _act(self, k: int) -> None:
         p = self.pose
-        target, _ = self.uplink.target(k, self.sc.control.predict)
-        target = own_point_if_none(target, self.uplink.has_target, p.x, p.y, p.theta)
-        tr = control_step(p.x, p.y, p.theta, target, self.uplink.has_target, self.sc.gains)
+        target, tr = command(self.uplink, k, self.sc.control, p.x, p.y, p.theta, self.sc.gains)
         now = time.time()
         v, omega = _finite(tr.v, MAX_SPEED), _finite(tr.omega, MAX_OMEGA)
         state = StateMsg(robot=self.robot, seq=k, t=p.t, stamp=now, x=p.x, y=p.y, theta=p.theta,

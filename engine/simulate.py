@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.actuation import applied_command
-from model.controller import control_step, own_point_if_none
+from model.command import command, route_slots
 from model.faults import process_schedule
 from model.formation import HopChain, RefState
 from model.hierarchy import hop_arrays, max_depth, roles_without
@@ -118,7 +118,7 @@ class _Engine:
         start = np.array([r.start for r in self.sc.robots], dtype=self.dtype)
         self.x, self.y, self.theta = (np.tile(start[:, i], (B, 1)) for i in range(3))
         self.uplink = Uplink((B, N), self.depth, self.model, self.sc.noise, self.seed_col,
-                             self.sc.dt, dtype=self.dtype)
+                             self.sc.dt, dtype=self.dtype, route_capacity=route_slots(self.sc))
         self.counters = self.uplink.counters
         # what each sender published, by tick: slot, (x, y, θ, v, ω), trial, sender
         self.outbox = np.zeros((H, 5, B, N + 1), dtype=self.dtype)
@@ -153,10 +153,8 @@ class _Engine:
                                forget=True)
         running = True if self.all_running[k] else self.procs.running[k]
         self._deliver(k, links, running)
-        target, _ = self.uplink.target(k, self.sc.control.predict, running)
-        target = own_point_if_none(target, self.uplink.has_target, self.x, self.y, self.theta)
-        tracking = control_step(self.x, self.y, self.theta, target, self.uplink.has_target,
-                                self.sc.gains)
+        target, tracking = command(self.uplink, k, self.sc.control, self.x, self.y, self.theta,
+                                   self.sc.gains, running)
         self._command(tracking, running)
         self._record(k, target, tracking, running)
         self._publish(k, target, running)

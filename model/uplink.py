@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from model.controller import target_point
-from model.formation import HopChain, RefState, robot_index
+from model.formation import HopChain, RefState, predict, robot_index
 from model.links import (
     NO_FAULT,
     Arrivals,
@@ -31,6 +31,7 @@ from model.links import (
     decide,
 )
 from model.rng import mix_keys
+from model.route import RouteMemory, leading_columns
 from model.xp import FLOAT
 
 #: a control tick computed on upstream data older than this counts as stale [s]
@@ -53,11 +54,14 @@ class Uplink:
 
     def __init__(self, shape: tuple[int, ...], depth: int, model: LinkModel,
                  noise: MeasurementNoise, seed: np.ndarray | int, dt: float,
-                 min_horizon: float = 0.0, dtype: type = np.float64) -> None:
+                 min_horizon: float = 0.0, dtype: type = np.float64,
+                 route_capacity: int = 0) -> None:
         """``min_horizon`` [s]: longest delay the buffer must hold besides the
         model's own (a process whose faults can change at run time).
         ``dtype``: of the held states and hops, so of the targets (the engine's
-        batch dtype; float64, as Python floats, for shape ())."""
+        batch dtype; float64, as Python floats, for shape ()). ``route_capacity``
+        > 0: column hops follow the upstream's recorded route (``[control] column
+        = "route"``, model/route.py), with this many poses per robot."""
         self.shape, self.model, self.noise, self.dt = shape, model, noise, dt
         self.scalar = shape == ()
         self.xp = FLOAT if self.scalar else np
@@ -81,6 +85,8 @@ class Uplink:
         self.counters = {c: self._full(0, np.int64) for c in COUNTERS}
         self._link_states: dict[tuple[bytes, bytes], np.ndarray | int] = {}
         self._noisy_robots: dict[bytes, slice | np.ndarray] = {}
+        self.route = RouteMemory(shape, route_capacity, self.dtype) if route_capacity else None
+        self._route_hops: tuple[HopChain, np.ndarray, HopChain] | None = None
 
     def _full(self, value, dtype):
         """``value`` everywhere: a Python number for shape (), else an array."""
@@ -101,6 +107,8 @@ class Uplink:
             self._listen_max = max(self._listen_max, tick + 1)
         if forget:
             self.has_target = xp.where(mask, False, self.has_target)
+        if self.route is not None:  # another robot's route, or none remembered
+            self.route.clear(mask)
 
     def sent(self, seq: int, links: list[tuple[str, str]], src_key, dst_key,
              upstream_sent: np.ndarray | bool) -> None:
@@ -155,6 +163,8 @@ class Uplink:
         chain to use it with (the engine's configuration's, an agent's own)."""
         if self.scalar:
             self._accept_one(msg, int(seq), bool(noisy), src_key, dst_key, hops)
+            if self.route is not None:
+                self.route.record(True, self.held)
             return
         new = np.asarray(new, dtype=bool)
         # our copy, C-ordered whatever the caller's layout (a gather along the robot
@@ -169,12 +179,18 @@ class Uplink:
             self.held_seq = self.held_tick.copy()
             self.has_target = np.ones(self.shape, dtype=bool)
             self.chain = hops
+            self._record_route(new, msg)
             return
         self.held = RefState(*np.where(new, msg, np.stack(self.held)))
         self.held_tick = np.where(new, seq, self.held_tick)
         self.held_seq = np.where(new, seq, self.held_seq)
         self.has_target = self.has_target | new
         self.chain = self._merged_chain(new, hops)
+        self._record_route(new, msg)
+
+    def _record_route(self, new: np.ndarray, msg: np.ndarray) -> None:
+        if self.route is not None:
+            self.route.record(new, msg)
 
     def _merged_chain(self, new: np.ndarray, hops: HopChain) -> HopChain:
         """The hops after only the robots in ``new`` took ``hops``: ``hops`` if
@@ -240,6 +256,25 @@ class Uplink:
     def target(self, tick: int, compensate: bool, running: np.ndarray | bool = True
                ) -> tuple[RefState, np.ndarray | float]:
         """Each robot's target point at ``tick`` and the age of its data [s]."""
+        age = self.age(tick, running)
+        if self.route is None:
+            return target_point(self.held, age, compensate, self.chain), age
+        spacing, rest = self._route_chain()
+        source = predict(self.held, age) if compensate else self.held
+        point = self.route.point(self.held, source, spacing)
+        if self.scalar:  # back on Python floats for the law (model/xp.py)
+            point = RefState(*(float(f) for f in point))
+        return rest.apply(point), age
+
+    def source(self, tick: int, compensate: bool, running: np.ndarray | bool = True
+               ) -> tuple[RefState, np.ndarray | float]:
+        """The upstream's state at ``tick`` as each robot knows it (moved forward over
+        its age if ``compensate``) and that age [s]: what the l-ψ law uses."""
+        age = self.age(tick, running)
+        return (predict(self.held, age) if compensate else self.held), age
+
+    def age(self, tick: int, running: np.ndarray | bool = True) -> np.ndarray | float:
+        """Age of each robot's held data at ``tick`` [s]; counts stale ticks."""
         age = (tick - self.held_tick) * self.dt
         if (age if self.scalar else age.max()) > STALE_AFTER + 1e-9:
             # (a tick without stale data skips the masks)
@@ -247,4 +282,18 @@ class Uplink:
             self.counters["stale"] += stale
         if not self.scalar:
             age = age.astype(self.dtype, copy=False)
-        return target_point(self.held, age, compensate, self.chain), age
+        return age
+
+    def _route_chain(self) -> tuple[np.ndarray, HopChain]:
+        """Route mode: the spacing of each robot's leading column hops, taken on
+        the recorded route, and the rest of its hops as a chain (prepared again
+        only when the held chain changes)."""
+        cached = self._route_hops
+        if cached is not None and cached[0] is self.chain:
+            return cached[1], cached[2]
+        spacing, kinds, params = leading_columns(self.chain.kinds, self.chain.params)
+        rest = HopChain(kinds, params.astype(self.dtype))
+        if self.scalar:
+            spacing = float(spacing)
+        self._route_hops = (self.chain, spacing, rest)
+        return spacing, rest

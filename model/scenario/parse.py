@@ -20,6 +20,8 @@ from model.links import FaultSpecError, LinkFault, MeasurementNoise
 from model.params import Gains
 from model.scenario.reader import TableReader, read_toml
 from model.scenario.types import (
+    COLUMN_MODES,
+    LAWS,
     LIMIT_FIELDS,
     PROCESS_ACTIONS,
     Control,
@@ -233,11 +235,24 @@ def _limits(top: TableReader) -> Limits:
 
 def _control(top: TableReader) -> Control:
     c = top.sub("control", top.table.get("control", {}))
-    c.check_keys({"predict"})
+    c.check_keys({"predict", "column", "law"})
     predict = c.table.get("predict", True)
     if not isinstance(predict, bool):
         raise c.fail("predict", f"must be true or false, got {predict!r}")
-    return Control(predict=predict)
+    column, law = (_choice(c, key, choices) for key, choices in (("column", COLUMN_MODES),
+                                                                 ("law", LAWS)))
+    if law == "l-psi" and column != "paper":
+        raise c.fail("column", "the l-psi law keeps its own rigid geometry; "
+                     "column = \"route\" needs law = \"vector-field\"")
+    return Control(predict=predict, column=column, law=law)
+
+
+def _choice(c: TableReader, key: str, choices: tuple[str, ...]) -> str:
+    value = c.table.get(key, choices[0])
+    if value not in choices:
+        names = " or ".join(f'"{v}"' for v in choices)
+        raise c.fail(key, f"must be {names}, got {value!r}")
+    return value
 
 
 def _faults(top: TableReader, ids: set[str]) -> dict[str, tuple]:

@@ -80,9 +80,19 @@ class Limits:
 LIMIT_FIELDS = ("v_max", "omega_max", "v_accel", "omega_accel")
 
 
+#: ``[control] column``: the paper's point on the preceding leader's current circle
+#: (24), or the point on the route it actually drove (model/route.py)
+COLUMN_MODES = ("paper", "route")
+#: ``[control] law``: the paper's vector-field law (13)-(14), or the l-ψ
+#: leader-follower baseline of Desai, Ostrowski & Kumar (model/lpsi.py)
+LAWS = ("vector-field", "l-psi")
+
+
 @dataclass(frozen=True)
 class Control:
     predict: bool = True  #: move upstream data forward over its age (delay compensation)
+    column: str = "paper"  #: one of COLUMN_MODES
+    law: str = "vector-field"  #: one of LAWS
 
 
 @dataclass(frozen=True)

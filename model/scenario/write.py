@@ -56,7 +56,9 @@ def to_toml(scenario: Scenario) -> str:
     out += ["", "[gains]"] + [_kv(k, v) for k, v in scenario.gains.as_dict().items()]
     limits = {k: v for k in LIMIT_FIELDS if (v := getattr(scenario.limits, k)) is not None}
     out += ["", "[limits]"] + [_kv(k, v) for k, v in limits.items()]
-    out += ["", "[control]", _kv("predict", scenario.control.predict)]
+    control = scenario.control
+    out += ["", "[control]", _kv("predict", control.predict), _kv("column", control.column),
+            _kv("law", control.law)]
     for f in scenario.link_faults:
         out += ["", "[[faults.links]]"] + [_kv(k, v) for k, v in f.to_dict().items()]
     for pf in scenario.process_faults:
