@@ -42,13 +42,14 @@ from experiment.truth import true_errors
 from model.faults import process_schedule
 from model.metrics import batch_metrics
 from model.result import EngineResult
+from model.shape import hop_depths, string_stability, width_in_turns
 from model.uplink import COUNTERS
 
 _TIME_TOL = 1e-9
 FORMATION_STATS = ("rms_e_l", "max_e_l", "settled_max_e_l", "rms_e_theta", "max_e_theta",
                    "rms_e_true", "max_e_true", "within", "within_true", "fault_max_e_l",
                    "recovery_last", "recovery_clean_last", "fault_ends", "recovery",
-                   "recovery_clean")
+                   "recovery_clean", "max_turn_width", "string_growth")
 ROBOT_COLUMNS = ("rms_e_l", "max_e_l", "rms_e_true", "fault_max_e_l")
 #: what a run must record for these metrics
 FIELDS = ("e_l", "e_theta", "x", "y", "theta")
@@ -169,6 +170,7 @@ def trial_rows(result, settle: float, tolerance: float,
             "recovery": ";".join(_fmt(r) for r in recovery[b]),
             "recovery_clean": ";".join(_fmt(r) for r in recovery_clean[b]),
         }
+        row.update(_shape_stats(result, b, settle, per_robot["settled_max_e_l"][b]))
         for i, rid in enumerate(ids):
             row[f"rms_e_l_{rid}"] = float(per_robot["rms_e_l"][b, i])
             row[f"max_e_l_{rid}"] = float(per_robot["max_e_l"][b, i])
@@ -178,6 +180,18 @@ def trial_rows(result, settle: float, tolerance: float,
             row[c] = int(np.asarray(result.counters[c])[b].sum())
         rows.append(row)
     return rows
+
+
+def _shape_stats(result, trial: int, settle: float, settled_e_l: np.ndarray) -> dict:
+    """Width in turns (largest over robots) and string stability's error growth
+    with hop depth (model/shape.py) of one trial."""
+    widths = width_in_turns(result, trial, transient=settle)
+    robots = {rid: {**widths[rid], "settled_max_e_l": None if math.isnan(e) else float(e)}
+              for rid, e in zip(result.ids, settled_e_l, strict=True)}
+    maxima = [w["turn_width_max"] for w in widths.values() if w["turn_width_max"] is not None]
+    growth = string_stability(hop_depths(result.scenario), robots)["growth"]
+    return {"max_turn_width": max(maxima) if maxima else math.nan,
+            "string_growth": math.nan if growth is None else float(growth)}
 
 
 def _rms_over(values: np.ndarray) -> float:

@@ -192,7 +192,8 @@ def _grid_table(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
     head = [AXIS_LABELS[a] for a in varying] + ["seeds", "RMS e_l [m]", "max e_l [m]",
                                                   "RMS e_θ [rad]", "RMS e_true [m]",
                                                   "max e_true [m]", "within tol.",
-                                                  "within tol. (e_true)"]
+                                                  "within tol. (e_true)",
+                                                  "width in turns [m]"]
     if has_recovery:
         head += ["recovery after last fault [s]", "recovery vs fault-free run [s]"]
     head += ["dropped", "late", "stale"]
@@ -203,7 +204,8 @@ def _grid_table(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
         cells += [_cell(_values(rs, "rms_e_l")), _cell(_values(rs, "max_e_l")),
                   _cell(_values(rs, "rms_e_theta")), _cell(_values(rs, "rms_e_true")),
                   _cell(_values(rs, "max_e_true")), _cell(_values(rs, "within"), ".2f"),
-                  _cell(_values(rs, "within_true"), ".2f")]
+                  _cell(_values(rs, "within_true"), ".2f"),
+                  _cell(_values(rs, "max_turn_width"))]
         if has_recovery:
             ended = [r for r in rs if r["fault_ends"]]
             for name in ("recovery_last", "recovery_clean_last"):

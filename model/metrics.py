@@ -14,6 +14,9 @@ leader's motion and of the formation shape. We measure that with:
   (``Scenario.change_times()``) and before the end of the run, keeping only
   windows that start at or after ``transient``. This is what "converges to
   near zero after every change" means in numbers.
+- ``turn_width_mean``, ``turn_width_max``, ``hop_depth`` and a
+  ``string_stability`` table per hop depth: the formation's width in turns
+  and the error growth down column chains (model/shape.py; needs x, y, θ).
 - ``settle_times``: for the start (t = 0) and each change, the time from it
   until e_l stays below :data:`SETTLE_THRESHOLD` = 0.2 m up to the next
   change (or the end); ``None`` if it never does.
@@ -37,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from model.shape import hop_depths, string_stability, width_in_turns
 from model.uplink import COUNTERS
 
 #: start-up transient excluded from max/rms statistics and settled windows [s]
@@ -144,6 +148,12 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
             "settle_times": [_none_if_nan(_settle_time(t, e_l, a, b))
                              for a, b in _intervals(changes, end)],
         }
+    if _has_poses(result):  # width in turns and string stability (model/shape.py)
+        for rid, width in width_in_turns(result, trial, transient=transient).items():
+            robots[rid].update(width)
+    depths = hop_depths(result.scenario)
+    for rid in robots:
+        robots[rid]["hop_depth"] = depths[rid]
     counters = {rid: {c: int(result.counters[c][trial, i]) for c in COUNTERS
                       if c in result.counters}
                 for i, rid in enumerate(result.ids)}
@@ -155,8 +165,13 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
         "changes": changes,
         "settled_windows": windows,
         "robots": robots,
+        "string_stability": string_stability(depths, robots),
         "counters": counters,
     }
+
+
+def _has_poses(result: Any) -> bool:
+    return all(f in result.data for f in ("x", "y", "theta")) and len(result.t) > 1
 
 
 # ------------------------------------------------------------- batched

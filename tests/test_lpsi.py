@@ -71,3 +71,24 @@ def test_engine_runs_the_paper_scenario_with_l_psi():
     t = result.t
     settled = (t >= 18.0) & (t < 20.0)  # forward, straight: the rigid slots are the paper's
     assert np.nanmax(result.data["e_l"][0, settled]) < 0.1
+
+
+def test_width_metric_shows_the_rigid_follower_outside_and_the_vector_field_on_the_route():
+    """r = 5 m, l = 2 m: l-ψ's column follower drives sqrt(r² + l² - 2ld) - r = 0.35 m
+    outside its leader's route (not r - sqrt(r² - l²) = 0.42 m inside, which is a
+    pursuit follower's: one that heads at its leader); the paper's law stays on it."""
+    from model.links import MeasurementNoise
+    from model.metrics import compute_metrics
+    from model.scenario import OmegaProfile, Segment
+
+    scenario = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml").replace(
+        segments=(Segment(60.0, 0.5, OmegaProfile(0.1)),), duration=60.0,
+        noise=MeasurementNoise())
+    width = {}
+    for law in ("vector-field", "l-psi"):
+        robots = compute_metrics(simulate(scenario.replace(control=Control(law=law))))["robots"]
+        width[law] = robots["2"]["turn_width_mean"]
+        assert robots["2"]["turn_samples"] > 300
+    outside = math.sqrt(25.0 + 4.0 - 2 * 2.0 * LPSI_OFFSET) - 5.0
+    assert width["l-psi"] == pytest.approx(-outside, abs=0.01)
+    assert abs(width["vector-field"]) < 0.01

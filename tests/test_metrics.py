@@ -99,8 +99,12 @@ def test_json_shape_and_counters():
     assert m["changes"] == [6.0, 10.0] and m["settled_windows"] == [[38.0, 40.0]]
     assert set(m["robots"]) == {"1", "2", "3", "4"}
     for stats in m["robots"].values():
-        assert set(stats) == {*ROBOT_STATS, "settle_times"}
+        # no poses recorded here: no width in turns, but the hop depth
+        assert set(stats) == {*ROBOT_STATS, "settle_times", "hop_depth"}
         assert len(stats["settle_times"]) == 3
+    assert {r: s["hop_depth"] for r, s in m["robots"].items()} == {"1": 0, "2": 0, "3": 1,
+                                                                    "4": 1}
+    assert m["string_stability"]["depth"] == [0, 1]
     assert m["counters"]["3"] == {c: i for i, c in enumerate(COUNTERS)}
     json.dumps(m, allow_nan=False)
 
