@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from bus.codec import MAX_OMEGA, MAX_SPEED
 from model.controller import control_step, own_point_if_none
 from model.formation import RefState
 from model.law import Tracking
@@ -37,12 +38,20 @@ def route_slots(scenario: Scenario) -> int:
 
 def command(uplink: Uplink, tick: int, control: Control, x, y, theta, gains: Gains,
             running: np.ndarray | bool = True) -> tuple[RefState, Tracking]:
-    """(target point, tracking command) of the robots at (x, y, θ) at ``tick``."""
+    """(target point, tracking command) of the robots at (x, y, θ) at ``tick``.
+
+    The command is clipped to what a command message can carry (|v| <= MAX_SPEED,
+    |ω| <= MAX_OMEGA), here and not only in the agent, so the engine flies what a
+    process would: l-ψ's ω = B/d reaches 120 rad/s on a robot starting metres
+    from its slot."""
     if control.law == "l-psi":
-        return _lpsi_command(uplink, tick, control, x, y, theta, gains, running)
-    target, _ = uplink.target(tick, control.predict, running)
-    target = own_point_if_none(target, uplink.has_target, x, y, theta)
-    return target, control_step(x, y, theta, target, uplink.has_target, gains)
+        target, tracking = _lpsi_command(uplink, tick, control, x, y, theta, gains, running)
+    else:
+        target, _ = uplink.target(tick, control.predict, running)
+        target = own_point_if_none(target, uplink.has_target, x, y, theta)
+        tracking = control_step(x, y, theta, target, uplink.has_target, gains)
+    return target, tracking._replace(v=np.clip(tracking.v, -MAX_SPEED, MAX_SPEED),
+                                     omega=np.clip(tracking.omega, -MAX_OMEGA, MAX_OMEGA))
 
 
 def _lpsi_command(uplink: Uplink, tick: int, control: Control, x, y, theta, gains: Gains,

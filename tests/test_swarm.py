@@ -25,7 +25,7 @@ from bus.codec import StatusMsg, decode
 from engine.simulate import simulate
 from model.links import LinkFault
 from model.metrics import compute_metrics
-from model.scenario import ProcessFault, load_scenario, with_duration
+from model.scenario import Control, ProcessFault, load_scenario, with_duration
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,6 +33,7 @@ SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 #: bad payloads each process must have thrown away before the flood test ends it
 FLOOD_REJECTIONS = 100
 SCENARIO2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
+REVERSAL = ROOT / "scenarios" / "turn-reversal-column.toml"
 COMPARED = ("x", "y", "theta", "target_x", "target_y", "target_theta", "e_l", "e_theta")
 
 
@@ -83,6 +84,32 @@ def test_lockstep_with_drops_and_latency_equals_engine(tmp_path):
         np.testing.assert_array_equal(result.counters[counter], engine.counters[counter],
                                       err_msg=counter)
     assert result.counters["dropped"][0, 1] > 0
+
+
+def test_lockstep_route_mode_with_faults_and_a_lost_leader_equals_engine(tmp_path):
+    """Column mode "route": each agent keeps its upstream's route; drops, latency,
+    duplicates and reordering on a column link, and a killed subgroup leader whose
+    followers re-attach (a composed chain of two column hops on robot 1's route)."""
+    faults = (LinkFault(link="1->3", start=12.0, end=22.0, drop=0.3, latency=0.04, jitter=0.03,
+                        duplicate=0.2, reorder=0.1),
+              LinkFault(link="3->5", start=14.0, end=24.0, drop=0.2))
+    kill = ProcessFault(action="kill", target="3", at=24.0, duration=3.0)
+    scenario = _short(REVERSAL, 30.0).replace(link_faults=faults, process_faults=(kill,),
+                                              control=Control(column="route"))
+    result = SwarmRun(scenario, tmp_path / "run", swarm="route").join()
+    engine = simulate(scenario)
+    _assert_same(result, engine)
+    kept = [i for i, rid in enumerate(scenario.robot_ids) if rid != "3"]  # 3 restarts at 0
+    for counter in ("dropped", "received", "late", "duplicated"):
+        np.testing.assert_array_equal(result.counters[counter][:, kept],
+                                      engine.counters[counter][:, kept], err_msg=counter)
+    assert engine.counters["duplicated"][0, 2] > 0 and engine.counters["dropped"][0, 4] > 0
+
+
+def test_lockstep_l_psi_equals_engine(tmp_path):
+    scenario = _short(SCENARIO1, 20.0).replace(control=Control(law="l-psi"))
+    result = SwarmRun(scenario, tmp_path / "run", swarm="lpsi").join()
+    _assert_same(result, simulate(scenario))
 
 
 def _statuses(node, ids):
