@@ -170,7 +170,7 @@ def trial_rows(result, settle: float, tolerance: float,
             "recovery": ";".join(_fmt(r) for r in recovery[b]),
             "recovery_clean": ";".join(_fmt(r) for r in recovery_clean[b]),
         }
-        row.update(_shape_stats(result, b, settle, per_robot["settled_max_e_l"][b]))
+        row.update(_shape_stats(result, b, settle, per_robot["max_e_l"][b]))
         for i, rid in enumerate(ids):
             row[f"rms_e_l_{rid}"] = float(per_robot["rms_e_l"][b, i])
             row[f"max_e_l_{rid}"] = float(per_robot["max_e_l"][b, i])
@@ -182,12 +182,12 @@ def trial_rows(result, settle: float, tolerance: float,
     return rows
 
 
-def _shape_stats(result, trial: int, settle: float, settled_e_l: np.ndarray) -> dict:
+def _shape_stats(result, trial: int, settle: float, max_e_l: np.ndarray) -> dict:
     """Width in turns (largest over robots) and string stability's error growth
     with hop depth (model/shape.py) of one trial."""
     widths = width_in_turns(result, trial, transient=settle)
-    robots = {rid: {**widths[rid], "settled_max_e_l": None if math.isnan(e) else float(e)}
-              for rid, e in zip(result.ids, settled_e_l, strict=True)}
+    robots = {rid: {**widths[rid], "max_e_l": None if math.isnan(e) else float(e)}
+              for rid, e in zip(result.ids, max_e_l, strict=True)}
     maxima = [w["turn_width_max"] for w in widths.values() if w["turn_width_max"] is not None]
     growth = string_stability(hop_depths(result.scenario), robots)["growth"]
     return {"max_turn_width": max(maxima) if maxima else math.nan,

@@ -25,9 +25,10 @@ l_d of arc length behind the newest one along that record:
   (heading along the shorter way round).
 - Before l_d of route exists (start-up, after a relink or a reversal): the
   route behind the oldest stored pose is taken to be that pose's circle, so
-  the point is (24) from the oldest pose with the arc still missing. With no
-  route at all this is exactly the paper's point from the newest pose, and
-  the point moves continuously onto the recorded route as it grows.
+  the point is (24) from the oldest pose with the arc still missing, moving
+  with the leader's (v, ω) now as in (24). With no route at all this is
+  exactly the paper's point from the newest pose, and the point moves
+  continuously onto the recorded route as it grows.
 
 On a straight route every stored pose is on the line, so the point is the
 paper's point (tests/test_route.py).
@@ -91,6 +92,11 @@ class RouteMemory:
         self.count = np.zeros(shape, dtype=np.int64)
         self.last = np.zeros((3, *shape), dtype=dtype)  # x, y, s of the newest stored pose
 
+    def _slot(self, index: np.ndarray) -> np.ndarray:
+        """The stored poses (6, *shape) at ring position ``index`` (mod capacity)."""
+        slot = (index % self.capacity)[None, ..., None]
+        return np.take_along_axis(self.poses, slot, axis=-1)[..., 0]
+
     def clear(self, mask: np.ndarray | bool) -> None:
         """Forget the routes where ``mask`` (a new upstream, a restart)."""
         self.count = np.where(mask, 0, self.count)
@@ -129,27 +135,29 @@ class RouteMemory:
                                                          held.x, held.y), 0.0)
         s_end = s_held + _distance(held.x, held.y, source.x, source.y)
         s_q = s_end - spacing
-        # stored poses oldest first; the empty slots (before the oldest) get s = -inf
-        order = (self.head[..., None] + np.arange(M)) % M
-        chrono = [np.take_along_axis(f, order, axis=-1) for f in self.poses]
-        empty_slot = np.arange(M) < (M - self.count)[..., None]
-        chrono[_S] = np.where(empty_slot, -np.inf, chrono[_S])
-        ends = (held.x, held.y, held.theta, held.v, held.omega, s_held), \
-            (source.x, source.y, source.theta, source.v, source.omega, s_end)
-        route = [np.concatenate([c, np.broadcast_to(a, self.shape)[..., None],
-                                 np.broadcast_to(b, self.shape)[..., None]], axis=-1)
-                 for c, a, b in zip(chrono, *ends, strict=True)]
-        upper = np.clip((route[_S] <= s_q[..., None]).sum(axis=-1), M - self.count + 1, M + 1)
-        lo, hi = (np.take_along_axis(np.stack(route), i[None, ..., None], axis=-1)[..., 0]
-                  for i in (upper - 1, upper))
+        # the stored poses at or before s_q (s grows along the record, oldest first)
+        age = (np.arange(M) - self.head[..., None]) % M  # 0: the oldest slot of a full ring
+        stored = age >= (M - self.count)[..., None]
+        passed = (stored & (self.poses[_S] <= s_q[..., None])).sum(axis=-1)
+        lo_rec, hi_rec = (self._slot(self.head - self.count + passed + i) for i in (-1, 0))
+        # past the last stored pose: the newest stretch, via the held state to source
+        held6 = np.stack([np.broadcast_to(f, self.shape) for f in (*held, s_held)])
+        source6 = np.stack([np.broadcast_to(f, self.shape) for f in (*source, s_end)])
+        newest = passed == self.count
+        in_held = s_q <= s_held
+        lo = np.where(newest & ~in_held, held6, lo_rec)
+        hi = np.where(newest, np.where(in_held, held6, source6), hi_rec)
         on_route = _interpolate(lo, hi, s_q)
         # before the oldest stored pose: that pose's circle (24), for the arc still missing
-        oldest = np.take_along_axis(np.stack(chrono), ((M - self.count) % M)[None, ..., None],
-                                    axis=-1)[..., 0]
+        oldest = self._slot(self.head - self.count)
         start = RefState(*(np.where(have, o, s) for o, s in zip(oldest[:5], source, strict=True)))
         missing = np.where(have, oldest[_S] - s_q, spacing)
         behind = column_target(start, np.maximum(missing, 0.0))
-        before = ~have | (s_q < oldest[_S])
+        # ... moving as (24) has it, with the leader's (v, ω) now: the oldest pose's own
+        # may be a robot at rest before its first message (v = 0, the at-rest rule)
+        behind = behind._replace(v=np.broadcast_to(source.v, self.shape),
+                                 omega=np.broadcast_to(source.omega, self.shape))
+        before = ~have | (passed == 0)
         point = RefState(*(np.where(before, b, r) for b, r in zip(behind, on_route, strict=True)))
         at_end = spacing <= 0.0
         if at_end.any():

@@ -17,9 +17,10 @@ ground-truth poses (x, y, θ), so they mean the same for every law:
   are left out.
 - **string stability**: each robot's column *hop depth* (0: the formation
   leader; a line member has its leader's) and, per depth, the largest
-  settled e_l and turn width of the robots at that depth; ``growth`` is the
-  deepest depth's settled e_l over depth 1's (> 1: errors grow down the
-  chain).
+  e_l after the transient, settled e_l and turn width of the robots at that
+  depth; ``growth`` is the deepest depth's largest e_l over depth 1's (> 1:
+  errors grow down the chain; the settled windows sit before the
+  *reference's* changes, which a robot 16 hops down meets a minute later).
 
 Roles are the natural ones of each sample's phase. Per trial, vectorized
 over samples; no I/O.
@@ -156,10 +157,10 @@ def string_stability(depths: dict[str, int], robots: dict[str, dict]) -> dict:
                   if dd == d and robots[r].get(key) is not None]
         return max(values) if values else None
 
-    e_l = [worst("settled_max_e_l", d) for d in levels]
-    width = [worst("turn_width_max", d) for d in levels]
+    peak = [worst("max_e_l", d) for d in levels]
     growth = None
-    if len(levels) > 2 and e_l[1] and e_l[-1] is not None:
-        growth = e_l[-1] / e_l[1]
-    return {"depth": levels, "settled_max_e_l": e_l, "turn_width_max": width,
-            "growth": growth}
+    if len(levels) > 2 and peak[1] and peak[-1] is not None:
+        growth = peak[-1] / peak[1]
+    return {"depth": levels, "max_e_l": peak,
+            "settled_max_e_l": [worst("settled_max_e_l", d) for d in levels],
+            "turn_width_max": [worst("turn_width_max", d) for d in levels], "growth": growth}
