@@ -30,6 +30,7 @@ from model.metrics import (
     compute_metrics,
 )
 from model.scenario import Scenario, load_scenario
+from recording.law_comparison import comparison_section
 from recording.plots import plot_errors, plot_routes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -272,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         section, info = scenario_section(path, figures, args.seeds)
         lines += section
         print(f"results: {info['name']}: {info['elapsed']:.1f} s", file=sys.stderr)
+    lines += comparison_section(figures)
     out = args.docs / "results.md"
     out.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     print(f"results: wrote {out}", file=sys.stderr)
