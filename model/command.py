@@ -50,8 +50,15 @@ def command(uplink: Uplink, tick: int, control: Control, x, y, theta, gains: Gai
         target, _ = uplink.target(tick, control.predict, running)
         target = own_point_if_none(target, uplink.has_target, x, y, theta)
         tracking = control_step(x, y, theta, target, uplink.has_target, gains)
-    return target, tracking._replace(v=np.clip(tracking.v, -MAX_SPEED, MAX_SPEED),
-                                     omega=np.clip(tracking.omega, -MAX_OMEGA, MAX_OMEGA))
+    return target, tracking._replace(v=_clip(tracking.v, MAX_SPEED),
+                                     omega=_clip(tracking.omega, MAX_OMEGA))
+
+
+def _clip(value, bound: float):
+    """``value`` within ±bound; a Python float stays one (an agent's float path)."""
+    if type(value) is float:
+        return min(max(value, -bound), bound)
+    return np.clip(value, -bound, bound)
 
 
 def _lpsi_command(uplink: Uplink, tick: int, control: Control, x, y, theta, gains: Gains,

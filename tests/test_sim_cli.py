@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 S1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 S2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
 ROBOT_KEYS = {"max_e_l", "rms_e_l", "max_e_theta", "rms_e_theta", "settled_max_e_l",
-              "settled_max_e_theta", "settle_times"}
+              "settled_max_e_theta", "settle_times", "turn_width_mean", "turn_width_max",
+              "turn_samples", "hop_depth"}
 
 
 def run_cli(*args: str) -> int:
@@ -42,7 +43,7 @@ def test_sim_writes_the_four_files_and_the_recording(tmp_path, capsys):
     assert [r[1] for r in rows[1:5]] == ["1", "2", "3", "4"]
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"scenario", "seed", "transient", "settle_threshold", "changes",
-                            "settled_windows", "robots", "counters"}
+                            "settled_windows", "robots", "string_stability", "counters"}
     assert metrics["scenario"] == "paper-scenario1-delta" and metrics["seed"] == 1
     assert metrics["transient"] == 20.0 and metrics["changes"] == []
     assert set(metrics["robots"]) == {"1", "2", "3", "4"}
