@@ -96,6 +96,7 @@ def lpsi_control(x, y, theta, leader: RefState, forward, left, *,
     v = a_term * cos_g - b_term * sin_g  # (L4)
     omega = (a_term * sin_g + b_term * cos_g) / offset  # (L3)
     slot = rigid_target(leader, forward, left)
-    e_l = np.sqrt((x - slot.x) ** 2 + (y - slot.y) ** 2)
+    ex, ey = x - slot.x, y - slot.y  # squared as products: x**2 on floats is libm's pow
+    e_l = np.sqrt(ex * ex + ey * ey)
     return Tracking(v, omega, e_l, wrap(theta - leader.theta), dist - l_d,
                     np.broadcast_to(leader.theta, np.shape(v)))
