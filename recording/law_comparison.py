@@ -35,6 +35,10 @@ LAWS = (("paper column law (24)", Control(column="paper")),
         ("route memory", Control(column="route")),
         ("l-ψ (Desai et al.)", Control(law="l-psi")))
 DPI = 120
+STRING_NOTE = ("Route memory's growth factor is a ratio of millimetres (about 5 mm at one hop, "
+               "20 mm at sixteen). Widths are capped by the metric's 2 m gate (model/shape.py "
+               "ROUTE_GATE): samples farther from the route are left out, so l-ψ's deep-chain "
+               "widths near 2 m are lower bounds.")
 
 
 def _figure(size: tuple[float, float]):
@@ -162,7 +166,7 @@ def chain_section(figures: Path) -> list[str]:
         out.append(f"| {d} | " + " | ".join(cells) + " |")
     out += ["", "Growth (max e_l at 16 hops over 1 hop): "
             + ", ".join(f"{label} {_fmt(tables[label]['growth'], '.1f')}×" for label, _ in LAWS)
-            + "."]
+            + ".", "", STRING_NOTE]
     return out
 
 
