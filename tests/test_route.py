@@ -178,3 +178,29 @@ def test_route_mode_holds_turn_reversals_where_the_paper_law_does_not(predict):
         settled[column] = batch_metrics(result)["settled_max_e_l"][0]
     assert np.max(settled["paper"]) > 1.0, settled["paper"]
     assert np.max(settled["route"]) <= 0.2, settled["route"]
+
+
+@pytest.mark.parametrize("control", [Control(column="route"), Control(law="l-psi", predict=False)])
+def test_control_keys_round_trip(tmp_path, control):
+    from model.scenario import to_toml
+
+    scenario = load_scenario(SCENARIO1).replace(control=control)
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(scenario), encoding="utf-8")
+    assert load_scenario(path).control == control
+
+
+@pytest.mark.parametrize("table,reason", [
+    ('column = "circle"', 'must be "paper" or "route"'),
+    ('law = "pid"', 'must be "vector-field" or "l-psi"'),
+    ('law = "l-psi"\ncolumn = "route"', 'column = "route" needs law = "vector-field"'),
+])
+def test_bad_control_keys_say_what_is_allowed(tmp_path, table, reason):
+    from model.scenario import ScenarioError
+
+    text = SCENARIO1.read_text(encoding="utf-8") + f"\n[control]\n{table}\n"
+    path = tmp_path / "bad.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert reason in str(err.value) and "control" in str(err.value)
