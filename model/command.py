@@ -50,8 +50,10 @@ def command(uplink: Uplink, tick: int, control: Control, x, y, theta, gains: Gai
         target, _ = uplink.target(tick, control.predict, running)
         target = own_point_if_none(target, uplink.has_target, x, y, theta)
         tracking = control_step(x, y, theta, target, uplink.has_target, gains)
-    return target, tracking._replace(v=_clip(tracking.v, MAX_SPEED),
-                                     omega=_clip(tracking.omega, MAX_OMEGA))
+    v, omega = tracking.v, tracking.omega
+    if type(v) is float and -MAX_SPEED <= v <= MAX_SPEED and -MAX_OMEGA <= omega <= MAX_OMEGA:
+        return target, tracking  # an agent's usual tick: nothing to clip, nothing to copy
+    return target, tracking._replace(v=_clip(v, MAX_SPEED), omega=_clip(omega, MAX_OMEGA))
 
 
 def _clip(value, bound: float):
