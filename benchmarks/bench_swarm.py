@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import queue
 import re
 import resource
 import statistics
@@ -30,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from agent.process import Agent  # noqa: E402
 from bus.codec import OdomMsg, StateMsg, decode, encode  # noqa: E402
-from bus.keys import Keys  # noqa: E402
+from bus.memory import MemoryBus, MemoryNode  # noqa: E402
 from bus.node import Inbound, Node  # noqa: E402
 from bus.session import BusConfig, free_tcp_port  # noqa: E402
 from launcher.local import run_swarm  # noqa: E402
@@ -364,33 +363,9 @@ def p4(sizes: list[int], duration: float = 10.0, short: float = 0.5) -> None:
               f"({full['wall']:.0f} s wall incl. start-up)")
 
 
-class _OfflineNode:
-    """What an Agent needs of a Node, without a bus: an inbox, and publish
-    encodes (so the codec's cost is counted) and drops."""
-
-    def __init__(self) -> None:
-        self.keys = Keys("bench")
-        self.inbox: queue.Queue = queue.Queue()
-        self.subs: dict[str, str] = {}
-
-    def subscribe(self, tag: str, key: str) -> None:
-        self.subs[tag] = key
-
-    def unsubscribe(self, tag: str) -> None:
-        self.subs.pop(tag, None)
-
-    def subscriptions(self) -> dict[str, str]:
-        return dict(self.subs)
-
-    def watch_liveliness(self, *args: object) -> None: ...
-    def serve(self, *args: object) -> None: ...
-    def declare_token(self, *args: object) -> None: ...
-
-    def next(self, timeout: float | None) -> Inbound | None:
-        try:
-            return self.inbox.get(timeout=timeout)
-        except queue.Empty:
-            return None
+class _OfflineNode(MemoryNode):
+    """The in-memory bus's node, but publish only encodes (so the codec's cost is
+    counted) and delivers nothing: one agent's tick with no messaging at all."""
 
     def publish(self, key: str, msg) -> None:
         encode(msg)
@@ -401,7 +376,7 @@ def agent_step_cost(ticks: int = 1000, repeats: int = 5) -> None:
     its leader's state in-process: decode, link model, noise, law, encode; no bus.
     Best of ``repeats``. Bounds P4 from below: no messaging is cheaper than free."""
     scenario = load_scenario(SCENARIO1)
-    node = _OfflineNode()
+    node = _OfflineNode(MemoryBus("bench"))
     agent = Agent(scenario, "2", node, "lockstep")  # type: ignore[arg-type]
     agent.start()
     state_key, odom_key = node.keys.state("1"), node.keys.odom("2")
