@@ -36,7 +36,7 @@ from bus.codec import (
     StatusMsg,
     try_decode,
 )
-from bus.keys import parse_robot_key
+from bus.keys import REF_ID, parse_robot_key
 from bus.node import DELETE, BusNode, Inbound, Node, update_alive
 from bus.session import (
     BusConfig,
@@ -49,7 +49,7 @@ from model.command import command, route_slots
 from model.errors import UsageError
 from model.formation import HopChain
 from model.hierarchy import Role, hop_arrays, max_depth, roles_without
-from model.links import REFERENCE, LinkFault, LinkModel, link_keys
+from model.links import LinkFault, LinkModel, link_keys
 from model.live import with_live_phase
 from model.scenario import Scenario, ScenarioError, check_start_plan, load_scenario, parse_phase
 from model.uplink import Uplink
@@ -159,7 +159,7 @@ class Agent:
             self.role = role
             return
         self.role = role
-        if role.upstream == REFERENCE:
+        if role.upstream == REF_ID:
             self.node.subscribe("data", self.keys.reference())
         else:
             self.node.subscribe("data", self.keys.state(role.upstream))
@@ -199,7 +199,7 @@ class Agent:
     def _on_data(self, item: Inbound) -> None:
         assert self.role is not None
         parsed = parse_robot_key(item.key, self.keys.swarm)
-        sender = REFERENCE if parsed is None else parsed[0]
+        sender = REF_ID if parsed is None else parsed[0]
         if sender != self.role.upstream:
             return  # a sample from the previous subscription, still in the inbox
         msg = try_decode(item.payload, self.bus_counters, "state", sender)
@@ -273,7 +273,7 @@ class Agent:
         self._set_role(self._role_for(self.pose.t), tick=k)
         assert self.role is not None
         up = self.role.upstream
-        upstream_alive = up == REFERENCE or up not in self.seen or up in self.alive
+        upstream_alive = up == REF_ID or up not in self.seen or up in self.alive
         if self.mode == "lockstep":
             if k > 0 and upstream_alive:
                 self.uplink.sent(k - 1, [(self.role.upstream, self.robot)], self.src_key,
@@ -291,9 +291,9 @@ class Agent:
             return None
         deadline = time.monotonic() + LOCKSTEP_WAIT
         deferred: list[Inbound] = []
-        upstream = self.role.upstream if self.role else REFERENCE
+        upstream = self.role.upstream if self.role else REF_ID
         while seq not in self.pending:
-            if upstream != REFERENCE and upstream in self.seen and upstream not in self.alive:
+            if upstream != REF_ID and upstream in self.seen and upstream not in self.alive:
                 break
             item = self.node.next(timeout=max(deadline - time.monotonic(), 0.0))
             if item is None:
@@ -327,7 +327,7 @@ class Agent:
         self.latency_sum += max(time.time() - msg.stamp, 0.0)
         self.latency_n += 1
         vector = (msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega)
-        noisy = self.role is not None and self.role.upstream != REFERENCE
+        noisy = self.role is not None and self.role.upstream != REF_ID
         self.uplink.accept(True, vector, msg.seq, noisy, self.src_key, self.dst_key, self.hops)
 
     def _act(self, k: int) -> None:

@@ -58,12 +58,13 @@ def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
     without the bus. ``ref``: the formation reference (model/reference.py).
     Returns (robot-steps, last e_l, CPU seconds spent in the receive side +
     target + law, the part of an agent's tick this code owns)."""
+    from bus.keys import REF_ID
     from model.actuation import applied_command
     from model.controller import control_step, own_point_if_none
     from model.formation import HopChain
     from model.hierarchy import hop_arrays, max_depth, natural_roles
     from model.kinematics import unicycle_step
-    from model.links import REFERENCE, LinkModel, link_keys
+    from model.links import LinkModel, link_keys
     from model.uplink import Uplink
 
     ids, dt, lim = scenario.robot_ids, scenario.dt, scenario.limits
@@ -88,8 +89,8 @@ def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
             seq = uplink.due(k).newest
             if seq >= 0:
                 msg = (float(ref.x[seq]), float(ref.y[seq]), float(ref.theta[seq]),
-                       float(ref.v[seq]), float(ref.omega[seq])) if up == REFERENCE else sent[up]
-                uplink.accept(True, msg, seq, up != REFERENCE, src, dst, hops)
+                       float(ref.v[seq]), float(ref.omega[seq])) if up == REF_ID else sent[up]
+                uplink.accept(True, msg, seq, up != REF_ID, src, dst, hops)
             x, y, th = pose[rid]
             target, _ = uplink.target(k, scenario.control.predict)
             target = own_point_if_none(target, uplink.has_target, x, y, th)

@@ -22,13 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bus.keys import REF_ID
 from model.actuation import applied_command
 from model.command import command, route_slots
 from model.faults import process_schedule
 from model.formation import HopChain, RefState
 from model.hierarchy import hop_arrays, max_depth, roles_without
 from model.kinematics import unicycle_step
-from model.links import REFERENCE, LinkModel, link_keys
+from model.links import LinkModel, link_keys
 from model.reference import build_reference
 from model.result import TRAJECTORY_FIELDS, EngineResult
 from model.scenario import Scenario
@@ -54,12 +55,12 @@ def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int,
                dtype: type) -> _Links:
     ids = scenario.robot_ids
     roles = roles_without(scenario.phases[phase], lost)
-    index = {rid: i for i, rid in enumerate(ids)} | {REFERENCE: len(ids)}
+    index = {rid: i for i, rid in enumerate(ids)} | {REF_ID: len(ids)}
     upstream = np.array([index[roles[r].upstream] for r in ids])
     names = [(roles[r].upstream, r) for r in ids]
     kinds, params = hop_arrays(roles, ids, depth)
     src_key, dst_key = link_keys([s for s, _ in names], [d for _, d in names])
-    noisy = np.array([s != REFERENCE for s, _ in names])
+    noisy = np.array([s != REF_ID for s, _ in names])
     return _Links(upstream, names, HopChain(kinds, params.astype(dtype)), src_key, dst_key,
                   noisy)
 

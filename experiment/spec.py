@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from bus.keys import REF_ID
 from experiment.grid import (
     ALL_LINKS,
     AXES,
@@ -32,7 +33,7 @@ from experiment.grid import (
     Trial,
     burst_params,
 )
-from model.links import REFERENCE, FaultSpecError, LinkFault
+from model.links import FaultSpecError, LinkFault
 from model.scenario import (
     PROCESS_ACTIONS,
     ProcessFault,
@@ -218,7 +219,7 @@ def _links(f: _Fields, name: str, value: Any, ids: set[str]) -> tuple[str, ...]:
         except FaultSpecError as err:
             raise f.fail(name, str(err)) from None
         for end in (fault.source, fault.destination):
-            if end not in ids | {"*", REFERENCE}:
+            if end not in ids | {"*", REF_ID}:
                 raise f.fail(name, f"unknown robot id {end!r} in {pattern!r}")
         out.append(f"{fault.source}->{fault.destination}")
     return tuple(out)

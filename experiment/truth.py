@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from bus.keys import REF_ID
 from model.faults import process_schedule
 from model.formation import RefState, apply_hops
 from model.hierarchy import hop_arrays, max_depth, roles_without
-from model.links import REFERENCE
 from model.reference import build_reference
 
 
@@ -55,7 +55,7 @@ def true_errors(result) -> np.ndarray:
         kinds, params = hop_arrays(full, ids, depth)
         ideal = apply_hops(RefState(*(a[:, None] for a in r)), kinds, params)  # (T, N)
         roles = roles_without(phase, lost)
-        index = {rid: i for i, rid in enumerate(ids)} | {REFERENCE: N}
+        index = {rid: i for i, rid in enumerate(ids)} | {REF_ID: N}
         up = np.array([index[roles[rid].upstream] for rid in ids])
         kinds, params = hop_arrays(roles, ids, depth)
         shape = (B, len(ticks), N)

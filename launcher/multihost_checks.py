@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from model.links import REFERENCE, LinkFault
+from bus.keys import REF_ID
+from model.links import LinkFault
 from model.metrics import CONVERGENCE_TOLERANCE, compute_metrics
 from model.scenario import Scenario
 
@@ -134,7 +135,7 @@ def check_partition(runs: list[dict[str, Any]], sc: Scenario) -> Outcome:
     faults = _fault_walls(run)
     (t_cut, w_cut), (_, w_heal) = faults.get("partition", (0, 0)), faults.get("heal", (0, 0))
     changes = [(w, u) for _t, rid, u, w in obs.get("upstream_changes", []) if rid == "2"]
-    reattached = [w for w, u in changes if u == REFERENCE and w_cut <= w <= w_heal]
+    reattached = [w for w, u in changes if u == REF_ID and w_cut <= w <= w_heal]
     back = [w for w, u in changes if u == "1" and reattached and w > reattached[0]]
     stops = [(a, b) for a, b in _gaps(obs.get("uncommanded", {}).get("1", []), sc.dt)
              if b - a >= 1.0 and a >= t_cut - 0.5]

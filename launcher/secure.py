@@ -43,7 +43,6 @@ from bus.acl import (
 )
 from bus.keys import REF_ID, Keys
 from model.hierarchy import natural_roles
-from model.links import REFERENCE
 from model.scenario import Scenario
 
 CERT_DAYS = 365
@@ -63,8 +62,8 @@ def possible_upstreams(scenario: Scenario) -> dict[str, set[str]]:
         for rid, role in natural.items():
             up = role.upstream
             while True:
-                out[rid].add(REF_ID if up == REFERENCE else up)
-                if up == REFERENCE:
+                out[rid].add(up)
+                if up == REF_ID:
                     break
                 up = natural[up].upstream
     return out

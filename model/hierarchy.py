@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bus.keys import REF_ID
 from model.formation import COLUMN, LINE
-from model.links import REFERENCE
 from model.scenario import Phase
 
 Hop = tuple[int, float]  #: (LINE, lateral offset s) or (COLUMN, spacing l_d)
@@ -28,13 +28,13 @@ class Role:
     """A robot's place in one phase: whom it listens to and how it gets its point."""
 
     robot: str
-    upstream: str  #: a robot id, or REFERENCE for the first subgroup's leader
+    upstream: str  #: a robot id, or REF_ID for the first subgroup's leader
     hops: tuple[Hop, ...]  #: applied in order to the upstream's reference state
     leader: str  #: its subgroup's leader (itself if it leads)
 
     @property
     def kind(self) -> str:
-        if self.upstream == REFERENCE and not self.hops:
+        if self.upstream == REF_ID and not self.hops:
             return "formation-leader"
         return "subgroup-leader" if self.leader == self.robot else "member"
 
@@ -44,7 +44,7 @@ def natural_roles(phase: Phase) -> dict[str, Role]:
     roles: dict[str, Role] = {}
     for group in phase.subgroups:
         if group.follows is None:
-            roles[group.leader] = Role(group.leader, REFERENCE, (), group.leader)
+            roles[group.leader] = Role(group.leader, REF_ID, (), group.leader)
         else:
             roles[group.leader] = Role(group.leader, group.follows, ((COLUMN, group.spacing),),
                                        group.leader)
@@ -89,7 +89,7 @@ def max_depth(phases: Sequence[Phase]) -> int:
         natural = natural_roles(phase)
         for role in natural.values():
             chain, up = len(role.hops), role.upstream
-            while up != REFERENCE:
+            while up != REF_ID:
                 chain += len(natural[up].hops)
                 up = natural[up].upstream
             longest = max(longest, chain)

@@ -39,8 +39,6 @@ import numpy as np
 
 from model.rng import extend, mix_keys, stable_id, to_unit, uniform
 
-REFERENCE = "ref"
-
 # Channels of the counter-based random numbers (one per kind of decision).
 _CH_DROP, _CH_BURST, _CH_BURST_LOSS, _CH_JITTER, _CH_DUP, _CH_REORDER = range(1, 7)
 _CH_NOISE = 16  # + component index

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from bus.keys import REF_ID
 from model.hierarchy import natural_roles
-from model.links import REFERENCE
 
 #: an upstream turning at least this fast counts as in a turn [rad/s]
 TURN_RATE = 0.02
@@ -56,7 +56,7 @@ def hop_depths(scenario: Any, phase: int = 0) -> dict[str, int]:
     def of(rid: str) -> int:
         if rid not in depth:
             role = roles[rid]
-            if role.upstream == REFERENCE:
+            if role.upstream == REF_ID:
                 depth[rid] = 0
             else:
                 is_column = role.leader == rid
@@ -124,7 +124,7 @@ def width_in_turns(result: Any, trial: int = 0, *, transient: float) -> dict[str
         signed = np.full(ts.size, np.nan)
         for p in np.unique(phase_of):
             role = natural_roles(sc.phases[int(p)])[rid]
-            if role.upstream == REFERENCE:
+            if role.upstream == REF_ID:
                 continue
             u = ids.index(role.upstream)
             here = phase_of == p

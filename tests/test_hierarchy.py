@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bus.keys import REF_ID
 from model.formation import COLUMN, LINE, RefState, apply_hops, as_ref, column_target, line_target
 from model.hierarchy import Role, hop_arrays, max_depth, natural_roles, roles_without
 from model.law import wrap
-from model.links import REFERENCE
 from model.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -27,13 +27,13 @@ def two_phase():
 
 
 def test_reference_id_is_ref():
-    assert REFERENCE == "ref"
+    assert REF_ID == "ref"
 
 
 def test_natural_roles_of_scenario1(delta):
     roles = natural_roles(delta)
     assert roles == {
-        "1": Role("1", REFERENCE, (), "1"),
+        "1": Role("1", REF_ID, (), "1"),
         "2": Role("2", "1", ((COLUMN, 2.0),), "2"),
         "3": Role("3", "2", ((LINE, -2.0),), "2"),
         "4": Role("4", "2", ((COLUMN, 2.0),), "4"),
@@ -57,12 +57,12 @@ def test_roles_without_nothing_lost_are_natural(delta):
 
 def test_roles_without_the_formation_leader(delta):
     roles = roles_without(delta, {"1"})
-    assert roles["2"] == Role("2", REFERENCE, ((COLUMN, 2.0),), "2")
+    assert roles["2"] == Role("2", REF_ID, ((COLUMN, 2.0),), "2")
     assert roles["2"].kind == "subgroup-leader"  # it tracks a point behind the reference
     # robot 1 sits on the reference (no hops), so losing it adds nothing to the chains
     roles = roles_without(delta, {"1", "2"})
-    assert roles["3"] == Role("3", REFERENCE, ((COLUMN, 2.0), (LINE, -2.0)), "2")
-    assert roles["4"] == Role("4", REFERENCE, ((COLUMN, 2.0), (COLUMN, 2.0)), "4")
+    assert roles["3"] == Role("3", REF_ID, ((COLUMN, 2.0), (LINE, -2.0)), "2")
+    assert roles["4"] == Role("4", REF_ID, ((COLUMN, 2.0), (COLUMN, 2.0)), "4")
 
 
 @pytest.mark.parametrize(("v", "omega"), [(0.5, 0.1), (0.5, -0.1), (-0.3, 0.0), (-0.3, 0.2)])
