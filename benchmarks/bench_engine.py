@@ -52,7 +52,7 @@ TARGET = 10e6
 
 def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
     """Scenario 1's robots, one at a time on Python floats, through the agents'
-    own code (model/uplink.py, model/controller.py, model/kinematics.py): the
+    own code (model/uplink.py, model/command.py, model/kinematics.py): the
     information rule, link model, noise, prediction, hops, law, actuation
     limits and unicycle step of each robot, as a lockstep agent runs them,
     without the bus. ``ref``: the formation reference (model/reference.py).
@@ -60,7 +60,7 @@ def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
     target + law, the part of an agent's tick this code owns)."""
     from bus.keys import REF_ID
     from model.actuation import applied_command
-    from model.controller import control_step, own_point_if_none
+    from model.command import command
     from model.formation import HopChain
     from model.hierarchy import hop_arrays, max_depth, natural_roles
     from model.kinematics import unicycle_step
@@ -92,9 +92,7 @@ def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
                        float(ref.v[seq]), float(ref.omega[seq])) if up == REF_ID else sent[up]
                 uplink.accept(True, msg, seq, up != REF_ID, src, dst, hops)
             x, y, th = pose[rid]
-            target, _ = uplink.target(k, scenario.control.predict)
-            target = own_point_if_none(target, uplink.has_target, x, y, th)
-            tr = control_step(x, y, th, target, uplink.has_target, scenario.gains)
+            target, tr = command(uplink, k, scenario.control, x, y, th, scenario.gains)
             owned += clock() - t0
             el[rid] = tr.e_l
             published[rid] = (x, y, th, target.v, target.omega)
