@@ -16,10 +16,11 @@ from model.law import Tracking, track
 from model.params import Gains
 
 
-def target_point(held: RefState, age, compensate: bool, chain: HopChain) -> RefState:
+def target_point(held: RefState, age, compensate: bool, chain: HopChain, xp=None) -> RefState:
     """The robot's target from the upstream state it holds, ``age`` seconds old,
-    through its hops (22)-(24)."""
-    return chain.apply(predict(held, age) if compensate else held)
+    through its hops (22)-(24). ``xp``: model.xp.FLOAT if the caller knows the
+    state and age are Python floats (an agent's uplink)."""
+    return chain.apply(predict(held, age, xp) if compensate else held, xp=xp)
 
 
 def own_point_if_none(target: RefState, has_target, x, y, theta) -> RefState:

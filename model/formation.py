@@ -23,7 +23,7 @@ import numpy as np
 
 from model.kinematics import sinc, unicycle_step
 from model.law import float_dtype
-from model.xp import is_float, namespace
+from model.xp import FLOAT, is_float, namespace
 
 #: hop kinds, as stored in integer hop arrays
 LINE = 0
@@ -68,7 +68,7 @@ def _full(value, like):
     return np.broadcast_to(value, like.shape).copy()
 
 
-def line_target(leader: RefState, offset) -> RefState:
+def line_target(leader: RefState, offset, xp=None) -> RefState:
     """Slot of a line member beside its subgroup leader. Eqs. (22)-(23).
 
     With signed lateral offset s (s > 0 left of the leader, s < 0 right):
@@ -76,9 +76,14 @@ def line_target(leader: RefState, offset) -> RefState:
         v_d = v_i - s ω_i,       ω_d = ω_i
     (22) is s = +d_{i-1} (left), (23) is s = -d_{i+1} (right). In a left
     turn the left (inner) member is slower. s = 0 is the identity.
+    ``xp``: model.xp.FLOAT if the caller knows the state and ``offset`` are
+    Python floats (a prepared chain of one robot's: skips the checks).
     """
-    s = _param(offset, leader)
-    xp = namespace(s, leader.theta)
+    if xp is FLOAT:
+        s = offset
+    else:
+        s = _param(offset, leader)
+        xp = namespace(s, leader.theta)
     x = leader.x - s * xp.sin(leader.theta)  # (22)/(23)
     return RefState(
         x,
@@ -98,12 +103,12 @@ def _arc_offset(arc, curvature, xp) -> tuple:
     """
     turn = curvature * arc
     half = 0.5 * turn
-    sinc_half = sinc(half)
+    sinc_half = sinc(half, xp)
     chord = arc * sinc_half  # 2 sin(κs/2)/κ, = s when κ = 0
     return chord * xp.cos(half), chord * (half * sinc_half), turn
 
 
-def column_target(leader: RefState, spacing) -> RefState:
+def column_target(leader: RefState, spacing, xp=None) -> RefState:
     """Reference point of a follower subgroup in column formation. Eq. (24).
 
     The point lies on the leader's current route, the circle of radius
@@ -118,10 +123,14 @@ def column_target(leader: RefState, spacing) -> RefState:
     COR form needs Remark 1's clamp there). Behind is behind the leader's
     back, so when the formation reverses the follower leads the way.
     A leader with |v_l| < COLUMN_V_MIN has no route: the point is l_d
-    straight behind its back. l_d = 0 is the identity.
+    straight behind its back. l_d = 0 is the identity. ``xp``: as for
+    :func:`line_target`.
     """
-    l_d = _param(spacing, leader)
-    xp = namespace(l_d, leader.v, leader.omega, leader.theta)
+    if xp is FLOAT:
+        l_d = spacing
+    else:
+        l_d = _param(spacing, leader)
+        xp = namespace(l_d, leader.v, leader.omega, leader.theta)
     moving = xp.abs(leader.v) >= COLUMN_V_MIN
     if xp.all(moving):
         curvature = leader.omega / leader.v
@@ -205,7 +214,7 @@ class HopChain:
 
     def __init__(self, kinds: np.ndarray, params: np.ndarray) -> None:
         self.kinds, self.params = np.asarray(kinds), np.asarray(params)
-        scalar = self.kinds.ndim == 1
+        self.scalar = scalar = self.kinds.ndim == 1
         levels: list[HopLevel] = []
         for h in range(self.kinds.shape[-1]):
             kind, param = self.kinds[..., h], self.params[..., h]
@@ -227,9 +236,17 @@ class HopChain:
             levels.append(HopLevel(column, line, split))
         self.levels = tuple(levels)
 
-    def apply(self, state: RefState, gather: bool | None = None) -> RefState:
+    def apply(self, state: RefState, gather: bool | None = None, xp=None) -> RefState:
         """The target points of the robots whose upstream is at ``state``.
-        ``gather``: force the way mixed levels are evaluated (None: by size)."""
+        ``gather``: force the way mixed levels are evaluated (None: by size).
+        ``xp``: model.xp.FLOAT if the caller knows ``state`` is Python floats."""
+        if xp is FLOAT or (self.scalar and is_float(*state)):  # one robot's hops on floats
+            for level in self.levels:
+                if level.column is not None:
+                    state = column_target(state, level.column, FLOAT)
+                if level.line is not None:
+                    state = line_target(state, level.line, FLOAT)
+            return state
         for level in self.levels:
             if level.split is not None and (
                     gather if gather is not None else
@@ -258,15 +275,16 @@ def _hop_columns(state: RefState, split: _Split) -> RefState:
     return RefState(*out)
 
 
-def predict(state: RefState, age) -> RefState:
+def predict(state: RefState, age, xp=None) -> RefState:
     """Move a reference state forward by ``age`` seconds at its own (v, ω).
 
     Compensates the age of a message (one tick of the information rule, plus
     any latency): the reference point keeps moving while the message travels.
-    Uses the unicycle model (1) that the world integrates with.
+    Uses the unicycle model (1) that the world integrates with. ``xp``:
+    model.xp.FLOAT if the caller knows ``state`` and ``age`` are Python floats.
     """
-    x, y, theta = unicycle_step(state.x, state.y, state.theta, state.v, state.omega, age)
-    if is_float(x):
+    x, y, theta = unicycle_step(state.x, state.y, state.theta, state.v, state.omega, age, xp)
+    if xp is FLOAT or is_float(x):
         return RefState(x, y, theta, state.v, state.omega)
     v, omega = (np.asarray(f, dtype=x.dtype) for f in (state.v, state.omega))
     return RefState(x, y, theta, _full(v, x), _full(omega, x))

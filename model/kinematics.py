@@ -17,7 +17,7 @@ from model.xp import FLOAT, is_float
 
 def unicycle_step(
     x: np.ndarray, y: np.ndarray, theta: np.ndarray,
-    v: np.ndarray, omega: np.ndarray, dt: float | np.ndarray,
+    v: np.ndarray, omega: np.ndarray, dt: float | np.ndarray, xp=None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Advance poses over ``dt`` seconds with constant (v, ω), exactly. Eq. (1).
 
@@ -32,14 +32,16 @@ def unicycle_step(
     continuous:  Δx = v dt cos(θ0 + ω dt/2) · sinc(ω dt/2).
 
     The step computes in the floating dtype of its inputs (float64 unless
-    they are all float32, say), like the law.
+    they are all float32, say), like the law. ``xp``: model.xp.FLOAT if the
+    caller knows every input is a Python float (skips the checks).
     """
-    if is_float(x, y, theta, v, omega, dt):  # one robot on Python floats (model/xp.py)
-        xp = FLOAT
-    else:
-        xp, (x, y, theta, v, omega, dt) = np, _floats(x, y, theta, v, omega, dt)
+    if xp is not FLOAT:
+        if is_float(x, y, theta, v, omega, dt):  # one robot on Python floats (model/xp.py)
+            xp = FLOAT
+        else:
+            xp, (x, y, theta, v, omega, dt) = np, _floats(x, y, theta, v, omega, dt)
     half = 0.5 * omega * dt
-    chord = v * dt * sinc(half)  # length of the chord of the arc
+    chord = v * dt * sinc(half, xp)  # length of the chord of the arc
     mid = theta + half  # the chord points along the mid-step heading
     x_out, y_out = x + chord * xp.cos(mid), y + chord * xp.sin(mid)
     theta_out = theta + omega * dt
@@ -68,7 +70,7 @@ def _floats(*values):
 _TINY = {np.dtype(t): np.finfo(t).tiny for t in (np.float16, np.float32, np.float64)}
 
 
-def sinc(h: np.ndarray) -> np.ndarray:
+def sinc(h: np.ndarray, xp=None) -> np.ndarray:
     """sin(h)/h, = 1 at h = 0.
 
     Evaluated as sin(a)/a with a = max(|h|, tiny) (sin(h)/h is even), which
@@ -76,8 +78,9 @@ def sinc(h: np.ndarray) -> np.ndarray:
     rounds to a, so the quotient is exact without a series, and h = 0 gives
     sin(tiny)/tiny = 1. Cheaper than ``np.sinc`` (which scales by π and back
     and merges its zeros with a ``where``) and kept in the input dtype.
+    ``xp``: model.xp.FLOAT if the caller knows ``h`` is a Python float.
     """
-    if is_float(h):
+    if xp is FLOAT or is_float(h):
         a = FLOAT.maximum(abs(h), FLOAT.tiny)
         return FLOAT.sin(a) / a
     h = np.asarray(h)

@@ -113,7 +113,7 @@ def sgn(value, xp=None):
 
 def centre_of_rotation(
     x_t, y_t, theta_t, v_t, omega_t, omega_min: float, *,
-    heading: tuple[np.ndarray, np.ndarray] | None = None,
+    heading: tuple[np.ndarray, np.ndarray] | None = None, xp=None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Centre of rotation (COR) of the target's route. Eq. (2), Appendix A.
 
@@ -131,8 +131,11 @@ def centre_of_rotation(
     s r_t = v_t / ω_t (the signed radius), so
         x_Cr = x_t - (v_t/ω_t) sin θ_t,   y_Cr = y_t + (v_t/ω_t) cos θ_t.
     ``heading``: (cos θ_t, sin θ_t) if the caller has them (track does).
+    ``xp``: the namespace, if the caller has its inputs in it already (track:
+    floats, or float arrays of one dtype and shape), which skips the checks.
     """
-    xp, (x_t, y_t, theta_t, v_t, omega_t) = _operands(x_t, y_t, theta_t, v_t, omega_t)
+    if xp is None:
+        xp, (x_t, y_t, theta_t, v_t, omega_t) = _operands(x_t, y_t, theta_t, v_t, omega_t)
     cos_t, sin_t = (xp.cos(theta_t), xp.sin(theta_t)) if heading is None else heading
     small = xp.abs(omega_t) < omega_min  # Remark 1
     omega_eff = (xp.where(small, sgn(omega_t, xp) * omega_min, omega_t) if xp.any(small)
@@ -142,7 +145,7 @@ def centre_of_rotation(
 
 
 def field_heading(
-    x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t, k_d: float
+    x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t, k_d: float, xp=None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Desired heading of the extended vector field. Eqs. (4)-(6), Appendix B.
 
@@ -154,11 +157,11 @@ def field_heading(
     The backward branch is the forward heading plus π: the robot drives the
     same field in reverse. ``omega_t`` must be the ω_eff of (2) so that the
     sense of rotation matches the circle. Returns (θ_d, φ_c, r_c, e_r);
-    θ_d is wrapped to (-π, π].
+    θ_d is wrapped to (-π, π]. ``xp``: as for :func:`centre_of_rotation`.
     """
-    xp, (x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t) = _operands(
-        x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t
-    )
+    if xp is None:
+        xp, (x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t) = _operands(
+            x_c, y_c, x_cor, y_cor, r_t, v_t, omega_t)
     dx, dy = x_c - x_cor, y_c - y_cor
     phi_c = xp.arctan2(dy, dx)  # (4)
     r_c = xp.sqrt(dx * dx + dy * dy)  # |p_c - p_Cr|; np.hypot (overflow guard) is 2-3x slower
@@ -182,7 +185,7 @@ class Sight(NamedTuple):
     sin_qc: np.ndarray
 
 
-def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) -> Sight:
+def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t, xp=None) -> Sight:
     """Distance error and line of sight from the robot to the target. Eqs. (10)-(11).
 
         e_l = |p_t - p_c|,   (cos λ, sin λ) = (p_t - p_c) / e_l
@@ -194,10 +197,11 @@ def sight(x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) -> Sight:
 
     On the target (e_l < LOS_MIN) λ is undefined; we take λ = θ_c, so q_c = 0
     and a robot sitting on its target keeps the target's speed instead of
-    stalling at an arbitrary q_c = ±π/2.
+    stalling at an arbitrary q_c = ±π/2. ``xp``: as for :func:`centre_of_rotation`.
     """
-    xp, (x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) = _operands(
-        x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t)
+    if xp is None:
+        xp, (x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t) = _operands(
+            x_c, y_c, cos_c, sin_c, x_t, y_t, cos_t, sin_t)
     dx, dy = x_t - x_c, y_t - y_c
     e_l = xp.sqrt(dx * dx + dy * dy)  # (10); np.hypot (overflow guard) is 2-3x slower
     on_target = e_l < LOS_MIN
@@ -239,36 +243,38 @@ def _angle(sin, cos, xp):
     return xp.where(a == -math.pi, math.pi, a)
 
 
-def rho(q_c, sigma: float):
+def rho(q_c, sigma: float, xp=None):
     """Speed shaping ρ(q_c) = 1 - exp(-(|q_c| - π/2)² / (2σ²)). Eq. (15).
 
     ρ = 0 at |q_c| = π/2 (target abeam): the robot turns before it drives.
     """
-    xp, (q_c,) = _operands(q_c)
+    if xp is None:
+        xp, (q_c,) = _operands(q_c)
     off = xp.abs(q_c) - HALF_PI  # squared as off * off: x**2 on floats is libm's pow
     return 1.0 - xp.exp(off * off / (-2.0 * sigma**2))  # x/(-c) = -(x/c)
 
 
-def linear_velocity(s: Sight, v_t, gains: Gains):
+def linear_velocity(s: Sight, v_t, gains: Gains, xp=None):
     """Linear velocity command. Eq. (13).
 
         v_c = ρ(q_c) (v_t cos q_t + k_l e_l) / cos q_c,   v_c := 0 where cos q_c = 0
 
     ρ vanishes quadratically where cos q_c vanishes linearly, so v_c is finite.
     ``s`` is the line of sight (10)-(11) from :func:`sight`; ρ needs only
-    |q_c| = atan2(|sin q_c|, cos q_c).
+    |q_c| = atan2(|sin q_c|, cos q_c). ``xp``: as for :func:`centre_of_rotation`.
     """
-    xp, (v_t,) = _operands(v_t)
+    if xp is None:
+        xp, (v_t,) = _operands(v_t)
     cos_qc = s.cos_qc
     singular = xp.abs(cos_qc) < COS_MIN
     abs_qc = xp.arctan2(xp.abs(s.sin_qc), cos_qc)
-    numerator = rho(abs_qc, gains.sigma) * (v_t * s.cos_qt + gains.k_l * s.e_l)
+    numerator = rho(abs_qc, gains.sigma, xp) * (v_t * s.cos_qt + gains.k_l * s.e_l)
     if not xp.any(singular):
         return numerator / cos_qc
     return xp.where(singular, 0.0, numerator / xp.where(singular, 1.0, cos_qc))
 
 
-def angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains: Gains):
+def angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains: Gains, xp=None):
     """Angular velocity command. Eq. (14).
 
         ω_c = (v_c / r_c) sin(θ_c - φ_c)                               (θ̇_d, term 1)
@@ -277,10 +283,11 @@ def angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains: Gai
 
     The first two terms are θ̇_d of (9); sgn(ω_t) is smoothed by tanh here
     only (the paper's anti-chattering choice). r_c is guarded at RADIUS_MIN.
+    ``xp``: as for :func:`centre_of_rotation`.
     """
-    xp, (v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t) = _operands(
-        v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t
-    )
+    if xp is None:
+        xp, (v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t) = _operands(
+            v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t)
     bearing = theta_c - phi_c
     orbit_rate = v_c / xp.maximum(r_c, RADIUS_MIN) * xp.sin(bearing)  # φ̇_c
     smooth_sign = xp.tanh(omega_t / gains.eps)
@@ -341,16 +348,15 @@ def track(x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t, gains: Gains) -> T
         x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_t
     )
     heading_t = xp.cos(theta_t), xp.sin(theta_t)  # for (2) and (11): computed once
+    # the parts take xp: their inputs are in it already (one dtype and shape)
     x_cor, y_cor, r_t, omega_eff = centre_of_rotation(
-        x_t, y_t, theta_t, v_t, omega_t, gains.omega_min, heading=heading_t
-    )
+        x_t, y_t, theta_t, v_t, omega_t, gains.omega_min, heading=heading_t, xp=xp)
     theta_d, phi_c, r_c, e_r = field_heading(
-        x_c, y_c, x_cor, y_cor, r_t, v_t, omega_eff, gains.k_d
-    )
+        x_c, y_c, x_cor, y_cor, r_t, v_t, omega_eff, gains.k_d, xp)
     e_theta = wrap(theta_c - theta_d, xp)  # (10)
-    s = sight(x_c, y_c, xp.cos(theta_c), xp.sin(theta_c), x_t, y_t, *heading_t)
-    v_c = linear_velocity(s, v_t, gains)
-    omega_c = angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains)
+    s = sight(x_c, y_c, xp.cos(theta_c), xp.sin(theta_c), x_t, y_t, *heading_t, xp=xp)
+    v_c = linear_velocity(s, v_t, gains, xp)
+    omega_c = angular_velocity(v_c, theta_c, phi_c, r_c, e_r, e_theta, omega_t, gains, xp)
     moving = Tracking(v_c, omega_c, s.e_l, e_theta, e_r, theta_d)
 
     at_rest = xp.abs(v_t) < REST_V

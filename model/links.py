@@ -33,11 +33,12 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from model.rng import extend, mix_keys, stable_id, to_unit, uniform
+from model.rng import extend, extend_int, mix_keys, stable_id, to_unit, uniform, uniform_int
 
 # Channels of the counter-based random numbers (one per kind of decision).
 _CH_DROP, _CH_BURST, _CH_BURST_LOSS, _CH_JITTER, _CH_DUP, _CH_REORDER = range(1, 7)
@@ -382,6 +383,11 @@ class MeasurementNoise:
         """Per component of a state (x, y, θ, v, ω)."""
         return (self.position, self.position, self.heading, self.velocity, self.angular)
 
+    @cached_property
+    def _noisy(self) -> tuple[tuple[int, ...], tuple[float, ...]]:  # (once, not per draw)
+        noisy = [i for i, a in enumerate(self.amplitudes) if a > 0.0]  # components with noise
+        return tuple(noisy), tuple(self.amplitudes[i] for i in noisy)
+
     def sample(self, seed, src_key, dst_key, seq) -> tuple[np.ndarray, ...]:
         """Noise for each of (x, y, θ, v, ω), broadcast over the inputs."""
         shape = np.broadcast_shapes(np.shape(seed), np.shape(src_key), np.shape(dst_key),
@@ -393,25 +399,22 @@ class MeasurementNoise:
         return tuple(out)
 
     def sample_link(self, link, seq, scale=1.0) -> tuple[tuple[int, ...], Any]:
-        """Noise of message ``seq`` on a link given by ``link =
-        model.rng.mix_keys(seed, src_key, dst_key)`` (a receiver mixes it once
-        per link): ``(components, noise)``, the indices into (x, y, θ, v, ω)
-        with a non-zero amplitude and their noise stacked on a new first axis.
-        Components without noise cost no draw; the draws are independent per
-        component, so the others are the same as with every one drawn.
-        ``scale`` (broadcasting against the links) multiplies the amplitudes:
-        1 or 0 per link turns the noise on or off without a ``where``.
-        With Python ints for ``link`` and ``seq`` (an agent's one message) the
-        noise is a tuple of Python floats, the same numbers (model/rng.py)."""
-        amplitudes = self.amplitudes
-        components = tuple(i for i, amp in enumerate(amplitudes) if amp > 0.0)
-        at_seq = extend(link, seq)
-        if type(at_seq) is int:
-            return components, tuple(amplitudes[i] * scale * (
-                2.0 * to_unit(extend(at_seq, _CH_NOISE + i)) - 1.0) for i in components)
+        """Noise of message ``seq`` on a link ``link = model.rng.mix_keys(seed,
+        src_key, dst_key)`` (mixed once per link): ``(components, noise)``, the
+        indices into (x, y, θ, v, ω) with a non-zero amplitude and their noise
+        stacked on a new first axis. Components without noise cost no draw (the
+        draws are independent per component). ``scale`` (broadcasting against
+        the links) multiplies the amplitudes. With Python ints for ``link`` and
+        ``seq`` (an agent's one message): a tuple of Python floats, the same numbers."""
+        components, amplitudes = self._noisy
+        if type(link) is int and type(seq) is int:  # what extend() would take its int path for
+            at_seq = extend_int(link, seq)
+            return components, tuple([amp * scale * (2.0 * uniform_int(at_seq, _CH_NOISE + i) - 1.0)
+                                      for i, amp in zip(components, amplitudes, strict=True)])
         if not components:
             return (), np.zeros((0, *np.shape(seq)))
+        at_seq = extend(link, seq)
         shape = (-1, *[1] * at_seq.ndim)
         channels = (_CH_NOISE + np.array(components, dtype=np.uint64)).reshape(shape)
-        amps = np.array([amplitudes[i] for i in components]).reshape(shape) * scale
+        amps = np.array(amplitudes).reshape(shape) * scale
         return components, amps * (2.0 * to_unit(extend(at_seq, channels)) - 1.0)

@@ -94,6 +94,17 @@ def extend(state, *keys) -> np.ndarray:
     return h
 
 
+def extend_int(state: int, key: int) -> int:
+    """:func:`extend` by one key, both Python ints, without the type checks (an
+    agent's noise draws: the same arithmetic as extend's int path)."""
+    return _mix_int(state ^ ((key + GOLDEN) & _MASK))
+
+
+def uniform_int(state: int, key: int) -> float:
+    """``to_unit(extend(state, key))`` on Python ints, without the type checks."""
+    return (_mix_int(state ^ ((key + GOLDEN) & _MASK)) >> 11) * _UNIT
+
+
 def to_unit(state) -> np.ndarray:
     """A mixer state as a uniform number in [0, 1) (its top 53 bits)."""
     if type(state) is int:

@@ -84,6 +84,7 @@ class Uplink:
                               np.zeros((*shape[-1:], depth), dtype=self.dtype))
         self.counters = {c: self._full(0, np.int64) for c in COUNTERS}
         self._link_states: dict[tuple[bytes, bytes], np.ndarray | int] = {}
+        self._last_link: tuple = (None, None, 0)  # (src_key, dst_key, state) of the last call
         self._noisy_robots: dict[bytes, slice | np.ndarray] = {}
         self.route = RouteMemory(shape, route_capacity, self.dtype) if route_capacity else None
         self._route_hops: tuple[HopChain, np.ndarray, HopChain] | None = None
@@ -210,7 +211,7 @@ class Uplink:
     def _accept_one(self, msg, seq: int, noisy: bool, src_key, dst_key,
                     hops: HopChain) -> None:
         """:meth:`accept` for one robot, on Python floats."""
-        x, y, theta, v, omega = (float(m) for m in msg)
+        x, y, theta, v, omega = map(float, msg)
         if noisy:
             components, noise = self.noise.sample_link(self._link_state(src_key, dst_key), seq)
             values = [x, y, theta, v, omega]
@@ -244,6 +245,9 @@ class Uplink:
     def _link_state(self, src_key, dst_key) -> np.ndarray | int:
         """The random-number state of (seed, link), mixed once per link (a
         Python int for shape (), model/rng.py)."""
+        last = self._last_link
+        if last[0] is src_key and last[1] is dst_key:  # the same key objects as the last tick
+            return last[2]
         src, dst = np.asarray(src_key, dtype=np.uint64), np.asarray(dst_key, dtype=np.uint64)
         key = (src.tobytes(), dst.tobytes())
         state = self._link_states.get(key)
@@ -251,6 +255,7 @@ class Uplink:
             state = mix_keys(self.seed, int(src), int(dst)) if self.scalar else \
                 mix_keys(self.seed, src, dst)
             self._link_states[key] = state
+        self._last_link = (src_key, dst_key, state)
         return state
 
     def target(self, tick: int, compensate: bool, running: np.ndarray | bool = True
@@ -258,7 +263,9 @@ class Uplink:
         """Each robot's target point at ``tick`` and the age of its data [s]."""
         age = self.age(tick, running)
         if self.route is None:
-            return target_point(self.held, age, compensate, self.chain), age
+            # an agent's held state is Python floats: the hops need not check
+            return target_point(self.held, age, compensate, self.chain,
+                                FLOAT if self.scalar else None), age
         spacing, rest = self._route_chain()
         source = predict(self.held, age) if compensate else self.held
         point = self.route.point(self.held, source, spacing)

@@ -9,10 +9,15 @@ floats ~20 ns. :func:`namespace` picks it from the operands.
 Bit for bit: +, -, *, /, sqrt, abs, ceil, min and max are exact (IEEE) in
 both. The transcendentals are not: numpy's float64 exp, arctan, arctan2 and
 tanh use SIMD code (AVX-512 here) that differs from libm's by an ulp in a few
-percent of inputs. So :data:`FLOAT` evaluates every transcendental with the
-numpy ufunc on the one float (~0.1 µs; numpy's scalar path gives the bits of
-its array path, tests/test_xp.py checks it) and returns a Python float: an
-agent's float path and the engine's array path then agree exactly.
+percent of inputs. So :data:`FLOAT` evaluates those with the numpy ufunc on
+the one float (0.12-0.18 µs, arctan2 ~0.55 µs: numpy's binary ufuncs have no
+scalar fast path; numpy's scalar path gives the bits of its array path,
+tests/test_xp.py checks it) and returns a Python float: an agent's float path
+and the engine's array path then agree exactly. numpy's float64 sin and cos
+are libm's (no differing bit on 10^6 random inputs over the whole float64
+range, tests/test_xp.py, which fails if a numpy build changes that), so
+:data:`FLOAT` takes them from ``math`` (~40 ns instead of ~190 ns; a tick
+computes about 15).
 
 Only what the model needs is here; :data:`FLOAT` mirrors numpy's names.
 """
@@ -32,6 +37,17 @@ def _unary(ufunc: np.ufunc):
     def f(x: float) -> float:
         return float(ufunc(x))
     f.__name__ = ufunc.__name__
+    return f
+
+
+def _libm(fn):
+    """``math``'s function, but NaN for ±inf as numpy gives (math raises)."""
+    def f(x: float) -> float:
+        try:
+            return fn(x)
+        except ValueError:  # ±inf: a domain error in math, NaN in numpy
+            return math.nan
+    f.__name__ = fn.__name__
     return f
 
 
@@ -77,7 +93,7 @@ def _not(x: bool) -> bool:
 #: numpy's names on one Python float each (bools for masks; ``any``/``all`` of
 #: one value is the value). Never ``~`` on a Python bool: use logical_not.
 FLOAT = SimpleNamespace(
-    sin=_unary(np.sin), cos=_unary(np.cos), exp=_unary(np.exp), tanh=_unary(np.tanh),
+    sin=_libm(math.sin), cos=_libm(math.cos), exp=_unary(np.exp), tanh=_unary(np.tanh),
     arctan=_unary(np.arctan), arctan2=_arctan2, sqrt=_sqrt, abs=abs, ceil=_ceil,
     where=_where, maximum=_maximum, minimum=_minimum, clip=_clip, any=_truth, all=_truth,
     logical_not=_not, tiny=_TINY, name="float",

@@ -20,7 +20,7 @@ from model import law
 from model.formation import COLUMN, LINE, HopChain, RefState, column_target, line_target, predict
 from model.kinematics import clip_command, sinc, unicycle_step
 from model.links import LinkFault, LinkModel, MeasurementNoise, link_keys
-from model.rng import extend, mix_keys, to_unit, uniform
+from model.rng import extend, extend_int, mix_keys, to_unit, uniform, uniform_int
 from model.uplink import Uplink
 from model.xp import FLOAT, namespace
 
@@ -62,6 +62,30 @@ def test_numpy_scalar_path_has_the_bits_of_its_array_path(ufunc):
     scalar = np.array([float(ufunc(float(v))) for v in x])
     np.testing.assert_array_equal(scalar, ufunc(x))
     np.testing.assert_array_equal(scalar[::7], ufunc(x[::7]))  # strided too
+
+
+@pytest.mark.parametrize("name", ["sin", "cos"])
+def test_libm_sin_cos_have_numpy_float64_bits(name):
+    # model/xp.FLOAT takes sin and cos from math: that is bit for bit with the
+    # engine only while numpy's float64 sin/cos are libm's. 10^6 inputs: angles
+    # the law sees, wide magnitudes, and random bit patterns (all of float64)
+    rng = np.random.default_rng(3)
+    n = 250_000
+    x = np.concatenate([
+        rng.uniform(-7.0, 7.0, n), rng.uniform(-1e3, 1e3, n),
+        np.exp(rng.uniform(-745.0, 40.0, n)) * rng.choice([-1.0, 1.0], n),
+        rng.integers(0, 2**64, n, dtype=np.uint64).view(np.float64),
+        [0.0, -0.0, math.pi, -math.pi, 0.5 * math.pi, 1e300, 5e-324, math.inf, -math.inf,
+         math.nan]])
+    ufunc, fn = getattr(np, name), getattr(FLOAT, name)
+    with np.errstate(invalid="ignore"):
+        want = ufunc(x)
+    got = np.array([fn(v) for v in x.tolist()])
+    same = (got.view(np.int64) == want.view(np.int64)) | (np.isnan(got) & np.isnan(want))
+    bad = np.flatnonzero(~same)
+    assert bad.size == 0, (f"math.{name} != numpy's on {bad.size} of {x.size} inputs, first "
+                           f"{x[bad[0]]!r}: {got[bad[0]]!r} vs {want[bad[0]]!r}")
+    assert got.dtype == np.float64 and type(fn(0.5)) is float
 
 
 def test_arctan2_scalar_path_has_the_bits_of_its_array_path():
@@ -140,11 +164,20 @@ def test_random_numbers_int_path_equals_array_path():
     link = mix_keys(7, 11, 13)
     assert link == int(mix_keys(np.uint64(7), np.uint64(11), np.uint64(13)))
     assert to_unit(extend(link, 5)) == float(to_unit(extend(np.uint64(link), np.uint64(5))))
-    noise = MeasurementNoise(position=0.02, velocity=0.02, heading=0.01)
-    comps, drawn = noise.sample_link(link, 42)
-    comps_a, drawn_a = noise.sample_link(np.uint64(link), np.uint64(42))
-    assert comps == comps_a
-    _same(list(drawn), drawn_a, "measurement noise")
+    states = [mix_keys(a, b) for a, b in zip(seeds.tolist(), src.tolist(), strict=True)]
+    keys = [*seq.tolist(), 0, 2**64 - 1]  # the unchecked int helpers, key edges too
+    states += [2**64 - 1, 0]
+    _same([uniform_int(s, k) for s, k in zip(states, keys, strict=True)],
+          to_unit(extend(np.array(states, np.uint64), np.array(keys, np.uint64))), "uniform_int")
+    assert [extend_int(s, k) for s, k in zip(states, keys, strict=True)] == \
+        extend(np.array(states, np.uint64), np.array(keys, np.uint64)).tolist()
+    for noise in (MeasurementNoise(position=0.02, velocity=0.02, heading=0.01),
+                  MeasurementNoise(angular=0.5), MeasurementNoise()):
+        comps, drawn = noise.sample_link(link, 42)
+        comps_a, drawn_a = noise.sample_link(np.uint64(link), np.uint64(42))
+        assert comps == comps_a and len(drawn) == len(drawn_a) == len(comps)
+        _same(list(drawn), drawn_a, "measurement noise")
+        assert all(type(d) is float for d in drawn)
 
 
 @pytest.mark.parametrize("gather", [False, True])
