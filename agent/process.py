@@ -372,8 +372,10 @@ class Agent:
 def _finite(value: object, bound: float = MAX_POSITION) -> float:
     """A float the codec accepts: NaN and ±inf -> 0, clipped to ±bound (the
     codec's limit for the field: never crash on maths). Plain ``math``: this
-    runs eight times per tick."""
+    runs ten times per tick."""
     v = float(value)  # type: ignore[arg-type]  (0-d arrays and numpy scalars)
+    if -bound <= v <= bound:  # the usual value, returned at once (NaN fails the test)
+        return v
     return min(max(v, -bound), bound) if math.isfinite(v) else 0.0
 
 

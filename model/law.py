@@ -33,6 +33,8 @@ from model.params import (
 from model.xp import FLOAT, is_float
 
 # Python floats, not numpy scalars: they do not widen a float32 computation.
+PI = math.pi  # (a module constant: no attribute lookup on an agent's tick)
+NEG_PI = -math.pi
 HALF_PI = 0.5 * math.pi
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -92,8 +94,8 @@ def wrap(angle, xp=None):
     """
     if xp is None:
         xp, (angle,) = (FLOAT, (angle,)) if is_float(angle) else (np, (_float_array(angle),))
-    w = angle - TWO_PI * xp.ceil((angle - math.pi) * INV_TWO_PI)
-    return xp.where((w > -math.pi) & (w <= math.pi), w, math.pi)
+    w = angle - TWO_PI * xp.ceil((angle - PI) * INV_TWO_PI)
+    return xp.where((w > NEG_PI) & (w <= PI), w, PI)
 
 
 def _float_array(value) -> np.ndarray:

@@ -56,8 +56,10 @@ def _arctan2(y: float, x: float) -> float:
 
 
 def _ceil(x: float) -> float:
-    # math.ceil raises on inf and NaN, which numpy passes through
-    return float(math.ceil(x)) if x - x == 0.0 else x
+    try:
+        return float(math.ceil(x))
+    except (OverflowError, ValueError):  # inf, NaN: math raises, numpy passes them through
+        return x
 
 
 def _sqrt(x: float) -> float:
@@ -82,10 +84,6 @@ def _clip(x: float, low: float, high: float) -> float:
     return _minimum(_maximum(x, low), high)
 
 
-def _truth(x: Any) -> bool:
-    return bool(x)
-
-
 def _not(x: bool) -> bool:
     return not x
 
@@ -95,7 +93,7 @@ def _not(x: bool) -> bool:
 FLOAT = SimpleNamespace(
     sin=_libm(math.sin), cos=_libm(math.cos), exp=_unary(np.exp), tanh=_unary(np.tanh),
     arctan=_unary(np.arctan), arctan2=_arctan2, sqrt=_sqrt, abs=abs, ceil=_ceil,
-    where=_where, maximum=_maximum, minimum=_minimum, clip=_clip, any=_truth, all=_truth,
+    where=_where, maximum=_maximum, minimum=_minimum, clip=_clip, any=bool, all=bool,
     logical_not=_not, tiny=_TINY, name="float",
 )
 
