@@ -1,12 +1,13 @@
 """Benchmarks of the distributed swarm (figures for docs/performance.md).
 
-    .venv/bin/python benchmarks/bench_swarm.py [--only P1,P2,P4,P5] [--sizes 4,16,32,64,100]
+    .venv/bin/python benchmarks/bench_swarm.py [--only P1,P2,P4,P5,TICK] [--sizes 4,16,32,64,100]
 
 P1  delivery latency of a state message through bus/ (Node + codec) against a
     raw zenoh-python ping-pong, both through one router, measured in one run
 P2  lockstep speed: simulated seconds per wall second, 4-robot paper scenario 1
 P4  robot processes at 100 Hz realtime: share of late commands per swarm size
 P5  resident memory and start-up time of one agent process
+TICK one agent's tick with no bus (also printed with P4), and its stages timed alone
 
 Not a test: it prints figures; nothing asserts on them.
 """
@@ -14,6 +15,7 @@ Not a test: it prints figures; nothing asserts on them.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import re
 import resource
@@ -371,38 +373,121 @@ class _OfflineNode(MemoryNode):
         encode(msg)
 
 
-def agent_step_cost(ticks: int = 1000, repeats: int = 5) -> None:
-    """One lockstep agent (robot 2 of paper scenario 1, noise on) fed odometry and
-    its leader's state in-process: decode, link model, noise, law, encode; no bus.
-    Best of ``repeats``. Bounds P4 from below: no messaging is cheaper than free."""
+def _offline_agent(warm: int = 300):
+    """Robot 2 of paper scenario 1 (noise on) as a lockstep agent on an offline node,
+    fed ``warm`` ticks; returns (agent, node, feed), feed(k) -> (leader, odom) items."""
     scenario = load_scenario(SCENARIO1)
     node = _OfflineNode(MemoryBus("bench"))
     agent = Agent(scenario, "2", node, "lockstep")  # type: ignore[arg-type]
     agent.start()
     state_key, odom_key = node.keys.state("1"), node.keys.odom("2")
-    start = 0
-    best = math.inf
+
+    def feed(k: int) -> tuple[Inbound | None, Inbound]:
+        leader = encode(StateMsg(robot="1", seq=k - 1, t=max(k - 1, 0) * 0.01,
+                                 stamp=time.time(), x=0.003 * k, y=0.0, theta=0.0,
+                                 ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0,
+                                 target_theta=0.0, e_l=0.0, e_theta=0.0, e_r=0.0,
+                                 upstream="ref")) if k > 0 else None
+        odom = encode(OdomMsg(robot="2", tick=k, t=k * 0.01, stamp=time.time(),
+                              x=-1.0 + 0.003 * k, y=1.0, theta=0.0))
+        return (None if leader is None else Inbound("data", state_key, leader, "put", 0.0),
+                Inbound("odom", odom_key, odom, "put", 0.0))
+
+    for k in range(warm):
+        _tick(agent, node, *feed(k))
+    return agent, node, feed
+
+
+def _tick(agent: Agent, node: _OfflineNode, leader: Inbound | None, odom: Inbound) -> None:
+    if leader is not None:
+        node.inbox.put(leader)
+    agent.handle(odom)
+
+
+def agent_step_cost(ticks: int = 1000, repeats: int = 5) -> float:
+    """One lockstep agent (robot 2 of paper scenario 1, noise on) fed odometry and
+    its leader's state in-process: decode, link model, noise, law, encode; no bus
+    (the in-memory inbox's hand-off is in). CPU time of the thread (wall time on a
+    loaded machine counts the other jobs' time slices), best of ``repeats``.
+    Bounds P4 from below: no messaging is cheaper than free."""
+    agent, node, feed = _offline_agent()
+    start, best = 300, math.inf
     for _ in range(repeats):
-        payloads = []
-        for k in range(start, start + ticks):
-            leader = encode(StateMsg(robot="1", seq=k - 1, t=max(k - 1, 0) * 0.01,
-                                     stamp=time.time(), x=0.003 * k, y=0.0, theta=0.0,
-                                     ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0,
-                                     target_theta=0.0, e_l=0.0, e_theta=0.0, e_r=0.0,
-                                     upstream="ref")) if k > 0 else None
-            odom = encode(OdomMsg(robot="2", tick=k, t=k * 0.01, stamp=time.time(),
-                                  x=-1.0 + 0.003 * k, y=1.0, theta=0.0))
-            payloads.append((leader, odom))
-        t0 = time.perf_counter()
-        for leader, odom in payloads:
-            if leader is not None:
-                node.inbox.put(Inbound("data", state_key, leader, "put", time.monotonic()))
-            agent.handle(Inbound("odom", odom_key, odom, "put", time.monotonic()))
-        best = min(best, (time.perf_counter() - t0) / ticks)
+        items = [feed(k) for k in range(start, start + ticks)]
+        t0 = time.thread_time()
+        for leader, odom in items:
+            _tick(agent, node, leader, odom)
+        best = min(best, (time.thread_time() - t0) / ticks)
         start += ticks
     print(f"   one agent's tick without a bus (decode, link model, noise, law, encode): "
-          f"{best * 1e6:.0f} us -> even with free messaging 2 cores hold at most "
+          f"{best * 1e6:.1f} us CPU -> even with free messaging 2 cores hold at most "
           f"{2 / (100 * best):.0f} agents at 100 Hz")
+    return best
+
+
+def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
+    """The stages of that tick, each timed alone on the warm agent's own objects
+    (best of ``repeats`` x ``number`` calls, CPU time): a table in µs. Alone, a stage
+    runs with warm caches, so the sum is below the tick measured in one piece."""
+    import timeit
+
+    from bus.codec import CmdMsg, try_decode
+    from model.command import command
+
+    agent, node, feed = _offline_agent()
+    up, sc = agent.uplink, agent.sc
+    leader, odom = feed(400)
+    msg = try_decode(leader.payload, agent.bus_counters, "state", "1")
+    target, tr = command(up, 400, sc.control, -1.0, 1.0, 0.0, sc.gains)
+    state = StateMsg(robot="2", seq=400, t=4.0, stamp=1.0, x=-1.0, y=1.0, theta=0.0,
+                     ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0, target_theta=0.0,
+                     e_l=0.0, e_theta=0.0, e_r=0.0, upstream="1")
+    cmd = CmdMsg(robot="2", tick=400, stamp=1.0, v=0.1, omega=0.0)
+    link, ticks = [("1", "2")], itertools.count(400)
+
+    def _uplink_tick(k: int) -> None:  # consecutive ticks, as the agent's: the usual path
+        up.sent(k - 1, link, agent.src_key, agent.dst_key, True)
+        up.due(k)
+    from agent.process import _finite
+    from model.controller import control_step
+
+    stages = [
+        ("bus", "in-memory inbox: put + next (a Node's hand-off is zenoh's thread + this)",
+         lambda: (node.inbox.put(leader), node.next(0.1))),
+        ("bus", "decode odometry + upstream state (msgspec, validated)",
+         lambda: (try_decode(odom.payload, agent.bus_counters, "odom", "2"),
+                  try_decode(leader.payload, agent.bus_counters, "state", "1"))),
+        ("agent", "role and link for the tick (_role_for, _set_role)",
+         lambda: agent._set_role(agent._role_for(4.0), tick=400)),
+        ("model", "uplink: the link model's fate of the sent message, delivery buffer",
+         lambda: _uplink_tick(next(ticks))),
+        ("model", "uplink: accept (noise: 3 counter-based draws, hold)",
+         lambda: up._accept_one((msg.x, msg.y, msg.theta, msg.ref_v, msg.ref_omega), 399,
+                                True, agent.src_key, agent.dst_key, agent.hops)),
+        ("model", "target: age, prediction (1), hops (22)-(24)",
+         lambda: up.target(400, sc.control.predict)),
+        ("model", "law (2)-(15) (control_step on floats)",
+         lambda: control_step(-1.0, 1.0, 0.0, target, True, sc.gains)),
+        ("agent", "clip the 10 outputs to the codec's limits (_finite)",
+         lambda: [_finite(f) for f in (*tr[:5], *target)]),
+        ("bus", "build StateMsg + CmdMsg",
+         lambda: (StateMsg(robot="2", seq=400, t=4.0, stamp=1.0, x=-1.0, y=1.0, theta=0.0,
+                           ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0,
+                           target_theta=0.0, e_l=0.0, e_theta=0.0, e_r=0.0, upstream="1"),
+                  CmdMsg(robot="2", tick=400, stamp=1.0, v=0.1, omega=0.0))),
+        ("bus", "keys of the two messages (Keys.state/cmd, checked per call)",
+         lambda: (agent.keys.state("2"), agent.keys.cmd("2"))),
+        ("bus", "encode StateMsg + CmdMsg (validated)", lambda: (encode(state), encode(cmd))),
+    ]
+    total = {}
+    print(f"   stages of one agent tick, each alone (best of {repeats} x {number}, CPU µs):")
+    for owner, label, fn in stages:
+        timer = timeit.Timer(fn, timer=time.thread_time)
+        cost = min(timer.repeat(repeats, number)) / number * 1e6
+        total[owner] = total.get(owner, 0.0) + cost
+        print(f"   {cost:6.2f}  [{owner:5}] {label}")
+    print("   " + ", ".join(f"{o} {t:.1f}" for o, t in total.items())
+          + f"; sum {sum(total.values()):.1f} µs")
 
 
 def p5(repeats: int = 3) -> None:
@@ -445,7 +530,8 @@ def p5(repeats: int = 3) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", default="P1,P2,P4,P5", help="comma-separated subset")
+    parser.add_argument("--only", default="P1,P2,P4,P5",
+                        help="comma-separated subset; TICK: the agent's tick alone, by stage")
     parser.add_argument("--sizes", default="4,16,32,64,100", help="P4 swarm sizes")
     args = parser.parse_args()
     only = set(args.only.upper().split(","))
@@ -458,7 +544,10 @@ def main() -> None:
         p2()
     if "P4" in only:
         p4([int(s) for s in args.sizes.split(",")])
+    if "P4" in only or "TICK" in only:
         agent_step_cost()
+    if "TICK" in only:
+        agent_tick_stages()
 
 
 if __name__ == "__main__":

@@ -125,7 +125,7 @@ class Uplink:
         """The link model's decision on message ``seq`` (advances the burst
         state and counts drops where ``sent``); realtime agents call it directly.
         Its arrays broadcast to the uplink's shape (Python values for shape ())."""
-        if not self.model.any_active(seq * self.dt):
+        if not (self.model.faults and self.model.any_active(seq * self.dt)):
             # what decide() returns when nothing is configured: delivered at
             # once, and a message through a good link leaves the burst state good
             if self._bursting:
