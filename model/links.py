@@ -408,7 +408,7 @@ class MeasurementNoise:
         ``seq`` (an agent's one message): a tuple of Python floats, the same numbers."""
         components, amplitudes = self._noisy
         if type(link) is int and type(seq) is int:  # what extend() would take its int path for
-            at_seq = extend_int(link, seq)
+            at_seq = extend_int(link, seq) if components else 0  # (no noise: no draw at all)
             return components, tuple([amp * scale * (2.0 * uniform_int(at_seq, _CH_NOISE + i) - 1.0)
                                       for i, amp in zip(components, amplitudes, strict=True)])
         if not components:
