@@ -240,7 +240,7 @@ class HopChain:
         """The target points of the robots whose upstream is at ``state``.
         ``gather``: force the way mixed levels are evaluated (None: by size).
         ``xp``: model.xp.FLOAT if the caller knows ``state`` is Python floats."""
-        if xp is FLOAT or (self.scalar and is_float(*state)):  # one robot's hops on floats
+        if self.scalar and (xp is FLOAT or is_float(*state)):  # one robot's hops on floats
             for level in self.levels:
                 if level.column is not None:
                     state = column_target(state, level.column, FLOAT)

@@ -45,8 +45,8 @@ def _libm(fn):
     def f(x: float) -> float:
         try:
             return fn(x)
-        except ValueError:  # ±inf: a domain error in math, NaN in numpy
-            return math.nan
+        except (ValueError, OverflowError):  # ±inf (a domain error in math, NaN in
+            return math.nan  # numpy), or an int beyond float range
     f.__name__ = fn.__name__
     return f
 
