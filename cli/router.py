@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import threading
+
+import zenoh
 
 from bus.node import Node
 from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
@@ -11,6 +14,8 @@ from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_
 
 def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:
     stop = stop or threading.Event()
+    if os.environ.get("RUST_LOG"):  # zenoh's own log (link open/close, lease expiry) on request
+        zenoh.try_init_log_from_env()
     with Node(cfg) as node:
         node.declare_token(node.keys.alive("router", "router"))
         print(f"flexform router: listening on {', '.join(cfg.listen or ())}", flush=True)

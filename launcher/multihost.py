@@ -51,12 +51,26 @@ must not lose a message); a router whose link to a partitioned host is full
 then blocks the routing of everything, and the world's own puts block behind
 it: measured, the whole swarm stood still for 20 s of a 5 s partition."""
 
+TCP_RETRIES2 = 2
+"""Every host's ``net.ipv4.tcp_retries2`` (Linux's default 15: about 15 min).
+Zenoh 1.10 sets SO_LINGER 10 s on its TCP sockets and, when it drops a link,
+closes the socket *before* it removes the routes and liveliness tokens behind
+it; on a cut link with unacknowledged data that close() blocks until the data
+is acknowledged (after the heal) or 10 s pass. With 2 the kernel aborts such a
+connection after about 3 s without an acknowledgement, close() returns, and a
+cut-off host's tokens go during a 5 s partition (docs/multihost.md)."""
+
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper-scenario1-delta.toml"
 
 
+def host_sysctls(tcp_retries2: int = TCP_RETRIES2) -> dict[str, str]:
+    """The kernel settings every host gets (a real machine: /etc/sysctl.d/)."""
+    return {"net.ipv4.tcp_retries2": str(tcp_retries2)}
+
+
 def zenoh_files(tb: Testbed, out: Path, proto: str) -> dict[str, dict[str, Path]]:
-    """Per host: router.json5 and client.json5, the files a real machine would
-    carry (only the addresses differ there)."""
+    """Per host: router.json5, client.json5 and sysctl.conf, the files a real
+    machine would carry (only the addresses differ there)."""
     common = {"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
               "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": 4}}}}
     retry = {"timeout_ms": -1, "exit_on_failure": False,
@@ -84,6 +98,10 @@ def zenoh_files(tb: Testbed, out: Path, proto: str) -> dict[str, dict[str, Path]
             path.write_text(f"// zenoh {kind} config of host {name} (flexform multihost)\n"
                             + json.dumps(conf, indent=2) + "\n", encoding="utf-8")
             files[name][kind] = path
+        files[name]["sysctl"] = folder / "sysctl.conf"
+        files[name]["sysctl"].write_text(
+            f"# kernel settings of host {name} (flexform multihost; /etc/sysctl.d/)\n"
+            + "".join(f"{k} = {v}\n" for k, v in tb.sysctls.items()), encoding="utf-8")
     return files
 
 
@@ -198,6 +216,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None,
                    help="cut the scenario to this many seconds (default: all 50 s)")
     p.add_argument("--partition", type=float, default=5.0, help="length of the cut [s]")
+    p.add_argument("--tcp-retries2", type=int, default=TCP_RETRIES2,
+                   help=f"every host's net.ipv4.tcp_retries2 (default {TCP_RETRIES2}; Linux's "
+                        "own is 15, with which a partitioned host is noticed only after the "
+                        "heal)")
     p.add_argument("--out", type=Path, default=Path(f"runs/multihost-{time.strftime('%H%M%S')}"))
     args = p.parse_args(argv)
     checks = [c.strip() for c in args.checks.split(",") if c.strip()]
@@ -216,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
     rates = [int(r) for r in args.rates.split(",")]
     runs = plan_runs(checks, scenario_file, rates, args.partition)
-    return run_checks(checks, runs, scenario, args.out)
+    return run_checks(checks, runs, scenario, args.out, host_sysctls(args.tcp_retries2))
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -224,7 +246,7 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
-               out: Path) -> int:
+               out: Path, sysctls: dict[str, str] | None = None) -> int:
     """Run every planned run on a fresh testbed, judge, print one line per check."""
     signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM cleans up as Ctrl-C does
     results: dict[str, list[dict[str, Any]]] = {c: [] for c in checks}
@@ -233,7 +255,7 @@ def run_checks(checks: list[str], runs: list[tuple[str, Run]], scenario: Any,
     try:
         for i, (check, run) in enumerate(runs):
             print(f"multihost-smoke: run {i + 1}/{len(runs)}: {run.name}", flush=True)
-            tb = Testbed(list(HOSTS))
+            tb = Testbed(list(HOSTS), sysctls=host_sysctls() if sysctls is None else sysctls)
             try:
                 with tb:
                     results[check].append(run.execute(tb, out / run.name, f"mh{i}"))

@@ -70,9 +70,11 @@ class Host:
 class Testbed:
     """Base + robot hosts as namespaces; processes and faults in them."""
 
-    def __init__(self, robot_hosts: list[str], tag: str | None = None) -> None:
+    def __init__(self, robot_hosts: list[str], tag: str | None = None,
+                 sysctls: dict[str, str] | None = None) -> None:
         tag = tag or f"ff{os.getpid() % 100000}"
         self.tag = tag
+        self.sysctls = dict(sysctls or {})  # every host's kernel settings (per namespace)
         self.base = Host("base", f"{tag}-base")
         self.hosts = {"base": self.base}
         for i, name in enumerate(robot_hosts, start=1):
@@ -97,6 +99,8 @@ class Testbed:
         _sh("ip", "-n", ns, "addr", "del", "127.0.0.1/8", "dev", "lo")
         _sh("ip", "-n", ns, "addr", "add", "127.0.0.1/32", "dev", "lo")
         _sh("ip", "netns", "exec", ns, "sysctl", "-qw", "net.ipv4.conf.all.route_localnet=1")
+        for key, value in self.sysctls.items():
+            _sh("ip", "netns", "exec", ns, "sysctl", "-qw", f"{key}={value}")
 
     def _link(self, host: Host) -> None:
         base_dev = f"{host.dev}b"

@@ -1,9 +1,12 @@
 """The swarm across network namespaces (scripts/multihost-smoke, short version).
 
 Needs root, ``ip netns`` and ``nft`` (CI here runs as root; scripts/system-deps
-installs nftables); skips with the reason elsewhere. One 30 s realtime run of
-paper scenario 1 on four namespaces with a router per host, the router of
-robots 2 and 3 killed and restarted mid-run; then nothing may be left behind.
+installs nftables); skips with the reason elsewhere. 30 s realtime runs of
+paper scenario 1 on four namespaces with a router per host: no fault, the
+router of robots 2 and 3 killed and restarted mid-run, robot 1's host cut
+off for 5 s; then nothing may be left behind. And the kernel behaviour the
+partition check rests on: a lingering close() of a cut TCP link returns
+once the host's tcp_retries2 gives the connection up.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from launcher import netns
+from launcher.multihost import TCP_RETRIES2, host_sysctls
 
 ROOT = Path(__file__).resolve().parent.parent
 WHY = netns.available()
@@ -36,6 +40,69 @@ def test_testbed_links_only_loopback_range_and_cleans_up() -> None:
                                 "ruleset"], capture_output=True, text=True).stdout
         assert "numgen random mod 100 < 30 drop" in rules
         tb.heal("h1")
+        for ns in (tb.base.ns, tb.hosts["h1"].ns):  # the testbed's kernel settings
+            assert _sysctl(ns, "net.ipv4.tcp_retries2") == "15"  # none given: Linux's own
+    assert tb.leftovers() == []
+
+
+def _sysctl(ns: str, key: str) -> str:
+    return subprocess.run(["ip", "netns", "exec", ns, "sysctl", "-n", key],
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+RECEIVER = """
+import socket, sys
+conn, _ = socket.create_server((sys.argv[1], 7000)).accept()
+while conn.recv(65536):
+    pass
+"""
+LINGERING_SENDER = """
+import socket, struct, sys, threading, time
+s = socket.create_connection((sys.argv[1], 7000))
+s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 10))  # as zenoh's TCP links
+cut_at = float("inf")
+def feed():  # 20 kB/s until 0.5 s after the cut: unacknowledged data, a send buffer not full
+    while time.monotonic() < cut_at + 0.5:
+        s.send(b"x" * 200)
+        time.sleep(0.01)
+sender = threading.Thread(target=feed)
+sender.start()
+sys.stdin.readline()  # the link is cut now
+cut_at = time.monotonic()
+sender.join()
+time.sleep(cut_at + 2.0 - time.monotonic())  # zenoh drops the link after its 2 s lease
+t = time.monotonic()
+s.close()
+print(f"{time.monotonic() - t:.3f}", flush=True)
+"""
+
+
+def test_lingering_close_of_a_cut_tcp_link_returns_with_the_hosts_tcp_retries2(
+        tmp_path: Path) -> None:
+    """zenoh's TCP links linger 10 s; its router removes a dropped link's tokens
+    only after close() returns. With every host's tcp_retries2 (2) the kernel
+    gives the silent connection up after about 3 s, so close() does not wait
+    for the heal (with Linux's default 15 it blocks the full 10 s here)."""
+    tb = netns.Testbed(["h1"], tag="fflinger", sysctls=host_sysctls())
+    with tb:
+        assert _sysctl(tb.base.ns, "net.ipv4.tcp_retries2") == str(TCP_RETRIES2)
+        addr = tb.hosts["h1"].addr
+        tb.spawn("h1", [sys.executable, "-c", RECEIVER, addr], tmp_path / "receiver.log")
+        time.sleep(0.5)
+        sender = subprocess.Popen(["ip", "netns", "exec", tb.base.ns, sys.executable, "-c",
+                                   LINGERING_SENDER, addr], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True)
+        try:
+            time.sleep(1.0)
+            tb.partition("h1")
+            out, _ = sender.communicate("cut\n", timeout=30)
+        finally:
+            if sender.poll() is None:
+                sender.kill()
+                sender.wait()
+        assert sender.returncode == 0
+        print(f"close() of the cut link took {out.strip()} s")
+        assert float(out) < 5.0, f"close() blocked {out.strip()} s on the cut link"
     assert tb.leftovers() == []
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from launcher import netns
-from launcher.multihost import HOSTS, zenoh_files
+from launcher.multihost import HOSTS, TCP_RETRIES2, host_sysctls, zenoh_files
 from launcher.multihost_checks import check_partition, check_router
 from model.scenario import load_scenario
 
@@ -59,3 +59,11 @@ def test_zenoh_files_use_only_loopback_range(tmp_path: Path) -> None:
     for word in text.replace('"', " ").split():
         if word.startswith(("tcp/", "udp/")):
             assert word.split("/")[1].startswith("127."), word
+
+
+def test_every_host_carries_its_kernel_settings(tmp_path: Path) -> None:
+    tb = netns.Testbed(list(HOSTS), tag="ffcfg", sysctls=host_sysctls())  # not built
+    files = zenoh_files(tb, tmp_path, "tcp")
+    for name in ("base", *HOSTS):
+        text = files[name]["sysctl"].read_text()
+        assert f"net.ipv4.tcp_retries2 = {TCP_RETRIES2}" in text.splitlines(), text
