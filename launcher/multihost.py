@@ -111,6 +111,14 @@ class Fault:
     what: str  #: loss | partition | heal | kill_router | start_router
     host: str
     arg: int = 0
+    #: if set, due this many wall-clock seconds after the fault before it instead
+    #: (a 5 s cut is 5 s of the network's time, however late the sim clock runs)
+    after: float | None = None
+
+    def due(self, t: float, previous_wall: float | None) -> bool:
+        if self.after is None:
+            return t >= self.at
+        return previous_wall is not None and time.time() - previous_wall >= self.after
 
 
 @dataclass
@@ -156,11 +164,11 @@ class Run:
             "start_router": lambda f: router(f.host),
         }
         pending = sorted(self.faults, key=lambda f: f.at)
-        done: list[tuple[float, str, str]] = []
+        done: list[tuple[float, str, str, float]] = []
         deadline = time.monotonic() + self.timeout
         while sup.poll() is None and time.monotonic() < deadline:
             t = _sim_time(observer.with_suffix(".clock"))
-            while pending and t >= pending[0].at:
+            while pending and pending[0].due(t, done[-1][3] if done else None):
                 fault = pending.pop(0)
                 done.append((t, fault.what, fault.host, time.time()))
                 actions[fault.what](fault)
@@ -200,10 +208,10 @@ def plan_runs(checks: list[str], scenario: Path, rates: list[int],
                      for p in rates]
     if "partition" in checks:
         runs.append(("partition", Run("partition", scenario, faults=[
-            Fault(12.0, "partition", "h1"), Fault(12.0 + cut, "heal", "h1")])))
+            Fault(12.0, "partition", "h1"), Fault(12.0 + cut, "heal", "h1", after=cut)])))
     if "router" in checks:
         runs.append(("router", Run("router", scenario, faults=[
-            Fault(12.0, "kill_router", "h2"), Fault(14.0, "start_router", "h2")])))
+            Fault(12.0, "kill_router", "h2"), Fault(14.0, "start_router", "h2", after=2.0)])))
     return runs
 
 

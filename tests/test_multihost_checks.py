@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from launcher import netns
-from launcher.multihost import HOSTS, TCP_RETRIES2, host_sysctls, zenoh_files
+from launcher.multihost import HOSTS, TCP_RETRIES2, host_sysctls, plan_runs, zenoh_files
 from launcher.multihost_checks import check_partition, check_router
 from model.scenario import load_scenario
 
@@ -67,3 +68,12 @@ def test_every_host_carries_its_kernel_settings(tmp_path: Path) -> None:
     for name in ("base", *HOSTS):
         text = files[name]["sysctl"].read_text()
         assert f"net.ipv4.tcp_retries2 = {TCP_RETRIES2}" in text.splitlines(), text
+
+
+def test_a_heal_is_due_by_wall_time_after_the_cut_however_the_sim_clock_runs() -> None:
+    cut, heal = plan_runs(["partition"], ROOT / "x.toml", [], cut=5.0)[0][1].faults
+    assert cut.due(12.0, None) and not cut.due(11.9, None)
+    now = time.time()
+    assert not heal.due(99.0, now - 4.9)  # the sim clock ran ahead: still cut
+    assert heal.due(13.0, now - 5.1)  # the sim clock lags: healed on time
+    assert not heal.due(99.0, None)  # never before the cut itself
