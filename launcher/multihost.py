@@ -197,20 +197,22 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def plan_runs(checks: list[str], scenario: Path, rates: list[int],
-              cut: float = 5.0) -> list[tuple[str, Run]]:
+              cut: float = 5.0, proto: str = "tcp") -> list[tuple[str, Run]]:
+    """The runs of ``checks``; ``proto`` is the robot hosts' links in every run
+    but the loss runs, which run both."""
     runs: list[tuple[str, Run]] = []
     if "converge" in checks:
-        runs.append(("converge", Run("converge", scenario)))
+        runs.append(("converge", Run("converge", scenario, proto)))
     if "loss" in checks:
         for proto in ("tcp", "udp"):
             runs += [("loss", Run(f"loss-{proto}-{p}", scenario, proto, [Fault(0.0, "loss", "h3",
                                                                               p)]))
                      for p in rates]
     if "partition" in checks:
-        runs.append(("partition", Run("partition", scenario, faults=[
+        runs.append(("partition", Run("partition", scenario, proto, faults=[
             Fault(12.0, "partition", "h1"), Fault(12.0 + cut, "heal", "h1", after=cut)])))
     if "router" in checks:
-        runs.append(("router", Run("router", scenario, faults=[
+        runs.append(("router", Run("router", scenario, proto, faults=[
             Fault(12.0, "kill_router", "h2"), Fault(14.0, "start_router", "h2", after=2.0)])))
     return runs
 
@@ -224,6 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None,
                    help="cut the scenario to this many seconds (default: all 50 s)")
     p.add_argument("--partition", type=float, default=5.0, help="length of the cut [s]")
+    p.add_argument("--proto", choices=("tcp", "udp"), default="tcp",
+                   help="the robot hosts' links to the base in the converge, partition and "
+                        "router runs (the loss runs use both)")
     p.add_argument("--tcp-retries2", type=int, default=TCP_RETRIES2,
                    help=f"every host's net.ipv4.tcp_retries2 (default {TCP_RETRIES2}; Linux's "
                         "own is 15, with which a partitioned host is noticed only after the "
@@ -245,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario_file = (args.out / "scenario.toml").resolve()
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
     rates = [int(r) for r in args.rates.split(",")]
-    runs = plan_runs(checks, scenario_file, rates, args.partition)
+    runs = plan_runs(checks, scenario_file, rates, args.partition, args.proto)
     return run_checks(checks, runs, scenario, args.out, host_sysctls(args.tcp_retries2))
 
 

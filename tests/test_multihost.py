@@ -122,6 +122,24 @@ def test_multihost_short_run_converges_and_survives_a_router_restart(tmp_path: P
 
 
 @pytest.mark.slow
+def test_multihost_partition_robot_2_reattaches_during_the_cut(tmp_path: Path) -> None:
+    """Check 3 on a 30 s run: robot 1's host cut off for 5 s (both directions)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "launcher.multihost", "--checks", "partition",
+         "--duration", "30", "--out", str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    print(done.stdout, done.stderr)
+    results = json.loads((tmp_path / "results.json").read_text())
+    outcomes = {o["check"]: o for o in results["outcomes"]}
+    assert outcomes["partition"]["ok"], done.stdout
+    assert outcomes["cleanup"]["ok"] and done.returncode == 0
+    data = outcomes["partition"]["data"]
+    assert data["reattached_after"] < 5.0 and data["back_after_heal"] is not None
+    sysctl = (tmp_path / "partition" / "hosts" / "base" / "sysctl.conf").read_text()
+    assert f"net.ipv4.tcp_retries2 = {TCP_RETRIES2}" in sysctl
+
+
+@pytest.mark.slow
 def test_multihost_interrupted_leaves_nothing_behind(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "launcher.multihost", "--checks", "converge", "--duration", "30",
