@@ -5,7 +5,9 @@ the base by a veth pair, 127.1.i.1 (base side) <-> 127.1.i.2 (host side).
 Addresses stay inside 127.0.0.0/8 (never a private or public range), which
 the kernel routes between devices once ``route_localnet=1``; each
 namespace's loopback keeps 127.0.0.1/32 only, so that 127.1.x.y is not
-swallowed by loopback's 127.0.0.0/8 route.
+swallowed by loopback's 127.0.0.0/8 route. Every namespace also gets the
+kernel settings (``sysctls``) a real host of the deployment would carry;
+many ``net.ipv4`` ones, ``tcp_retries2`` among them, are per namespace.
 
 Faults are real kernel ones: an nftables table in the robot host's namespace
 drops a share of packets (``numgen random``), or all of them (a partition).
