@@ -19,6 +19,7 @@ idempotent; deleting a namespace takes its devices and tables with it.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -29,6 +30,9 @@ from launcher.local import _die_with_parent
 
 NFT_TABLE = "flexform_faults"
 """The nftables table (family inet) that carries a host's faults."""
+
+_OWNED = re.compile(r"^ff(\d+)-")
+"""A namespace of a default-tagged testbed: ``ff<pid of its maker>-<host>``."""
 
 
 class NetnsError(RuntimeError):
@@ -48,6 +52,35 @@ def available() -> str | None:
         return f"ip netns add failed: {made.stderr.strip()}"
     subprocess.run(["ip", "netns", "del", probe], capture_output=True)
     return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's: alive
+        return True
+    return True
+
+
+def reap_stale() -> list[str]:
+    """Delete the namespaces a killed testbed left behind (SIGKILL skips
+    :meth:`Testbed.close`): those named for a maker pid that is gone and with no
+    process left inside. Their veth devices and nft tables go with them.
+    Returns the names deleted."""
+    names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    reaped = []
+    for name in (line.split()[0] for line in names.splitlines() if line.strip()):
+        owner = _OWNED.match(name)
+        if owner is None or _pid_alive(int(owner.group(1))):
+            continue
+        inside = subprocess.run(["ip", "netns", "pids", name], capture_output=True, text=True)
+        if inside.stdout.strip():
+            continue  # a process still lives there: not ours to pull away
+        subprocess.run(["ip", "netns", "del", name], capture_output=True)
+        reaped.append(name)
+    return reaped
 
 
 def _sh(*argv: str, stdin: str | None = None) -> None:
@@ -74,7 +107,9 @@ class Testbed:
 
     def __init__(self, robot_hosts: list[str], tag: str | None = None,
                  sysctls: dict[str, str] | None = None) -> None:
-        tag = tag or f"ff{os.getpid() % 100000}"
+        # the maker's whole pid (devices "ff<pid>h<i>b" stay under 15 characters
+        # for any Linux pid), so reap_stale() can tell whose namespaces they are
+        tag = tag or f"ff{os.getpid()}"
         self.tag = tag
         self.sysctls = dict(sysctls or {})  # every host's kernel settings (per namespace)
         self.base = Host("base", f"{tag}-base")
@@ -87,6 +122,7 @@ class Testbed:
 
     # ------------------------------------------------------------ building
     def up(self) -> Testbed:
+        reap_stale()
         for host in self.hosts.values():
             _sh("ip", "netns", "add", host.ns)
             self.made.append(host.ns)

@@ -12,6 +12,7 @@ once the host's tcp_retries2 gives the connection up.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -158,3 +159,21 @@ def test_multihost_interrupted_leaves_nothing_behind(tmp_path: Path) -> None:
     assert f"{tag}-" not in names and f"{tag}h" not in links
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout
     assert left.strip() == "", f"processes left: {left}"
+
+
+def test_a_killed_testbeds_namespaces_are_reaped_by_the_next() -> None:
+    # SIGKILL skips Testbed.close(): the next testbed deletes what a dead maker left,
+    # and leaves alone the namespaces of a maker that is still alive
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    dead, alive = f"ff{gone.pid}-base", f"ff{os.getpid()}-reapcheck"
+    for name in (dead, alive):
+        subprocess.run(["ip", "netns", "add", name], check=True)
+    try:
+        reaped = netns.reap_stale()
+        names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        assert dead in reaped and dead not in names
+        assert alive not in reaped and alive in names
+    finally:
+        for name in (dead, alive):
+            subprocess.run(["ip", "netns", "del", name], capture_output=True)
