@@ -17,14 +17,18 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import os
 import re
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+
+import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -245,19 +249,75 @@ def _cpu_seconds() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+ROLES = ("agents", "world", "supervisor", "router")
+
+
+class _RoleCpu:
+    """CPU seconds by role of this process's children (router, world, agents:
+    sampled from /proc every ``every`` s through psutil, the last sample of each
+    process kept) and of this process itself (the supervisor of run_swarm)."""
+
+    def __init__(self, every: float = 0.2) -> None:
+        self.every, self.seen = every, {}  # pid -> (role, cpu seconds)
+        self._stop = threading.Event()
+        self._me = psutil.Process()
+        self._own0 = self._own()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _own(self) -> float:
+        t = self._me.cpu_times()
+        return t.user + t.system
+
+    @staticmethod
+    def _role(cmdline: list[str]) -> str:
+        for arg in cmdline:
+            if arg in ("router", "world", "agent"):
+                return "agents" if arg == "agent" else arg
+        return "other"
+
+    def _sample(self) -> None:
+        for child in self._me.children(recursive=True):
+            try:
+                with child.oneshot():
+                    t = child.cpu_times()
+                    role = self.seen.get(child.pid, (None,))[0] or self._role(child.cmdline())
+            except psutil.Error:
+                continue
+            self.seen[child.pid] = (role, t.user + t.system)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every):
+            self._sample()
+
+    def stop(self) -> dict[str, float]:
+        self._stop.set()
+        self._thread.join()
+        by_role = dict.fromkeys(ROLES, 0.0)
+        for role, cpu in self.seen.values():
+            by_role[role] = by_role.get(role, 0.0) + cpu
+        by_role["supervisor"] = self._own() - self._own0
+        return by_role
+
+
 def _run_measured(scenario, mode: str, swarm: str, **kwargs) -> dict[str, float]:
-    """One swarm run: wall time, CPU time of every process of it, the world's
-    own loop figures (lockstep loop seconds; realtime late share)."""
+    """One swarm run: wall time, CPU time of every process of it (and by role:
+    ``cpu_<role>``), the world's own loop figures (lockstep loop seconds; realtime
+    late share), the agents' late share of received upstream messages."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
+        roles = _RoleCpu()
         cpu0, t0 = _cpu_seconds(), time.perf_counter()
-        run_swarm(scenario, mode, out, quiet=True, swarm=swarm, **kwargs)
+        result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm, **kwargs)
         figures = {"wall": time.perf_counter() - t0, "cpu": _cpu_seconds() - cpu0}
+        figures |= {f"cpu_{role}": cpu for role, cpu in roles.stop().items()}
         log = (out / "logs" / "world.log").read_text(errors="replace")
     if found := re.search(r"lockstep (\d+) ticks in ([\d.]+) s", log):
         figures["loop"] = float(found.group(2))
     if found := re.search(r"late commands (\d+) of (\d+) \(([\d.]+)%\)", log):
         figures["late"] = float(found.group(3))
+    received = float(result.counters["received"].sum())
+    figures["late_up"] = 100 * float(result.counters["late"].sum()) / max(received, 1.0)
     return figures
 
 
@@ -338,13 +398,99 @@ def chain_scenario(n: int, duration: float) -> dict:
             "phases": [{"start": 0.0, "subgroups": groups}]}
 
 
+FLOOR4 = r"""
+import sys, time, zenoh
+from bus.session import BusConfig
+from bus.node import Node
+# one robot of P4's pattern with no work: hears its odometry and its upstream's
+# state, answers each odometry with a state and a command of the real sizes
+node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
+me, up = sys.argv[2], sys.argv[3]
+state = node.session.declare_publisher(f"bench/f4/state/{me}")
+cmd = node.session.declare_publisher(f"bench/f4/cmd/{me}")
+odom = node.session.declare_subscriber(f"bench/f4/odom/{me}")
+data = node.session.declare_subscriber(f"bench/f4/state/{up}")
+state_bytes, cmd_bytes = b"s" * 247, b"c" * 76
+print("ready", flush=True)
+deadline = time.monotonic() + 300
+while time.monotonic() < deadline:
+    sample = odom.recv()
+    while data.try_recv() is not None:
+        pass
+    tick = sample.payload.to_bytes()[:8]
+    state.put(state_bytes)
+    cmd.put(tick + cmd_bytes[8:])
+"""
+
+
+def p4_floor(n: int, ticks: int) -> dict[str, float]:
+    """P4's message pattern with no work, at 100 Hz: n echo processes (odometry
+    in; a state to the next one and a command out), a world loop here that puts
+    n odometry messages per tick and reads the commands, a recorder here that
+    takes every state; one router. Late share of commands and CPU per robot-tick
+    of all processes (router included)."""
+    port = free_tcp_port()
+    router = _router(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    echoes = []
+    try:
+        time.sleep(0.7)
+        for i in range(n):
+            up = str(i - 1) if i % 4 else "ref"
+            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR4, endpoint, str(i), up],
+                                           cwd=ROOT, stdout=subprocess.PIPE, text=True))
+        for echo in echoes:
+            assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
+        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        try:
+            cmds = node.session.declare_subscriber("bench/f4/cmd/*")
+            states = node.session.declare_subscriber("bench/f4/state/*")
+            pubs = [node.session.declare_publisher(f"bench/f4/odom/{i}") for i in range(n)]
+            time.sleep(0.5)
+            late = seen = 0
+            start = time.monotonic()
+            cpu1 = _floor_cpu(echoes, router)
+            for k in range(ticks):
+                payload = k.to_bytes(8, "little") + b"o" * 91
+                for pub in pubs:
+                    pub.put(payload)
+                time.sleep(max(start + (k + 1) * 0.01 - time.monotonic(), 0.0))
+                got = 0
+                while (sample := cmds.try_recv()) is not None:
+                    got += int.from_bytes(sample.payload.to_bytes()[:8], "little") == k
+                while states.try_recv() is not None:
+                    seen += 1
+                late += n - got
+            cpu2 = _floor_cpu(echoes, router)
+            return {"late": 100 * late / (n * ticks), "per_robot_tick": (cpu2 - cpu1) / (n * ticks)}
+        finally:
+            node.close()
+    finally:
+        for echo in echoes:
+            echo.kill()
+            echo.wait()
+        router.terminate()
+        router.wait()
+
+
+def _floor_cpu(echoes: list[subprocess.Popen], router: subprocess.Popen) -> float:
+    """CPU seconds so far of this process and of the floor's live children."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    total = me.ru_utime + me.ru_stime
+    for proc in (*echoes, router):
+        t = psutil.Process(proc.pid).cpu_times()
+        total += t.user + t.system
+    return total
+
+
 def p4(sizes: list[int], duration: float = 10.0, short: float = 0.5) -> None:
     """Late share at each size, and the CPU one more robot-tick costs: a run of
     ``short`` seconds is subtracted from the full one, so start-up and the
-    outputs cancel."""
+    outputs cancel; by role, and against the zero-work floor of the same
+    message pattern (p4_floor) at the same size, in the same run."""
     print(f"P4 realtime at 100 Hz, {duration:g} s per size: late commands (missed their "
-          "tick); CPU per robot-tick of all processes (a full run minus a "
-          f"{short:g} s run) and the N that allows on 2 cores at 100 Hz")
+          "tick), late upstream messages (the agents' counters); CPU per robot-tick of all "
+          f"processes (a full run minus a {short:g} s run), by role, and the zero-work floor")
     for n in sizes:
         runs = {}
         for length in (short, duration):
@@ -358,11 +504,20 @@ def p4(sizes: list[int], duration: float = 10.0, short: float = 0.5) -> None:
         if len(runs) < 2:
             continue
         (ticks0, brief), (ticks, full) = runs[short], runs[duration]
-        per_robot_tick = (full["cpu"] - brief["cpu"]) / (n * (ticks - ticks0))
+        robot_ticks = n * (ticks - ticks0)
+        per_robot_tick = (full["cpu"] - brief["cpu"]) / robot_ticks
         late = f"{full['late']:.2f}%" if "late" in full else "n/a"
-        print(f"   N = {n:4d}: late {late:>7}  CPU {per_robot_tick * 1e6:5.0f} us per "
-              f"robot-tick -> at most {2 / (100 * per_robot_tick):.0f} robots "
-              f"({full['wall']:.0f} s wall incl. start-up)")
+        roles = ", ".join(
+            f"{role} {(full[f'cpu_{role}'] - brief[f'cpu_{role}']) / robot_ticks * 1e6:.0f}"
+            for role in ROLES)
+        floor = p4_floor(n, int(duration * 100))
+        print(f"   N = {n:4d}: late {late:>7}, upstream late {full['late_up']:.2f}%  CPU "
+              f"{per_robot_tick * 1e6:5.0f} us per robot-tick -> at most "
+              f"{2 / (100 * per_robot_tick):.0f} robots ({full['wall']:.0f} s wall incl. start-up)")
+        print(f"            by role [us per robot-tick]: {roles}; load {os.getloadavg()[0]:.1f}")
+        print(f"            floor (no work, same pattern): late {floor['late']:.2f}%, CPU "
+              f"{floor['per_robot_tick'] * 1e6:.0f} us per robot-tick (ours / floor "
+              f"{per_robot_tick / floor['per_robot_tick']:.1f}x)")
 
 
 class _OfflineNode(MemoryNode):
