@@ -112,7 +112,7 @@ class Agent:
     # ------------------------------------------------------------ set-up
     def start(self) -> None:
         k = self.keys
-        self.node.subscribe("odom", k.odom(self.robot))
+        self.node.listen("odom", k.odom(self.robot))  # first: the channel the loop waits on
         self.node.subscribe("plan", k.plan())
         self.node.subscribe("faults", k.faults())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
@@ -160,9 +160,9 @@ class Agent:
             return
         self.role = role
         if role.upstream == REF_ID:
-            self.node.subscribe("data", self.keys.reference())
+            self.node.listen("data", self.keys.reference())
         else:
-            self.node.subscribe("data", self.keys.state(role.upstream))
+            self.node.listen("data", self.keys.state(role.upstream))
         self.uplink.relink(True, tick)
         self.pending.clear()
         self.in_flight.clear()
@@ -295,7 +295,7 @@ class Agent:
         while seq not in self.pending:
             if upstream != REF_ID and upstream in self.seen and upstream not in self.alive:
                 break
-            item = self.node.next(timeout=max(deadline - time.monotonic(), 0.0))
+            item = self.node.next(max(deadline - time.monotonic(), 0.0), on="data")
             if item is None:
                 break
             if item.tag == "odom":
@@ -347,8 +347,8 @@ class Agent:
                           CmdMsg(robot=self.robot, tick=k, stamp=now, v=v, omega=omega))
 
     def loop(self) -> None:
-        while self.running:
-            item = self.node.next(timeout=0.5)
+        while self.running:  # a plan's stop wakes it (bus/node.py), a signal ends it
+            item = self.node.next(None, on="odom")
             if item is None:
                 continue
             if self.mode == "realtime":

@@ -78,6 +78,10 @@ class MemoryNode(Inbox):
     def subscribe(self, tag: str, key: str) -> None:
         self._subs[tag] = (key, "sub")
 
+    def listen(self, tag: str, key: str) -> None:
+        """As :meth:`subscribe`: here every subscription is read in order from one inbox."""
+        self.subscribe(tag, key)
+
     def watch_liveliness(self, tag: str, pattern: str) -> None:
         self._subs[tag] = (pattern, "alive")
         for key in self.bus.tokens:  # history: the tokens already there

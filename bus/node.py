@@ -1,15 +1,30 @@
 """A process's presence on the bus: one session, one inbox, tokens, publishers.
 
-Zenoh delivers samples on its own threads. Every subscription here only
-puts ``(tag, key, payload bytes, kind)`` into one thread-safe inbox; the
-process's main thread takes them out and does all the work. So the control
-loop never runs on a zenoh thread, callbacks never block, and a process has
-one place where it waits (:meth:`Node.next`).
+The process's main thread does all the work and has one place where it waits
+(:meth:`Node.next`). Two kinds of subscription feed it:
+
+- ``subscribe``/``watch_liveliness`` (the control plane, liveliness: rare):
+  a zenoh callback, on zenoh-python's own Python thread, puts
+  ``(tag, key, payload bytes, kind)`` into one thread-safe inbox;
+- ``listen`` (the per-tick data: odometry, upstream states, commands, the
+  clock): a zenoh FIFO channel that the main thread reads itself, so a sample
+  costs one Python thread wake-up instead of two (the callback thread, then
+  the main thread; measured ~76 vs ~32 µs of CPU per message), or none when
+  it is taken with others after a wake-up.
+
+zenoh's channels have no select and no receive timeout, so the main thread
+blocks on one channel (``next(on=...)``); a callback that fills the inbox,
+and a timed wait's deadline (:class:`_Alarm`), wake it with a sample put on
+that channel's key for this session only (``Locality.SESSION_LOCAL``: it
+never leaves the process), marked by its attachment and never handed on.
+``recv()`` on a channel still runs Python's signal handlers (SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -23,6 +38,14 @@ from bus.session import BusConfig, open_session
 
 PUT = "put"
 DELETE = "delete"
+
+#: how often a timed wait on a channel checks its deadline [s]: the resolution of
+#: ``next(timeout)`` while it blocks on a channel (the inbox alone is exact)
+ALARM_PERIOD = 0.02
+#: samples a channel holds before zenoh's receive thread waits for the main thread
+CHANNEL_CAPACITY = 1 << 16
+#: the attachment of a wake-up sample (put on a channel's key, this session only)
+WAKE = b"flexform-wake"
 
 MSGPACK = zenoh.Encoding(ENCODING)
 """The encoding of every payload put here, so generic zenoh tools know it is msgpack
@@ -56,10 +79,11 @@ class BusNode(Protocol):
     inbox: queue.Queue[Inbound]
 
     def subscribe(self, tag: str, key: str) -> None: ...
+    def listen(self, tag: str, key: str) -> None: ...
     def watch_liveliness(self, tag: str, pattern: str) -> None: ...
     def unsubscribe(self, tag: str) -> None: ...
     def subscriptions(self) -> dict[str, str]: ...
-    def next(self, timeout: float | None) -> Inbound | None: ...
+    def next(self, timeout: float | None, on: str | None = None) -> Inbound | None: ...
     def drain(self) -> list[Inbound]: ...
     def requeue(self, items: Iterable[Inbound]) -> None: ...
     def publish(self, key: str, msg: Message) -> None: ...
@@ -75,7 +99,8 @@ class Inbox:
 
     inbox: queue.Queue[Inbound]
 
-    def next(self, timeout: float | None) -> Inbound | None:
+    def next(self, timeout: float | None, on: str | None = None) -> Inbound | None:
+        """The next item (None after ``timeout`` s); ``on``: see :meth:`Node.next`."""
         try:
             return self.inbox.get(timeout=timeout)
         except queue.Empty:
@@ -94,6 +119,46 @@ class Inbox:
             self.inbox.put(item)
 
 
+def wake_key(pattern: str) -> str:
+    """A concrete key that ``pattern`` matches (each wildcard chunk -> ``_wake``):
+    where a wake-up for the channel subscribed to ``pattern`` is put."""
+    return "/".join("_wake" if "*" in chunk else chunk for chunk in pattern.split("/"))
+
+
+class _Alarm:
+    """Ends a timed wait on a channel (zenoh's have no receive timeout): a daemon
+    thread that checks the waiting thread's deadline every ALARM_PERIOD while
+    timed waits keep coming, and parks after a second without one."""
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.last_armed = 0.0
+        self._parked = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.closed = False
+
+    def arm(self) -> None:
+        self.last_armed = time.monotonic()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="flexform-alarm", daemon=True)
+            self._thread.start()
+        elif not self._parked.is_set():
+            self._parked.set()
+
+    def _run(self) -> None:
+        self._parked.set()
+        while not self.closed:
+            if time.monotonic() - self.last_armed > 1.0:
+                self._parked.clear()
+                self._parked.wait()
+            time.sleep(ALARM_PERIOD)
+            self.node._wake_if_due()
+
+    def close(self) -> None:
+        self.closed = True
+        self._parked.set()
+
+
 class Node(Inbox):
     """Session + inbox + subscriptions of one process. Close it (or use ``with``)."""
 
@@ -103,9 +168,13 @@ class Node(Inbox):
         self.session = open_session(cfg, timeout=open_timeout)
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self._subs: dict[str, Any] = {}
+        self._channels: dict[str, tuple[Any, str]] = {}  # tag -> (subscriber, wake key)
         self._pubs: dict[str, Any] = {}
         self._tokens: dict[str, Any] = {}
         self._queryables: list[Any] = []
+        self._waiting: str | None = None  # the wake key of the channel the main thread is on
+        self._deadline = float("inf")
+        self._alarm = _Alarm(self)
 
     # -- receiving
     def _sink(self, tag: str) -> Callable[[zenoh.Sample], None]:
@@ -115,12 +184,33 @@ class Node(Inbox):
             kind = DELETE if sample.kind == zenoh.SampleKind.DELETE else PUT
             inbox.put(Inbound(tag, str(sample.key_expr), sample.payload.to_bytes(), kind,
                               time.monotonic()))
+            self._wake(self._waiting)
         return on_sample
 
+    def _wake(self, key: str | None) -> None:
+        """Wake the main thread if it blocks on a channel (from a zenoh thread or
+        the alarm; a wake-up that comes after it moved on is skipped later)."""
+        if key is not None:
+            with contextlib.suppress(zenoh.ZError):  # the session closed meanwhile
+                self.session.put(key, b"", attachment=WAKE,
+                                 allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _wake_if_due(self) -> None:
+        if time.monotonic() >= self._deadline:
+            self._wake(self._waiting)
+
     def subscribe(self, tag: str, key: str) -> None:
-        """Subscribe ``key`` under ``tag`` (replacing what ``tag`` had)."""
+        """Subscribe ``key`` under ``tag`` (replacing what ``tag`` had): the inbox."""
         self.unsubscribe(tag)
         self._subs[tag] = (key, self.session.declare_subscriber(key, self._sink(tag)))
+
+    def listen(self, tag: str, key: str) -> None:
+        """Subscribe ``key`` under ``tag`` on a channel the main thread reads
+        (replacing what ``tag`` had): for the keys that come every tick."""
+        self.unsubscribe(tag)
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(CHANNEL_CAPACITY))
+        self._subs[tag] = (key, sub)
+        self._channels[tag] = (sub, wake_key(key))
 
     def watch_liveliness(self, tag: str, pattern: str) -> None:
         """Liveliness tokens matching ``pattern``: PUT on appear, DELETE on vanish."""
@@ -130,6 +220,7 @@ class Node(Inbox):
 
     def unsubscribe(self, tag: str) -> None:
         entry = self._subs.pop(tag, None)
+        self._channels.pop(tag, None)
         if entry is not None:
             entry[1].undeclare()
 
@@ -137,6 +228,49 @@ class Node(Inbox):
         """tag -> key of every live subscription (for status reports and tests)."""
         return {tag: key for tag, (key, _) in self._subs.items()}
 
+    def next(self, timeout: float | None, on: str | None = None) -> Inbound | None:
+        """The next item: the inbox's first, else the first waiting on a channel
+        (in the order they were declared), else block until one comes. While
+        blocked, samples on channel ``on`` (default: the first declared) end the
+        wait; on other channels they wait for the next call. None after
+        ``timeout`` s (to ALARM_PERIOD while blocked on a channel)."""
+        if not self._channels:
+            return super().next(timeout)
+        deadline = time.monotonic() + timeout if timeout is not None else None
+        while True:
+            item = self._ready()
+            if item is not None or (deadline is not None and time.monotonic() >= deadline):
+                return item
+            item = self._block(on if on in self._channels else next(iter(self._channels)),
+                               deadline)
+            if item is not None:
+                return item
+
+    def _ready(self) -> Inbound | None:
+        """What is waiting now, without blocking."""
+        try:
+            return self.inbox.get_nowait()
+        except queue.Empty:
+            pass
+        for tag, (sub, _) in list(self._channels.items()):
+            while (sample := sub.try_recv()) is not None:
+                if (item := _inbound(tag, sample)) is not None:
+                    return item
+        return None
+
+    def _block(self, tag: str, deadline: float | None) -> Inbound | None:
+        """Block on channel ``tag`` until a sample, a wake-up or the deadline."""
+        sub, key = self._channels[tag]
+        self._waiting = key  # first: a callback from now on wakes us ...
+        if deadline is not None:
+            self._deadline = deadline
+            self._alarm.arm()
+        try:
+            if not self.inbox.empty():  # ... and one that came before is seen here
+                return None
+            return _inbound(tag, sub.recv())
+        finally:
+            self._waiting, self._deadline = None, float("inf")
 
     # -- sending
     def publish(self, key: str, msg: Message) -> None:
@@ -170,6 +304,7 @@ class Node(Inbox):
                 for reply in self.session.get(key, timeout=timeout) if reply.ok is not None]
 
     def close(self) -> None:
+        self._alarm.close()
         for tag in list(self._subs):
             self.unsubscribe(tag)
         for key in list(self._tokens):
@@ -181,3 +316,12 @@ class Node(Inbox):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _inbound(tag: str, sample: zenoh.Sample) -> Inbound | None:
+    """A channel's sample as an inbox item; None for a wake-up."""
+    attachment = sample.attachment
+    if attachment is not None and attachment.to_bytes() == WAKE:
+        return None
+    kind = DELETE if sample.kind == zenoh.SampleKind.DELETE else PUT
+    return Inbound(tag, str(sample.key_expr), sample.payload.to_bytes(), kind, time.monotonic())

@@ -137,9 +137,11 @@ class Supervisor:
 
     def start(self) -> None:
         k = self.node.keys
-        self.node.subscribe("clock", k.clock())
-        self.node.subscribe("state", k.all_states())
-        self.node.subscribe("truth", k.truth())
+        # per-tick keys on channels the main thread reads (bus/node.py); it waits
+        # on the clock and takes the states and the truth that came meanwhile
+        self.node.listen("clock", k.clock())
+        self.node.listen("state", k.all_states())
+        self.node.listen("truth", k.truth())
         self.node.subscribe("faults", k.faults())
         self.node.subscribe("request", k.request())
         self.node.watch_liveliness("alive", k.all_alive("agent"))

@@ -175,6 +175,8 @@ class _QuietNode:
     def subscribe(self, tag: str, key: str) -> None:
         self.subscribed.append(key)
 
+    listen = subscribe  # the data key is read from a channel (bus/node.py)
+
     def subscriptions(self) -> dict[str, str]:
         return {"data": self.subscribed[-1]} if self.subscribed else {}
 

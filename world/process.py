@@ -96,8 +96,8 @@ class World:
 
     def start(self) -> None:
         k = self.node.keys
-        self.node.subscribe("cmd", k.all_cmds())
-        self.node.subscribe("ref", k.reference())
+        self.node.listen("cmd", k.all_cmds())  # read by the main thread (bus/node.py)
+        self.node.listen("ref", k.reference())
         self.node.subscribe("plan", k.plan())
         self.node.watch_liveliness("agents", k.all_alive("agent"))
         self.node.watch_liveliness("supervisor", k.all_alive("supervisor"))
@@ -148,8 +148,9 @@ class World:
         self.cmd_v[i], self.cmd_omega[i] = msg.v, msg.omega
         self.fresh[i] = True
 
-    def drain(self, timeout: float) -> bool:
-        item = self.node.next(timeout)
+    def drain(self, timeout: float, on: str | None = None) -> bool:
+        """Handle one item, waiting up to ``timeout`` s (blocked on channel ``on``)."""
+        item = self.node.next(timeout, on)
         if item is None:
             return False
         self.handle(item)
@@ -232,7 +233,7 @@ class World:
                 paced = self.ref_tick >= k or not self.supervisor_alive
                 if got and paced:
                     break
-                self.drain(max(deadline - time.monotonic(), 0.0))
+                self.drain(max(deadline - time.monotonic(), 0.0), "ref" if got else "cmd")
                 expected &= {self.index[r] for r in self.alive_agents if r in self.index}
             self.fresh &= self.cmd_tick == k
             self.publish_truth(k)
@@ -246,7 +247,7 @@ class World:
         deadline = time.monotonic() + PROCESS_WAIT
         while self.running and self.ref_tick < k and self.supervisor_alive \
                 and time.monotonic() < deadline:
-            self.drain(0.05)
+            self.drain(0.05, "ref")
         settle = time.monotonic() + FAULT_SETTLE
         while (remaining := settle - time.monotonic()) > 0:
             self.drain(remaining)
@@ -257,9 +258,11 @@ class World:
             if not self.running:
                 return
             self.publish(k)
-            wake = start + (k + 1) * self.sc.dt
-            while (remaining := wake - time.monotonic()) > 0 and self.running:
-                self.drain(remaining)
+            # sleep through the tick, then take what came: the commands wait in
+            # their channel meanwhile, and no message wakes this process
+            time.sleep(max(start + (k + 1) * self.sc.dt - time.monotonic(), 0.0))
+            while self.drain(0.0):
+                pass
             self._count_late(k)
             self.publish_truth(k)
             self.step(k)
