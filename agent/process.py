@@ -7,13 +7,13 @@ tokens (to skip over lost robots). Modes:
 
 - lockstep: at tick k it waits for exactly the upstream message the link
   model says is due by k (model/uplink.py), then computes;
-- realtime: it acts on the newest message whose (wall-clock) delay is over.
+- realtime: it acts on the newest message sent before the tick whose
+  (wall-clock) delay is over.
 """
 
 from __future__ import annotations
 
 import argparse
-import heapq
 import math
 import os
 import time
@@ -212,7 +212,7 @@ class Agent:
         fate = self.uplink.fate(msg.seq, [(sender, self.robot)], self.src_key, self.dst_key)
         if bool(fate.delivered):
             due = item.arrived + float(fate.delay)
-            heapq.heappush(self.in_flight, (due, msg.seq, msg))
+            self.in_flight.append((due, msg.seq, msg))
 
     def _on_plan(self, msg: PlanMsg) -> None:
         target = msg.args.get("robot")
@@ -280,7 +280,7 @@ class Agent:
                                  self.dst_key, True)
             msg = self._wait_for(int(self.uplink.due(k).newest))
         else:
-            msg = self._newest_arrived()
+            msg = self._newest_arrived(k)
         if msg is not None:
             self._accept(msg)
         self._act(k)
@@ -310,10 +310,17 @@ class Agent:
             del self.pending[old]
         return msg
 
-    def _newest_arrived(self) -> StateMsg | None:
+    def _newest_arrived(self, k: int) -> StateMsg | None:
+        """Realtime, tick k: the newest message sent before tick k whose delay is
+        over. As in lockstep (model/uplink.py), a message sent at tick j is for
+        tick j + 1 on: one sent in this very tick waits for the next, or which
+        one an agent used would depend on which of two processes ran first."""
         now, newest = time.monotonic(), None
-        while self.in_flight and self.in_flight[0][0] <= now:
-            _, seq, msg = heapq.heappop(self.in_flight)
+        ready = sorted((e for e in self.in_flight if e[0] <= now and e[1] < k),
+                       key=lambda e: (e[0], e[1]))
+        if ready:
+            self.in_flight = [e for e in self.in_flight if not (e[0] <= now and e[1] < k)]
+        for _, seq, msg in ready:
             self.uplink.counters["received"] += 1
             if seq <= self.uplink.held_seq or (newest is not None and seq <= newest.seq):
                 self.uplink.counters["late"] += 1
@@ -342,9 +349,10 @@ class Agent:
                          target_theta=_finite(target.theta, MAX_HEADING), e_l=_finite(tr.e_l),
                          e_theta=_finite(tr.e_theta, MAX_ANGLE), e_r=_finite(tr.e_r),
                          upstream=self.role.upstream if self.role else "")
-        self.node.publish(self.keys.state(self.robot), state)
+        # the command first: the world waits for it; the state is for the next tick
         self.node.publish(self.keys.cmd(self.robot),
                           CmdMsg(robot=self.robot, tick=k, stamp=now, v=v, omega=omega))
+        self.node.publish(self.keys.state(self.robot), state)
 
     def loop(self) -> None:
         while self.running:  # a plan's stop wakes it (bus/node.py), a signal ends it

@@ -62,7 +62,7 @@ elif kind == "inbox":  # raw bytes, but a callback -> queue -> main thread, as a
         "bench/inbox/ping", lambda sample: inbox.put(sample.payload.to_bytes()))
 else:
     from bus.codec import decode
-    node.subscribe("ping", "bench/bus/ping")
+    node.listen("ping", "bench/bus/ping")  # a channel, as the processes' per-tick keys
 print("ready", flush=True)
 deadline = time.monotonic() + 120
 while time.monotonic() < deadline:
@@ -76,7 +76,7 @@ while time.monotonic() < deadline:
         except queue.Empty:
             pass
         continue
-    item = node.next(0.2)
+    item = node.next(None)
     if item is not None:
         msg = decode(item.payload, "state")
         node.publish("bench/bus/pong", msg)

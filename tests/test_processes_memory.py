@@ -111,3 +111,36 @@ def test_a_pose_the_codec_cannot_carry_is_counted_not_a_crash(capsys) -> None:
 def test_agent_refuses_a_robot_not_in_the_scenario(robot: str) -> None:
     with pytest.raises(ValueError, match="not in scenario"):
         Agent(load_scenario(SCENARIO1), robot, MemoryBus().node(), "lockstep")
+
+
+def test_a_realtime_agent_uses_a_message_from_the_tick_after_it_was_sent() -> None:
+    """Realtime, as lockstep: the message sent at tick j is for tick j + 1 on, so
+    whether the sender or the receiver ran first in tick j changes nothing; two
+    that became due in one tick: the older one is late."""
+    scenario = load_scenario(SCENARIO1)
+    bus = MemoryBus("m")
+    agent = Agent(scenario, "1", bus.node(), "realtime")
+    agent.start()
+    driver = bus.node()
+    x, y, theta = scenario.robots[0].start
+
+    def reference(seq: int) -> None:
+        driver.publish(bus.keys.reference(), StateMsg.reference(
+            seq=seq, t=seq * scenario.dt, stamp=0.0, x=0.0, y=0.0, theta=0.0, ref_v=0.5,
+            ref_omega=0.0))
+
+    def tick(k: int) -> None:
+        driver.publish(bus.keys.odom("1"), OdomMsg(robot="1", tick=k, t=k * scenario.dt,
+                                                   stamp=0.0, x=x, y=y, theta=theta))
+        _handle_all(agent, agent.node)  # type: ignore[arg-type]
+
+    reference(3)  # sent in tick 3, before the agent's tick 3
+    tick(3)
+    assert agent.uplink.held_seq < 3  # not yet: it is for tick 4
+    tick(4)
+    assert agent.uplink.held_seq == 3 and agent.uplink.counters["late"] == 0
+    reference(4)
+    reference(5)  # two in one tick (the agent missed tick 5)
+    tick(6)
+    assert agent.uplink.held_seq == 5 and agent.uplink.counters["late"] == 1
+    assert int(agent.uplink.counters["received"]) == 3

@@ -3,8 +3,9 @@
 Integrates every robot's unicycle kinematics (1), publishes each robot's
 odometry on that robot's own key and the clock, and applies the commands
 it hears, with the safe stop of model/actuation.py for silent agents.
-Once a tick, before it steps, it publishes the ground truth for observers
-(every pose and the commands heard for the tick, one message).
+Once a tick, before it steps, it takes the ground truth for observers
+(every pose and the commands heard for the tick, one message), and sends it
+after the next tick's odometry.
 
 - lockstep: tick k = publish clock and odometry, wait for the command of
   every live agent and for the supervisor's reference of tick k (the
@@ -89,6 +90,7 @@ class World:
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick
         self.unpublishable = 0  # odometry or truth the codec could not carry
+        self._held_truth: dict[str, object] | None = None  # see hold_truth
         self.running = True
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "cmd": self._on_cmd, "agents": self._on_agents, "supervisor": self._on_supervisor,
@@ -186,14 +188,26 @@ class World:
 
     def publish_truth(self, k: int) -> None:
         """For observers: the poses of tick k and the commands heard for it."""
+        self.hold_truth(k)
+        self.flush_truth()
+
+    def hold_truth(self, k: int) -> None:
+        """Take tick k's truth now, before the step; :meth:`flush_truth` sends it
+        once the next tick's odometry is out (observers are off the control
+        graph, so they wait, not the agents)."""
         fresh = self.fresh
-        self._send(self.node.keys.truth(), lambda: TruthMsg(
-            tick=k, t=k * self.sc.dt, stamp=time.time(), robots=self.ids,
-            x=tuple(self.x.tolist()), y=tuple(self.y.tolist()),
-            theta=tuple(self.theta.tolist()),
-            v=tuple(np.where(fresh, self.cmd_v, 0.0).tolist()),
-            omega=tuple(np.where(fresh, self.cmd_omega, 0.0).tolist()),
-            commanded=tuple(fresh.tolist())))
+        self._held_truth = {
+            "tick": k, "t": k * self.sc.dt, "stamp": time.time(), "robots": self.ids,
+            "x": tuple(self.x.tolist()), "y": tuple(self.y.tolist()),
+            "theta": tuple(self.theta.tolist()),
+            "v": tuple(np.where(fresh, self.cmd_v, 0.0).tolist()),
+            "omega": tuple(np.where(fresh, self.cmd_omega, 0.0).tolist()),
+            "commanded": tuple(fresh.tolist())}
+
+    def flush_truth(self) -> None:
+        held, self._held_truth = self._held_truth, None
+        if held is not None:
+            self._send(self.node.keys.truth(), lambda: TruthMsg(**held))
 
     def _send(self, key: str, make: Callable[[], Message]) -> None:
         """Publish ``make()``; a state the codec cannot carry (a robot driven
@@ -227,6 +241,7 @@ class World:
                 self._await_reference(k)  # the supervisor carries out the faults first
             expected = {self.index[r] for r in self.alive_agents if r in self.index}
             self.publish_odometry(k)
+            self.flush_truth()  # tick k - 1's, now that the agents have work
             deadline = time.monotonic() + COMMAND_WAIT
             while self.running and time.monotonic() < deadline:
                 got = all(self.cmd_tick[i] >= k for i in expected)
@@ -236,8 +251,9 @@ class World:
                 self.drain(max(deadline - time.monotonic(), 0.0), "ref" if got else "cmd")
                 expected &= {self.index[r] for r in self.alive_agents if r in self.index}
             self.fresh &= self.cmd_tick == k
-            self.publish_truth(k)
+            self.hold_truth(k)
             self.step(k)
+        self.flush_truth()
         self.publish(self.sc.ticks, running=False)
 
     def _await_reference(self, k: int) -> None:
@@ -258,14 +274,16 @@ class World:
             if not self.running:
                 return
             self.publish(k)
+            self.flush_truth()  # tick k - 1's, after the odometry
             # sleep through the tick, then take what came: the commands wait in
             # their channel meanwhile, and no message wakes this process
             time.sleep(max(start + (k + 1) * self.sc.dt - time.monotonic(), 0.0))
             while self.drain(0.0):
                 pass
             self._count_late(k)
-            self.publish_truth(k)
+            self.hold_truth(k)
             self.step(k)
+        self.flush_truth()
         self.publish(self.sc.ticks, running=False)
 
     def _count_late(self, k: int) -> None:
