@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -102,6 +103,7 @@ class Agent:
         self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
         self.pose = _Pose()
         self.missing = 0
+        self.skipped = 0  # realtime: ticks it never acted on (it fell behind the world)
         self.joined = False
         self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
@@ -130,7 +132,7 @@ class Agent:
         counters = {k: int(v) for k, v in self.uplink.counters.items()}
         mean_latency = self.latency_sum / self.latency_n if self.latency_n else 0.0
         counters.update({"payloads": self.bus_counters.received, "missing": self.missing,
-                         "tick": max(self.pose.tick, 0),
+                         "skipped_ticks": self.skipped, "tick": max(self.pose.tick, 0),
                          "delivery_latency_us": round(mean_latency * 1e6),
                          "live": self.live_changes})
         counters.update({k: v for k, v in self.bus_counters.as_dict().items()
@@ -178,6 +180,8 @@ class Agent:
     def _on_odom(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
         if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
+            if self.pose.tick >= 0:
+                self.skipped += msg.tick - self.pose.tick - 1
             self.pose = _Pose(msg.tick, msg.t, msg.x, msg.y, msg.theta)
             self.on_tick()
 
@@ -406,7 +410,12 @@ def main(config: AgentConfig) -> int:
     with Node(config.bus) as node:
         agent = Agent(scenario, config.robot, node, config.time_mode, config.seed)
         agent.start()
-        agent.loop()
+        try:
+            agent.loop()
+        finally:
+            if config.time_mode == "realtime":  # what its late upstream messages follow
+                print(f"flexform agent {config.robot}: skipped {agent.skipped} of "
+                      f"{agent.pose.tick + 1} ticks", file=sys.stderr, flush=True)
     return 0
 
 

@@ -89,6 +89,7 @@ class World:
         self.counters = Counters()
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick
+        self.late_ticks = 0  # realtime: ticks whose odometry went out half a tick late or more
         self.unpublishable = 0  # odometry or truth the codec could not carry
         self._held_truth: dict[str, object] | None = None  # see hold_truth
         self.running = True
@@ -108,7 +109,8 @@ class World:
 
     def status(self) -> StatusMsg:
         counters = {**self.counters.as_dict(), "agent_ticks": self.agent_ticks,
-                    "late_commands": self.late_commands, "unpublishable": self.unpublishable}
+                    "late_commands": self.late_commands, "late_ticks": self.late_ticks,
+                    "unpublishable": self.unpublishable}
         return StatusMsg(robot="world", role="world", data_keys=(), counters=counters, phase=0,
                          upstream="")
 
@@ -273,6 +275,7 @@ class World:
         for k in range(self.sc.ticks):
             if not self.running:
                 return
+            self.late_ticks += time.monotonic() - (start + k * self.sc.dt) >= self.sc.dt / 2
             self.publish(k)
             self.flush_truth()  # tick k - 1's, after the odometry
             # sleep through the tick, then take what came: the commands wait in
@@ -319,7 +322,8 @@ def main(config: WorldConfig) -> int:
             world.run_realtime()
             share = world.late_commands / max(world.agent_ticks, 1)
             print(f"flexform world: realtime late commands {world.late_commands} of "
-                  f"{world.agent_ticks} ({share:.2%})", file=sys.stderr, flush=True)
+                  f"{world.agent_ticks} ({share:.2%}); {world.late_ticks} of {world.sc.ticks} "
+                  "ticks started half a tick late or more", file=sys.stderr, flush=True)
         # hold on until the supervisor says stop, so late listeners get the end
         deadline = time.monotonic() + 5.0
         while world.running and time.monotonic() < deadline:
