@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from agent.inflight import InFlight, newest_due
 from bus.codec import (
     MAX_ANGLE,
     MAX_HEADING,
@@ -100,7 +101,7 @@ class Agent:
         self._roles: dict[tuple[int, frozenset[str]], Role] = {}
         self.phase = 0
         self.pending: dict[int, StateMsg] = {}  # lockstep: upstream messages by seq
-        self.in_flight: list[tuple[float, int, StateMsg]] = []  # realtime: (due, seq, msg)
+        self.in_flight: InFlight = []  # realtime: (due, seq, msg), agent/inflight.py
         self.pose = _Pose()
         self.missing = 0
         self.skipped = 0  # realtime: ticks it never acted on (it fell behind the world)
@@ -284,7 +285,8 @@ class Agent:
                                  self.dst_key, True)
             msg = self._wait_for(int(self.uplink.due(k).newest))
         else:
-            msg = self._newest_arrived(k)
+            self.in_flight, msg = newest_due(self.in_flight, time.monotonic(), k,
+                                             int(self.uplink.held_seq), self.uplink.counters)
         if msg is not None:
             self._accept(msg)
         self._act(k)
@@ -313,26 +315,6 @@ class Agent:
         for old in [s for s in self.pending if s <= seq]:
             del self.pending[old]
         return msg
-
-    def _newest_arrived(self, k: int) -> StateMsg | None:
-        """Realtime, tick k: the newest message sent before tick k whose delay is
-        over. As in lockstep (model/uplink.py), a message sent at tick j is for
-        tick j + 1 on: one sent in this very tick waits for the next, or which
-        one an agent used would depend on which of two processes ran first."""
-        now, newest = time.monotonic(), None
-        ready = sorted((e for e in self.in_flight if e[0] <= now and e[1] < k),
-                       key=lambda e: (e[0], e[1]))
-        if ready:
-            self.in_flight = [e for e in self.in_flight if not (e[0] <= now and e[1] < k)]
-        for _, seq, msg in ready:
-            self.uplink.counters["received"] += 1
-            if seq <= self.uplink.held_seq or (newest is not None and seq <= newest.seq):
-                self.uplink.counters["late"] += 1
-                continue
-            if newest is not None:
-                self.uplink.counters["late"] += 1
-            newest = msg
-        return newest
 
     def _accept(self, msg: StateMsg) -> None:
         self.latency_sum += max(time.time() - msg.stamp, 0.0)
