@@ -170,6 +170,8 @@ node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
 channel = sys.argv[2] == "channel"
 if channel:
     sub = node.session.declare_subscriber("bench/rx")
+elif sys.argv[2] == "listen":  # a Node channel (Node.listen), as the per-tick keys
+    node.listen("rx", "bench/rx")
 else:
     node.subscribe("rx", "bench/rx")
 print("ready", flush=True)
@@ -180,7 +182,7 @@ while n < int(sys.argv[3]) and time.monotonic() < deadline:
     if channel:
         sub.try_recv() or sub.recv()
         n += 1
-    elif node.next(1.0) is not None:
+    elif node.next(None if sys.argv[2] == "listen" else 1.0) is not None:
         n += 1
 usage = resource.getrusage(resource.RUSAGE_SELF)
 print((usage.ru_utime + usage.ru_stime - cpu0) / max(n, 1), flush=True)
@@ -190,8 +192,9 @@ node.close()
 
 def p1_receive_cost(count: int = 4000, rate: float = 2000.0) -> None:
     """CPU a process spends per received message: a Node subscription (zenoh's
-    callback thread -> inbox -> main thread) against a FIFO channel read in the
-    main thread, at ``rate`` messages per second (zenoh's idle threads included)."""
+    callback thread -> inbox -> main thread) and a Node channel (``Node.listen``)
+    against a raw FIFO channel read in the main thread, at ``rate`` messages per
+    second (zenoh's idle threads included)."""
     port = free_tcp_port()
     router = _router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -202,7 +205,7 @@ def p1_receive_cost(count: int = 4000, rate: float = 2000.0) -> None:
         try:
             pub = node.session.declare_publisher("bench/rx")
             payload = encode(_state(0))
-            for kind in ("node", "channel", "node", "channel"):
+            for kind in ("node", "listen", "channel") * 2:
                 receiver = subprocess.Popen(
                     [sys.executable, "-c", RECEIVER, endpoint, kind, str(count)], cwd=ROOT,
                     stdout=subprocess.PIPE, text=True)
@@ -221,10 +224,11 @@ def p1_receive_cost(count: int = 4000, rate: float = 2000.0) -> None:
     finally:
         router.terminate()
         router.wait()
-    node_us, channel_us = min(costs["node"]), min(costs["channel"])
+    node_us, listen_us, channel_us = (min(costs[k]) for k in ("node", "listen", "channel"))
     print(f"   CPU per received message at {rate:g}/s (best of 2): Node subscription "
-          f"{node_us:.0f} us, FIFO channel in the main thread {channel_us:.0f} us "
-          f"({node_us / channel_us:.1f}x)")
+          f"{node_us:.0f} us, Node channel (listen) {listen_us:.0f} us, raw FIFO channel in the "
+          f"main thread {channel_us:.0f} us (subscription / listen / raw: "
+          f"{node_us / channel_us:.1f}x / {listen_us / channel_us:.2f}x / 1)")
 
 
 FLOOR = r"""
