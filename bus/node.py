@@ -39,9 +39,6 @@ from bus.session import BusConfig, open_session
 PUT = "put"
 DELETE = "delete"
 
-#: how often a timed wait on a channel checks its deadline [s]: the resolution of
-#: ``next(timeout)`` while it blocks on a channel (the inbox alone is exact)
-ALARM_PERIOD = 0.02
 #: samples a channel holds before zenoh's receive thread waits for the main thread
 CHANNEL_CAPACITY = 1 << 16
 #: the attachment of a wake-up sample (put on a channel's key, this session only)
@@ -127,36 +124,46 @@ def wake_key(pattern: str) -> str:
 
 class _Alarm:
     """Ends a timed wait on a channel (zenoh's have no receive timeout): a daemon
-    thread that checks the waiting thread's deadline every ALARM_PERIOD while
-    timed waits keep coming, and parks after a second without one."""
+    thread asleep until the earliest deadline it knows of. Arming a later one
+    (the usual case: each tick's wait has a deadline seconds ahead) does not
+    wake it; it looks again at its planned time. So a process that waits with a
+    timeout every tick costs it about one wake-up per timeout, not one per tick."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
-        self.last_armed = 0.0
-        self._parked = threading.Event()
+        self.deadline = float("inf")  #: of the wait in progress (inf: none)
+        self._planned = float("inf")  # when the thread looks next
+        self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
         self.closed = False
 
-    def arm(self) -> None:
-        self.last_armed = time.monotonic()
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="flexform-alarm", daemon=True)
-            self._thread.start()
-        elif not self._parked.is_set():
-            self._parked.set()
+    def arm(self, deadline: float) -> None:
+        with self._cond:
+            self.deadline = deadline
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="flexform-alarm",
+                                                daemon=True)
+                self._thread.start()
+            elif deadline < self._planned:
+                self._cond.notify()
+
+    def disarm(self) -> None:
+        self.deadline = float("inf")  # the thread finds it at its planned time
 
     def _run(self) -> None:
-        self._parked.set()
-        while not self.closed:
-            if time.monotonic() - self.last_armed > 1.0:
-                self._parked.clear()
-                self._parked.wait()
-            time.sleep(ALARM_PERIOD)
-            self.node._wake_if_due()
+        with self._cond:
+            while not self.closed:
+                now = time.monotonic()
+                if self.deadline <= now:
+                    self.deadline = float("inf")
+                    self.node._wake(self.node._waiting)
+                self._planned = self.deadline
+                self._cond.wait(None if self._planned == float("inf") else self._planned - now)
 
     def close(self) -> None:
-        self.closed = True
-        self._parked.set()
+        with self._cond:
+            self.closed = True
+            self._cond.notify()
 
 
 class Node(Inbox):
@@ -173,7 +180,6 @@ class Node(Inbox):
         self._tokens: dict[str, Any] = {}
         self._queryables: list[Any] = []
         self._waiting: str | None = None  # the wake key of the channel the main thread is on
-        self._deadline = float("inf")
         self._alarm = _Alarm(self)
 
     # -- receiving
@@ -194,10 +200,6 @@ class Node(Inbox):
             with contextlib.suppress(zenoh.ZError):  # the session closed meanwhile
                 self.session.put(key, b"", attachment=WAKE,
                                  allowed_destination=zenoh.Locality.SESSION_LOCAL)
-
-    def _wake_if_due(self) -> None:
-        if time.monotonic() >= self._deadline:
-            self._wake(self._waiting)
 
     def subscribe(self, tag: str, key: str) -> None:
         """Subscribe ``key`` under ``tag`` (replacing what ``tag`` had): the inbox."""
@@ -233,7 +235,7 @@ class Node(Inbox):
         (in the order they were declared), else block until one comes. While
         blocked, samples on channel ``on`` (default: the first declared) end the
         wait; on other channels they wait for the next call. None after
-        ``timeout`` s (to ALARM_PERIOD while blocked on a channel)."""
+        ``timeout`` s (a wake-up by the alarm thread while blocked on a channel)."""
         if not self._channels:
             return super().next(timeout)
         deadline = time.monotonic() + timeout if timeout is not None else None
@@ -263,14 +265,14 @@ class Node(Inbox):
         sub, key = self._channels[tag]
         self._waiting = key  # first: a callback from now on wakes us ...
         if deadline is not None:
-            self._deadline = deadline
-            self._alarm.arm()
+            self._alarm.arm(deadline)
         try:
             if not self.inbox.empty():  # ... and one that came before is seen here
                 return None
             return _inbound(tag, sub.recv())
         finally:
-            self._waiting, self._deadline = None, float("inf")
+            self._waiting = None
+            self._alarm.disarm()
 
     # -- sending
     def publish(self, key: str, msg: Message) -> None:

@@ -18,7 +18,7 @@ import pytest
 
 from bus.codec import CmdMsg, PlanMsg
 from bus.memory import MemoryBus
-from bus.node import ALARM_PERIOD, Node, wake_key
+from bus.node import Node, wake_key
 from bus.session import BusConfig, free_tcp_port, session_scope
 
 
@@ -72,7 +72,24 @@ def test_channel_samples_come_in_order_and_a_timed_wait_ends(router: str) -> Non
         started = time.monotonic()
         assert receiver.next(0.2) is None  # nothing more: the alarm ends the wait
         waited = time.monotonic() - started
-        assert 0.2 <= waited < 0.2 + 10 * ALARM_PERIOD + 0.5, waited
+        assert 0.2 <= waited < 0.7, waited
+
+
+def test_a_shorter_timeout_after_a_longer_one_ends_on_time(router: str) -> None:
+    """The alarm sleeps toward the earliest deadline it knows: a wait with a long
+    timeout that ended early (a sample) must not delay the next, shorter one."""
+    sender, receiver = _pair(router, "ch5")
+    with sender, receiver:
+        receiver.listen("cmd", receiver.keys.all_cmds())
+        _settle(sender, receiver, sender.keys.cmd("9"), "cmd")
+        timer = threading.Timer(0.1, sender.publish, (sender.keys.cmd("3"), _cmd("3", 1)))
+        timer.start()
+        item = receiver.next(5.0)  # the alarm now plans to look in 5 s
+        timer.join()
+        assert item is not None and item.tag == "cmd"
+        started = time.monotonic()
+        assert receiver.next(0.1) is None
+        assert time.monotonic() - started < 0.6
 
 
 def test_an_inbox_item_wakes_a_wait_on_a_channel(router: str) -> None:
@@ -124,7 +141,7 @@ def test_wake_ups_stay_in_the_process(router: str) -> None:
         while node.next(0.1) is not None:  # its own puts, heard locally
             pass
         for i in range(20):  # wake-ups by timed waits, and one by hand
-            assert node.next(0.0 if i % 2 else ALARM_PERIOD) is None
+            assert node.next(0.0 if i % 2 else 0.02) is None
         node._wake(wake_key(node.keys.all_cmds()))
         assert node.next(0.3) is None
         assert all(payload for payload in heard(1))  # no empty wake-up among them
