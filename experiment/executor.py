@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import re
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -87,7 +88,7 @@ def _pool_map(jobs: int, fn: Callable, items: Sequence) -> Iterator:
 def dask_client(executor: Executor) -> Iterator[Any]:
     """A connected ``distributed.Client``; a local cluster lives as long as the block."""
     try:
-        from distributed import Client, LocalCluster
+        from distributed import Client
     except ImportError as err:  # a broken install: say so in one line
         raise SpecError(f"--cluster/--scheduler need dask.distributed ({err})") from None
     if executor.scheduler is not None:
@@ -98,17 +99,59 @@ def dask_client(executor: Executor) -> Iterator[Any]:
         with client:
             yield client
         return
-    import dask
-
     n = int(_LOCAL.match(executor.cluster or "").group(1))
-    # forkserver: workers fork from a server that imported dask once, 2-7x faster to
-    # start and stop than spawn (measured under load, docs/performance.md)
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}), \
+    with local_cluster(n) as cluster, Client(cluster) as client:
+        yield client
+
+
+#: the Dask settings of a local cluster (why each: docs/performance.md, "Dask executor")
+LOCAL_CONFIG: dict[str, Any] = {
+    # workers fork from a server that imported dask once, 2-7x faster to start and
+    # stop than spawn
+    "distributed.worker.multiprocessing-method": "forkserver",
+    # the nanny puts MALLOC_TRIM_THRESHOLD_=65536 in its workers' environment; any
+    # explicit trim threshold also pins glibc's mmap threshold at 128 KiB, so each of a
+    # batch's (seeds, ticks, robots) temporaries is a fresh mmap, page-faulted in again:
+    # 12x a pool worker's minor faults and +50-60 % CPU per batch on 10 s trials.
+    # None: the workers keep glibc's default (the pool's), unless the caller's own
+    # environment sets it
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # the statistical profiler samples the task thread's stack every 10 ms on the
+    # event-loop thread (taking the GIL from the batch) for a dashboard that a local
+    # cluster does not serve
+    "distributed.worker.profile.enabled": False,
+}
+
+
+@contextlib.contextmanager
+def local_cluster(n: int) -> Iterator[Any]:
+    """A ``LocalCluster`` of ``n`` single-threaded worker processes on 127.0.0.1 with
+    :data:`LOCAL_CONFIG`; this process's environment is as before when it closes."""
+    import dask
+    from distributed import LocalCluster
+
+    with _environ_kept(), dask.config.set(LOCAL_CONFIG), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          scheduler_port=0, dashboard_address=None,
-                         worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
-        yield client
+                         worker_dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        yield cluster
+
+
+@contextlib.contextmanager
+def _environ_kept() -> Iterator[None]:
+    """Undo what the nannies write into this process's ``os.environ`` (they run here
+    and set their workers' pre-spawn variables in it, PYTHONHASHSEED, OMP_NUM_THREADS
+    ...), which every process started later from here (a --jobs pool, the swarm
+    subset's robots) would inherit."""
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        for name in set(os.environ) - set(saved):
+            del os.environ[name]
+        for name, value in saved.items():
+            if os.environ.get(name) != value:
+                os.environ[name] = value
 
 
 def _dask_map(executor: Executor, fn: Callable, items: Sequence) -> Iterator:

@@ -389,13 +389,12 @@ def test_a_worker_killed_mid_sweep_loses_no_trial_and_writes_none_twice(tiny_ref
                                                                         tmp_path):
     import threading
 
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    from experiment.executor import Executor
+    from experiment.executor import Executor, local_cluster
 
     spec, reference = tiny_reference
-    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with local_cluster(2) as cluster, Client(cluster) as client:
         pids = client.run(os.getpid)
         done = threading.Event()
         errors: list[BaseException] = []
@@ -426,6 +425,27 @@ def test_a_worker_killed_mid_sweep_loses_no_trial_and_writes_none_twice(tiny_ref
     rows = read_rows(tmp_path / "results.csv")[1]
     assert len(rows) == len({r[0] for r in rows}) == 16  # none lost, none twice
     assert sorted(rows) == sorted(reference)
+
+
+@pytest.mark.slow
+def test_a_local_cluster_leaves_glibc_malloc_alone_and_this_process_env_as_it_was(monkeypatch):
+    """Dask's nanny would give its workers MALLOC_TRIM_THRESHOLD_=65536 (1.5x the CPU
+    per batch, docs/performance.md) and write its variables into our environment."""
+    import dask
+
+    from experiment.executor import Executor, dask_client
+
+    for name in ("MALLOC_TRIM_THRESHOLD_", "PYTHONHASHSEED"):
+        monkeypatch.delenv(name, raising=False)
+    before = dict(os.environ)
+    with dask_client(Executor(cluster="local:2")) as client:
+        malloc = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+        hashseed = client.run(lambda: os.environ.get("PYTHONHASHSEED"))
+        profiler = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+    assert list(malloc.values()) == [None, None]
+    assert len(set(hashseed.values())) == 1  # the nanny's fixed seed still reaches them
+    assert list(profiler.values()) == [False, False]
+    assert dict(os.environ) == before
 
 
 def _session_members(sid: int) -> list[int]:
