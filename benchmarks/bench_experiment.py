@@ -18,8 +18,14 @@ batches run: the same sweep (drop rates 0 … 0.9 x latency 0 / 0.5 s on every
 link, ``--duration`` seconds per trial) with ``--jobs 2`` and with
 ``--cluster local:2`` (a local Dask cluster, start-up and shut-down included),
 in the order jobs, cluster, jobs, cluster; it prints each run's wall time, the
+CPU seconds of its worker processes and of this process (which hosts the
+cluster's scheduler, nannies and client; psutil, which distributed
+requires, sampled every 0.25 s), the
 cluster's throughput as a fraction of the pool's, and whether the two
-results.csv hold the same rows.
+results.csv hold the same rows. ``--floor`` first runs the same batches through
+each executor with a task that does no work and returns a payload the size of
+a batch's rows: the executor's own cost (start, stop, dispatch), the floor
+under what the sweep can gain.
 
 Not a test: it prints figures; nothing asserts on them.
 """
@@ -32,6 +38,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -122,9 +129,60 @@ drop = [{drops}]
     return path
 
 
-def bench_executors(points: int, seeds: int, duration: float, rounds: int = 2) -> None:
+class CpuMeter:
+    """CPU seconds of this process and of its descendants (a pool's workers, or the
+    workers a forkserver forked), sampled every ``period`` s while the block runs."""
+
+    def __init__(self, period: float = 0.25) -> None:
+        import psutil
+
+        self.me, self.period = psutil.Process(), period
+        self.workers: dict[int, float] = {}
+
+    def __enter__(self) -> CpuMeter:
+        import threading
+
+        self._self0 = time.process_time()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(self.period):
+            self._read()
+
+    def _read(self) -> None:
+        for child in self.me.children(recursive=True):
+            with contextlib.suppress(Exception):  # gone between listing and reading
+                t = child.cpu_times()
+                self.workers[child.pid] = t.user + t.system
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.parent = time.process_time() - self._self0
+        self.children = sum(self.workers.values())
+
+
+def noop_batch(batch) -> tuple[int, list, float]:
+    """The executor floor's task: no work, a reply the size of a batch's rows."""
+    return batch.point.index, [b"x" * 66_000], 0.0
+
+
+def _floor(executors: dict, batches: list) -> None:
+    for name, executor in executors.items():
+        started = time.perf_counter()
+        for _ in executor.map(noop_batch, batches):
+            pass
+        print(f"  floor ({len(batches)} no-op batches): {name:<18} "
+              f"{time.perf_counter() - started:6.2f} s", flush=True)
+
+
+def bench_executors(points: int, seeds: int, duration: float, rounds: int = 2,
+                    floor: bool = False) -> None:
     from experiment.executor import Executor
-    from experiment.run import run_experiment
+    from experiment.run import plan, run_experiment
     from experiment.spec import load_spec
 
     executors = {"--jobs 2": Executor(jobs=2), "--cluster local:2": Executor(cluster="local:2")}
@@ -133,18 +191,22 @@ def bench_executors(points: int, seeds: int, duration: float, rounds: int = 2) -
         trials = len(spec.trials())
         print(f"{trials} trials ({spec.size} points x {seeds} seeds, {duration:g} s simulated "
               f"each), paper scenario 1:")
+        if floor:
+            _floor(executors, plan(spec, Path(tmp) / "floor", set()))
         walls: dict[str, list[float]] = {name: [] for name in executors}
         rows: dict[str, list[str]] = {}
         for r in range(rounds):
             for name, executor in executors.items():
                 out = Path(tmp) / f"{name.strip('-').replace(' ', '_')}-{r}"
                 started = time.perf_counter()
-                run_experiment(spec, out, quiet=True, report=False, executor=executor)
+                with CpuMeter() as cpu:
+                    run_experiment(spec, out, quiet=True, report=False, executor=executor)
                 wall = time.perf_counter() - started
                 walls[name].append(wall)
                 rows[name] = sorted((out / "results.csv").read_text().splitlines()[1:])
                 print(f"  round {r + 1}: {name:<18} {wall:7.1f} s  {trials / wall * 60:8.0f} "
-                      f"trials/min  (load {os.getloadavg()[0]:.1f})", flush=True)
+                      f"trials/min  cpu: workers {cpu.children:6.1f} s, this process "
+                      f"{cpu.parent:5.1f} s  (load {os.getloadavg()[0]:.1f})", flush=True)
         pool, dask = (sum(walls[n]) for n in executors)
         print(f"  cluster throughput / pool throughput: {pool / dask:.3f} (sum of {rounds} "
               f"rounds; per round: "
@@ -164,11 +226,14 @@ def main() -> int:
     parser.add_argument("--no-swarm", action="store_true")
     parser.add_argument("--executors", metavar="PxS",
                         help="compare --jobs 2 with --cluster local:2 on P points x S seeds")
+    parser.add_argument("--rounds", type=int, default=2, help="rounds of --executors (2)")
+    parser.add_argument("--floor", action="store_true",
+                        help="with --executors: first the same batches as no-op tasks")
     args = parser.parse_args()
     print(f"cpus: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
     if args.executors:
         points, _, seeds = args.executors.partition("x")
-        bench_executors(int(points), int(seeds), args.duration)
+        bench_executors(int(points), int(seeds), args.duration, args.rounds, args.floor)
         print(f"load average after: {os.getloadavg()[0]:.1f}")
         return 0
     rows = bench_engine([_case(c) for c in args.cases.split(",")], args.duration)

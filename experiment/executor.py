@@ -120,6 +120,13 @@ LOCAL_CONFIG: dict[str, Any] = {
     # event-loop thread (taking the GIL from the batch) for a dashboard that a local
     # cluster does not serve
     "distributed.worker.profile.enabled": False,
+    # monitoring that runs on every server's event loop (scheduler, nannies, workers,
+    # all but the workers in this process): the loop-health tick (20 ms) and the
+    # psutil system monitor (500 ms) feed warnings and dashboard plots; the memory
+    # monitor (100 ms) still pauses or restarts a runaway worker within 0.5 s
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "500ms",
 }
 
 
