@@ -9,8 +9,10 @@ once (experiment/store.py), so resume works as with ``--jobs``.
 
 Dask: ``local:N`` starts a ``LocalCluster`` of N single-threaded worker
 processes whose scheduler, workers and nannies listen on 127.0.0.1 only
-(no dashboard), and closes it when the sweep ends, fails or is interrupted
-(SIGINT, or SIGTERM turned into SystemExit by the CLI). ``tcp://HOST:PORT``
+(no dashboard), with :data:`LOCAL_CONFIG` (glibc's default malloc in the
+workers, no profiler, less polling: each worth CPU, docs/performance.md), and
+closes it when the sweep ends, fails or is interrupted (SIGINT, or SIGTERM
+turned into SystemExit by the CLI). ``tcp://HOST:PORT``
 connects to a running scheduler (``dask scheduler`` / ``dask worker`` on
 real machines, each with flexform installed); the cluster is left running.
 A worker that dies mid-batch loses its batch; the scheduler hands it to
