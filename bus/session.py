@@ -17,6 +17,7 @@ is always switched off.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import random
@@ -384,6 +385,15 @@ def add_time_mode_argument(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def freeze_heap() -> None:
+    """Move every object alive now (modules, numpy, zenoh, msgspec, the parsed
+    flags) out of the garbage collector's reach: it lives as long as the
+    process, and each collection would walk it again. A py-spy of a realtime
+    agent put 17 % of its main thread in ``gc_collect_main`` before."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_until_signal(work: Callable[[], int], interrupted: int = 0) -> int:
     """Run a process's main work with SIGTERM/SIGINT turned into a clean exit:
     ``finally`` blocks close the session; returns ``interrupted`` on a signal."""
@@ -391,6 +401,7 @@ def run_until_signal(work: Callable[[], int], interrupted: int = 0) -> int:
     # zenoh delivers on its own threads, which need the GIL to enqueue a sample;
     # with the default 5 ms switch interval a busy main thread delays them that long
     sys.setswitchinterval(float(os.environ.get("FLEXFORM_SWITCH_INTERVAL", "0.0005")))
+    freeze_heap()
     try:
         return work()
     except (SystemExit, KeyboardInterrupt):
