@@ -355,11 +355,7 @@ def p2_floor(n: int = 4, ticks: int = 2000) -> float:
         finally:
             node.close()
     finally:
-        for echo in echoes:
-            echo.kill()
-            echo.wait()
-        router.terminate()
-        router.wait()
+        _stop_floor(echoes, router)
 
 
 def p2(duration: float = 20.0) -> None:
@@ -470,11 +466,16 @@ def p4_floor(n: int, ticks: int) -> dict[str, float]:
         finally:
             node.close()
     finally:
-        for echo in echoes:
-            echo.kill()
-            echo.wait()
-        router.terminate()
-        router.wait()
+        _stop_floor(echoes, router)
+
+
+def _stop_floor(echoes: list[subprocess.Popen], router: subprocess.Popen) -> None:
+    """End a floor measurement's echo processes and its router."""
+    for echo in echoes:
+        echo.kill()
+        echo.wait()
+    router.terminate()
+    router.wait()
 
 
 def _floor_cpu(echoes: list[subprocess.Popen], router: subprocess.Popen) -> float:

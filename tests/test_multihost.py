@@ -107,14 +107,19 @@ def test_lingering_close_of_a_cut_tcp_link_returns_with_the_hosts_tcp_retries2(
     assert tb.leftovers() == []
 
 
+def _smoke(out: Path, checks: str, timeout: float) -> tuple[subprocess.CompletedProcess, dict]:
+    """A 30 s multihost-smoke of ``checks``: the finished process and its results.json."""
+    done = subprocess.run(
+        [sys.executable, "-m", "launcher.multihost", "--checks", checks,
+         "--duration", "30", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    print(done.stdout, done.stderr)
+    return done, json.loads((out / "results.json").read_text())
+
+
 @pytest.mark.slow
 def test_multihost_short_run_converges_and_survives_a_router_restart(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [sys.executable, "-m", "launcher.multihost", "--checks", "converge,router",
-         "--duration", "30", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=400)
-    print(done.stdout, done.stderr)
-    results = json.loads((tmp_path / "results.json").read_text())
+    done, results = _smoke(tmp_path, "converge,router", timeout=400)
     verdicts = {o["check"]: o["ok"] for o in results["outcomes"]}
     assert verdicts == {"converge": True, "router": True, "cleanup": True}, done.stdout
     assert done.returncode == 0
@@ -125,12 +130,7 @@ def test_multihost_short_run_converges_and_survives_a_router_restart(tmp_path: P
 @pytest.mark.slow
 def test_multihost_partition_robot_2_reattaches_during_the_cut(tmp_path: Path) -> None:
     """Check 3 on a 30 s run: robot 1's host cut off for 5 s (both directions)."""
-    done = subprocess.run(
-        [sys.executable, "-m", "launcher.multihost", "--checks", "partition",
-         "--duration", "30", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
-    print(done.stdout, done.stderr)
-    results = json.loads((tmp_path / "results.json").read_text())
+    done, results = _smoke(tmp_path, "partition", timeout=300)
     outcomes = {o["check"]: o for o in results["outcomes"]}
     assert outcomes["partition"]["ok"], done.stdout
     assert outcomes["cleanup"]["ok"] and done.returncode == 0
