@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from bus.codec import StatusMsg, decode
 from bus.node import Node
 from bus.session import BusConfig, free_tcp_port
 from launcher.local import run_swarm
@@ -63,3 +64,15 @@ def wait_until(condition: Callable[[], bool], timeout: float, every: float = 0.1
             return True
         time.sleep(every)
     return condition()
+
+
+def statuses(node: Node, ids) -> dict[str, StatusMsg]:
+    """The status reply of each robot in ``ids`` that answers (robot id -> message)."""
+    out = {}
+    for rid in ids:
+        for reply in node.session.get(node.keys.status(rid), timeout=2.0):
+            if reply.ok is not None:
+                msg = decode(reply.ok.payload.to_bytes(), "status", rid)
+                assert isinstance(msg, StatusMsg)
+                out[rid] = msg
+    return out

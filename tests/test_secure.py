@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from swarm_helpers import SwarmRun, wait_until
+from swarm_helpers import SwarmRun, statuses, wait_until
 
 from bus.acl import observer_grant, operator_grant, robot_grant, supervisor_grant
 from bus.codec import StateMsg, decode, encode
@@ -307,12 +307,9 @@ def test_secure_run_robots_3_and_4_reattach_when_robot_2_dies(tmp_path):
     upstreams: dict[str, list[str]] = {"3": [], "4": []}
     try:
         def sample() -> bool:
-            for rid in ("3", "4"):
-                for reply in node.session.get(K.status(rid), timeout=2.0):
-                    if reply.ok is not None:
-                        st = decode(reply.ok.payload.to_bytes(), "status", rid)
-                        if not upstreams[rid] or upstreams[rid][-1] != st.upstream:
-                            upstreams[rid].append(st.upstream)
+            for rid, st in statuses(node, ("3", "4")).items():
+                if not upstreams[rid] or upstreams[rid][-1] != st.upstream:
+                    upstreams[rid].append(st.upstream)
             return all(u[-3:] == ["2", "1", "2"] for u in upstreams.values())
         assert wait_until(sample, timeout=180, every=0.05), upstreams
     finally:

@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from swarm_helpers import SwarmRun, wait_until
+from swarm_helpers import SwarmRun, statuses, wait_until
 
-from bus.codec import StatusMsg, decode
 from engine.simulate import simulate
 from model.links import LinkFault
 from model.metrics import compute_metrics
@@ -112,17 +111,6 @@ def test_lockstep_l_psi_equals_engine(tmp_path):
     _assert_same(result, simulate(scenario))
 
 
-def _statuses(node, ids):
-    out = {}
-    for rid in ids:
-        for reply in node.session.get(node.keys.status(rid), timeout=2.0):
-            if reply.ok is not None:
-                msg = decode(reply.ok.payload.to_bytes(), "status", rid)
-                assert isinstance(msg, StatusMsg)
-                out[rid] = msg
-    return out
-
-
 def test_each_agent_subscribes_to_exactly_one_data_key_in_every_phase(tmp_path):
     scenario = _short(SCENARIO2, 12.0)
     run = SwarmRun(scenario, tmp_path / "run", swarm="decent")
@@ -132,7 +120,7 @@ def test_each_agent_subscribes_to_exactly_one_data_key_in_every_phase(tmp_path):
     node = run.observer()
     try:
         def sample() -> bool:
-            for rid, st in _statuses(node, scenario.robot_ids).items():
+            for rid, st in statuses(node, scenario.robot_ids).items():
                 seen[st.phase][rid] = (st.data_keys, st.upstream)
             return all(len(seen[p]) == 4 for p in seen)
         assert wait_until(sample, timeout=120, every=0.2), seen
@@ -166,10 +154,10 @@ def test_injected_latency_shows_in_delivery_latency(tmp_path):
     latency = {}
     try:
         def sample() -> bool:
-            for rid, st in _statuses(node, ("2", "3")).items():
+            for rid, st in statuses(node, ("2", "3")).items():
                 latency[rid] = st.counters.get("delivery_latency_us", 0) / 1e6
             return latency.get("2", 0) > 0 and latency.get("3", 0) > 0 and \
-                _statuses(node, ("2",))["2"].counters["tick"] > 500
+                statuses(node, ("2",))["2"].counters["tick"] > 500
         assert wait_until(sample, timeout=60, every=0.5), latency
     finally:
         node.close()
@@ -294,12 +282,12 @@ def test_bad_input_on_every_key_is_counted_and_harmless(tmp_path):
     flooder = threading.Thread(target=flood, daemon=True)
     rejected: dict[str, int] = {}
     try:
-        assert wait_until(lambda: bool(_statuses(node, ("1",))), timeout=60)
+        assert wait_until(lambda: bool(statuses(node, ("1",))), timeout=60)
         flooder.start()
 
         def count() -> bool:  # every process has thrown away a few rounds of the flood
             for rid in (*scenario.robot_ids, "world"):
-                for st in _statuses(node, (rid,)).values():
+                for st in statuses(node, (rid,)).values():
                     rejected[rid] = st.counters.get("rejected", 0)
             return len(rejected) == 5 and min(rejected.values()) >= FLOOD_REJECTIONS
         assert wait_until(count, timeout=30), rejected
@@ -320,7 +308,7 @@ def test_lost_subgroup_leader_downstream_reattaches_and_returns(tmp_path):
     upstreams: dict[str, list[str]] = {"3": [], "4": []}
     try:
         def sample() -> bool:
-            for rid, st in _statuses(node, ("3", "4")).items():
+            for rid, st in statuses(node, ("3", "4")).items():
                 if not upstreams[rid] or upstreams[rid][-1] != st.upstream:
                     upstreams[rid].append(st.upstream)
             return all(u[-3:] == ["2", "1", "2"] for u in upstreams.values())
