@@ -33,6 +33,8 @@ class UpConfig:
     router: str | None = None  #: the router's endpoint (None: a free port on 127.0.0.1)
     secure: bool = False  #: an identity per process, the router's access control
     tls: bool = False  #: with secure: mutual TLS as well
+    mesh: bool = False  #: the processes are zenoh peers meshed directly, not router clients
+    low_latency: bool = False  #: hold /dev/cpu_dma_latency at 0 while the swarm runs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -61,6 +63,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(docs/security.md)")
     p.add_argument("--tls", action="store_true",
                    help="with --secure: mutual TLS on the router link as well")
+    p.add_argument("--mesh", action="store_true",
+                   help="make the processes zenoh peers that talk to each other directly (the "
+                        "router stays for discovery and operators): one hop per message instead "
+                        "of two; not with --secure (docs/performance.md)")
+    p.add_argument("--low-latency", action="store_true",
+                   help="hold Linux's PM QoS request /dev/cpu_dma_latency at 0 while the swarm "
+                        "runs, so idle CPUs poll instead of halting and wake-ups cost less "
+                        "(uses more power; needs root or write access to the device)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=from_args)
 
@@ -68,9 +78,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def from_args(args: argparse.Namespace) -> int:
     if args.tls and not args.secure:
         raise UsageError("--tls needs --secure")
+    if args.mesh and args.secure:
+        raise UsageError("--mesh bypasses the router's access control: not with --secure")
     return main(UpConfig(args.scenario, args.out, args.time_mode, args.duration, args.seed,
                          args.swarm, args.viewer, args.quiet, args.router, args.secure,
-                         args.tls))
+                         args.tls, args.mesh, args.low_latency))
 
 
 def main(config: UpConfig) -> int:
@@ -90,7 +102,8 @@ def main(config: UpConfig) -> int:
     try:
         result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
                            swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
-                           secure=config.secure, tls=config.tls)
+                           secure=config.secure, tls=config.tls, mesh=config.mesh,
+                           low_latency=config.low_latency)
     except (KeyboardInterrupt, SystemExit):
         interrupted = True
         result = None

@@ -29,6 +29,8 @@ from bus.session import (
     free_tcp_port,
 )
 from launcher.secure import KeyDir, prepare_run
+from launcher.tuning import cpu_latency
+from model.errors import UsageError
 from model.result import EngineResult
 from model.scenario import Scenario, to_toml
 from recording.live import finish_recording, live_recorder
@@ -46,9 +48,9 @@ class LocalProcesses:
     the supervisor uses for the scenario's process faults."""
 
     def __init__(self, scenario_file: Path, endpoint: str, time_mode: str, log_dir: Path,
-                 swarm: str, keydir: KeyDir | None = None) -> None:
+                 swarm: str, keydir: KeyDir | None = None, mesh: bool = False) -> None:
         self.scenario_file, self.endpoint, self.time_mode = scenario_file, endpoint, time_mode
-        self.log_dir, self.swarm, self.keydir = log_dir, swarm, keydir
+        self.log_dir, self.swarm, self.keydir, self.mesh = log_dir, swarm, keydir, mesh
         self.children: dict[str, subprocess.Popen] = {}
         log_dir.mkdir(parents=True, exist_ok=True)
 
@@ -56,7 +58,8 @@ class LocalProcesses:
         base = [sys.executable, "-m", "cli"]
         # a secure run: each child's identity is a config file, never a password on argv
         own = ["--config", str(self.keydir.process_config(name))] if self.keydir else []
-        bus = ["--connect", self.endpoint, "--swarm", self.swarm, *own]
+        bus = ["--connect", self.endpoint, "--swarm", self.swarm, *own,
+               *(["--mode", "peer"] if self.mesh else [])]
         if name == "router":
             return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm, *own]
         common = [str(self.scenario_file), "--time-mode", self.time_mode, *bus]
@@ -139,18 +142,33 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
               quiet: bool = True, *, swarm: str = "default",
               endpoint: str | None = None, viewer: str = "none",
               live_recording: bool = False, secure: bool = False,
-              tls: bool = False) -> EngineResult:
+              tls: bool = False, mesh: bool = False,
+              low_latency: bool = False) -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
     to ``out_dir`` (a temporary folder if None). ``secure``: every process
     gets its own identity (keys/, observer.json5; launcher/secure.py) and the
     router enforces the scenario's access control; ``tls`` adds mutual TLS.
+    ``mesh``: the processes are zenoh peers that talk directly to each other
+    (the router is there for discovery and operators) instead of clients of
+    the router. ``low_latency``: hold the PM QoS CPU latency request at 0
+    while the swarm runs (launcher/tuning.py; needs root).
     """
-    import tempfile
-
     if time_mode not in TIME_MODES:
         raise ValueError(f"time_mode must be one of {TIME_MODES}, got {time_mode!r}")
+    if mesh and secure:
+        raise UsageError("a mesh bypasses the router's access control: not with secure")
+    with cpu_latency(0) if low_latency else contextlib.nullcontext():
+        return _run_swarm(scenario, time_mode, out_dir, quiet, swarm, endpoint, viewer,
+                          live_recording, secure, tls, mesh)
+
+
+def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: bool,
+               swarm: str, endpoint: str | None, viewer: str, live_recording: bool,
+               secure: bool, tls: bool, mesh: bool) -> EngineResult:
+    import tempfile
+
     out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="flexform-"))
     out.mkdir(parents=True, exist_ok=True)
     scenario_file = out / "scenario.toml"
@@ -159,7 +177,7 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
         raise ValueError("tls needs secure")
     endpoint = endpoint or f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_tcp_port()}"
     keydir = prepare_run(out, scenario, swarm, endpoint, tls) if secure else None
-    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir)
+    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir, mesh)
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)
@@ -167,7 +185,7 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
     try:
         procs.spawn("router")
         own = str(keydir.process_config("supervisor")) if keydir else None
-        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=swarm,
+        node = Node(BusConfig(mode="peer" if mesh else "client", connect=(endpoint,), swarm=swarm,
                               express=express_from_env(), config_file=own), open_timeout=20)
         try:
             sup = Supervisor(scenario, node, procs, progress, recorder, time_mode)

@@ -16,10 +16,11 @@ from model.scenario import Scenario
 
 
 class SwarmRun:
-    """``run_swarm`` in a background thread, with its endpoint known."""
+    """``run_swarm`` in a background thread, with its endpoint known (``options``:
+    run_swarm's switches, e.g. ``mesh=True``)."""
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = "lockstep",
-                 swarm: str = "test", secure: bool = False) -> None:
+                 swarm: str = "test", secure: bool = False, **options: bool) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.swarm, self.out, self.secure = swarm, out, secure
         self.result: EngineResult | None = None
@@ -28,7 +29,7 @@ class SwarmRun:
         def target() -> None:
             try:
                 self.result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm,
-                                        endpoint=self.endpoint, secure=secure)
+                                        endpoint=self.endpoint, secure=secure, **options)
             except BaseException as err:  # re-raised in join()
                 self.error = err
         self.thread = threading.Thread(target=target, daemon=True)
