@@ -15,6 +15,7 @@ Not a test: it prints figures; nothing asserts on them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import math
 import os
@@ -39,10 +40,15 @@ from bus.memory import MemoryBus, MemoryNode  # noqa: E402
 from bus.node import Inbound, Node  # noqa: E402
 from bus.session import BusConfig, free_tcp_port  # noqa: E402
 from launcher.local import run_swarm  # noqa: E402
+from launcher.tuning import cpu_latency  # noqa: E402
 from model.scenario import load_scenario, parse_scenario, with_duration  # noqa: E402
 
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 CLI = [sys.executable, "-m", "cli"]
+#: run_swarm's switches for every swarm run here (--mesh, --low-latency)
+SWARM_OPTIONS: dict[str, bool] = {}
+#: the zero-work floors' zenoh mode: "peer" with --mesh, so they mesh as the swarm does
+FLOOR_MODE = ["client"]
 
 ECHO = r"""
 import sys, zenoh, time
@@ -235,7 +241,7 @@ FLOOR = r"""
 import sys, time, zenoh
 from bus.session import BusConfig
 from bus.node import Node
-node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
+node = Node(BusConfig(mode=sys.argv[-1], connect=(sys.argv[1],), swarm="bench"))
 pub = node.session.declare_publisher(f"bench/floor/cmd/{sys.argv[2]}")
 sub = node.session.declare_subscriber(f"bench/floor/odom/{sys.argv[2]}")
 print("ready", flush=True)
@@ -312,7 +318,8 @@ def _run_measured(scenario, mode: str, swarm: str, **kwargs) -> dict[str, float]
         out = Path(tmp) / "run"
         roles = _RoleCpu()
         cpu0, t0 = _cpu_seconds(), time.perf_counter()
-        result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm, **kwargs)
+        result = run_swarm(scenario, mode, out, quiet=True, swarm=swarm,
+                           **(SWARM_OPTIONS | kwargs))
         figures = {"wall": time.perf_counter() - t0, "cpu": _cpu_seconds() - cpu0}
         figures |= {f"cpu_{role}": cpu for role, cpu in roles.stop().items()}
         log = (out / "logs" / "world.log").read_text(errors="replace")
@@ -335,11 +342,12 @@ def p2_floor(n: int = 4, ticks: int = 2000) -> float:
     try:
         time.sleep(0.7)
         for i in range(n):
-            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR, endpoint, str(i)],
+            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR, endpoint, str(i),
+                                            FLOOR_MODE[0]],
                                            cwd=ROOT, stdout=subprocess.PIPE, text=True))
         for echo in echoes:
             assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
-        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        node = Node(BusConfig(mode=FLOOR_MODE[0], connect=(endpoint,), swarm="bench"))
         try:
             node.subscribe("cmd", "bench/floor/cmd/*")
             pubs = [node.session.declare_publisher(f"bench/floor/odom/{i}") for i in range(n)]
@@ -404,7 +412,7 @@ from bus.session import BusConfig
 from bus.node import Node
 # one robot of P4's pattern with no work: hears its odometry and its upstream's
 # state, answers each odometry with a state and a command of the real sizes
-node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
+node = Node(BusConfig(mode=sys.argv[-1], connect=(sys.argv[1],), swarm="bench"))
 me, up = sys.argv[2], sys.argv[3]
 state = node.session.declare_publisher(f"bench/f4/state/{me}")
 cmd = node.session.declare_publisher(f"bench/f4/cmd/{me}")
@@ -437,11 +445,12 @@ def p4_floor(n: int, ticks: int) -> dict[str, float]:
         time.sleep(0.7)
         for i in range(n):
             up = str(i - 1) if i % 4 else "ref"
-            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR4, endpoint, str(i), up],
+            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR4, endpoint, str(i), up,
+                                            FLOOR_MODE[0]],
                                            cwd=ROOT, stdout=subprocess.PIPE, text=True))
         for echo in echoes:
             assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
-        node = Node(BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
+        node = Node(BusConfig(mode=FLOOR_MODE[0], connect=(endpoint,), swarm="bench"))
         try:
             cmds = node.session.declare_subscriber("bench/f4/cmd/*")
             states = node.session.declare_subscriber("bench/f4/state/*")
@@ -693,7 +702,22 @@ def main() -> None:
     parser.add_argument("--only", default="P1,P2,P4,P5",
                         help="comma-separated subset; TICK: the agent's tick alone, by stage")
     parser.add_argument("--sizes", default="4,16,32,64,100", help="P4 swarm sizes")
+    parser.add_argument("--mesh", action="store_true",
+                        help="swarms and floors as zenoh peers meshed directly "
+                             "(flexform up --mesh)")
+    parser.add_argument("--low-latency", action="store_true",
+                        help="hold /dev/cpu_dma_latency at 0 for the whole benchmark, floors "
+                             "included (flexform up --low-latency; root)")
     args = parser.parse_args()
+    if args.mesh:
+        SWARM_OPTIONS["mesh"], FLOOR_MODE[0] = True, "peer"
+    print(f"swarms: {'peers meshed' if args.mesh else 'clients of one router'}; "
+          f"/dev/cpu_dma_latency {'held at 0' if args.low_latency else 'as the machine has it'}")
+    with cpu_latency(0) if args.low_latency else contextlib.nullcontext():
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     only = set(args.only.upper().split(","))
     if "P5" in only:
         p5()
