@@ -23,23 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agent.inflight import InFlight, newest_due
-from bus.codec import (
-    MAX_ANGLE,
-    MAX_HEADING,
-    MAX_OMEGA,
-    MAX_POSITION,
-    MAX_SPEED,
-    CmdMsg,
-    Counters,
-    FaultsMsg,
-    OdomMsg,
-    PlanMsg,
-    StateMsg,
-    StatusMsg,
-    try_decode,
-)
-from bus.keys import REF_ID, parse_robot_key
+from bus.codec import Counters, FaultsMsg, OdomMsg, PlanMsg, StateMsg, StatusMsg, try_decode
+from bus.keys import REF_ID
 from bus.node import DELETE, BusNode, Inbound, Node, update_alive
+from bus.outbound import cmd_msg, state_msg
 from bus.session import (
     BusConfig,
     add_bus_arguments,
@@ -87,6 +74,7 @@ class Agent:
             raise ValueError(f"robot {robot!r} is not in scenario {scenario.name}")
         self.sc, self.robot, self.node, self.mode = scenario, robot, node, mode
         self.keys = node.keys
+        self.cmd_key, self.state_key = self.keys.cmd(robot), self.keys.state(robot)
         self.seed = scenario.seed if seed is None else seed
         self.flown = scenario  # with the live phase switches of the plan (issue 15)
         self.live_changes = 0
@@ -99,10 +87,11 @@ class Agent:
         self.seen: set[str] = set()  # robots whose token we have seen at some point
         self.role: Role | None = None
         self._roles: dict[tuple[int, frozenset[str]], Role] = {}
+        self._lost: frozenset[str] | None = None  # of seen - alive; None: to recompute
         self.phase = 0
         self.pending: dict[int, StateMsg] = {}  # lockstep: upstream messages by seq
         self.in_flight: InFlight = []  # realtime: (due, seq, msg), agent/inflight.py
-        self.pose = _Pose()
+        self.pose: _Pose | OdomMsg = _Pose()  # the newest odometry
         self.missing = 0
         self.skipped = 0  # realtime: ticks it never acted on (it fell behind the world)
         self.joined = False
@@ -147,7 +136,9 @@ class Agent:
         self.phase = self.flown.phase_at(t)
         # lost: seen, then gone. A robot never seen yet counts as there, so that
         # the order tokens arrive in at start-up cannot change the first links.
-        lost = frozenset(self.seen - self.alive - {self.robot})
+        lost = self._lost
+        if lost is None:  # alive or seen changed since the last tick (rare)
+            lost = self._lost = frozenset(self.seen - self.alive - {self.robot})
         role = self._roles.get((self.phase, lost))
         if role is None:  # (once per configuration, not per tick)
             role = roles_without(self.flown.phases[self.phase], lost)[self.robot]
@@ -155,6 +146,8 @@ class Agent:
         return role
 
     def _set_role(self, role: Role, tick: int) -> None:
+        if role is self.role:  # the usual tick (roles are cached)
+            return
         if self.role is not None and role.upstream == self.role.upstream:
             if role.hops != self.role.hops:  # same upstream, new slot (a shape change)
                 kinds, params = hop_arrays({self.robot: role}, [self.robot], self.depth)
@@ -162,10 +155,9 @@ class Agent:
             self.role = role
             return
         self.role = role
-        if role.upstream == REF_ID:
-            self.node.listen("data", self.keys.reference())
-        else:
-            self.node.listen("data", self.keys.state(role.upstream))
+        self.data_key = (self.keys.reference() if role.upstream == REF_ID
+                         else self.keys.state(role.upstream))
+        self.node.listen("data", self.data_key)
         self.uplink.relink(True, tick)
         self.pending.clear()
         self.in_flight.clear()
@@ -183,7 +175,7 @@ class Agent:
         if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
             if self.pose.tick >= 0:
                 self.skipped += msg.tick - self.pose.tick - 1
-            self.pose = _Pose(msg.tick, msg.t, msg.x, msg.y, msg.theta)
+            self.pose = msg  # (it has tick, t, x, y, theta)
             self.on_tick()
 
     def _on_plan_item(self, item: Inbound) -> None:
@@ -200,13 +192,13 @@ class Agent:
         rid = update_alive(self.alive, item)
         if item.kind != DELETE:
             self.seen.add(rid)
+        self._lost = None
 
     def _on_data(self, item: Inbound) -> None:
         assert self.role is not None
-        parsed = parse_robot_key(item.key, self.keys.swarm)
-        sender = REF_ID if parsed is None else parsed[0]
-        if sender != self.role.upstream:
+        if item.key != self.data_key:
             return  # a sample from the previous subscription, still in the inbox
+        sender = self.role.upstream
         msg = try_decode(item.payload, self.bus_counters, "state", sender)
         if not isinstance(msg, StateMsg):
             return
@@ -327,18 +319,14 @@ class Agent:
         p = self.pose
         target, tr = command(self.uplink, k, self.sc.control, p.x, p.y, p.theta, self.sc.gains)
         now = time.time()
-        v, omega = _finite(tr.v, MAX_SPEED), _finite(tr.omega, MAX_OMEGA)
-        state = StateMsg(robot=self.robot, seq=k, t=p.t, stamp=now, x=p.x, y=p.y, theta=p.theta,
-                         ref_v=_finite(target.v, MAX_SPEED),
-                         ref_omega=_finite(target.omega, MAX_OMEGA),
-                         target_x=_finite(target.x), target_y=_finite(target.y),
-                         target_theta=_finite(target.theta, MAX_HEADING), e_l=_finite(tr.e_l),
-                         e_theta=_finite(tr.e_theta, MAX_ANGLE), e_r=_finite(tr.e_r),
-                         upstream=self.role.upstream if self.role else "")
-        # the command first: the world waits for it; the state is for the next tick
-        self.node.publish(self.keys.cmd(self.robot),
-                          CmdMsg(robot=self.robot, tick=k, stamp=now, v=v, omega=omega))
-        self.node.publish(self.keys.state(self.robot), state)
+        # the command first: the world waits for it; the state is for the next tick.
+        # The checked constructors make NaN/inf 0 and clip to the codec's bounds
+        # (never crash on maths), so encode needs not decode them again.
+        self.node.publish(self.cmd_key, cmd_msg(self.robot, k, now, tr.v, tr.omega))
+        self.node.publish(self.state_key, state_msg(
+            self.robot, k, p.t, now, p.x, p.y, p.theta, target.v, target.omega, target.x,
+            target.y, target.theta, tr.e_l, tr.e_theta, tr.e_r,
+            self.role.upstream if self.role else ""))
 
     def loop(self) -> None:
         while self.running:  # a plan's stop wakes it (bus/node.py), a signal ends it
@@ -361,16 +349,6 @@ class Agent:
         self.bus_counters.received += max(len(odoms) - 1, 0)  # superseded by a newer tick
         if odoms:
             self.handle(odoms[-1])
-
-
-def _finite(value: object, bound: float = MAX_POSITION) -> float:
-    """A float the codec accepts: NaN and ±inf -> 0, clipped to ±bound (the
-    codec's limit for the field: never crash on maths). Plain ``math``: this
-    runs ten times per tick."""
-    v = float(value)  # type: ignore[arg-type]  (0-d arrays and numpy scalars)
-    if -bound <= v <= bound:  # the usual value, returned at once (NaN fails the test)
-        return v
-    return min(max(v, -bound), bound) if math.isfinite(v) else 0.0
 
 
 @dataclass(frozen=True)

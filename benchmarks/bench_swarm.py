@@ -601,6 +601,7 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
     import timeit
 
     from bus.codec import CmdMsg, try_decode
+    from bus.outbound import cmd_msg, state_msg
     from model.command import command
 
     agent, node, feed = _offline_agent()
@@ -617,7 +618,7 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
     def _uplink_tick(k: int) -> None:  # consecutive ticks, as the agent's: the usual path
         up.sent(k - 1, link, agent.src_key, agent.dst_key, True)
         up.due(k)
-    from agent.process import _finite
+
     from model.controller import control_step
 
     stages = [
@@ -637,23 +638,28 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
          lambda: up.target(400, sc.control.predict)),
         ("model", "law (2)-(15) (control_step on floats)",
          lambda: control_step(-1.0, 1.0, 0.0, target, True, sc.gains)),
-        ("agent", "clip the 10 outputs to the codec's limits (_finite)",
-         lambda: [_finite(f) for f in (*tr[:5], *target)]),
-        ("bus", "build StateMsg + CmdMsg",
-         lambda: (StateMsg(robot="2", seq=400, t=4.0, stamp=1.0, x=-1.0, y=1.0, theta=0.0,
-                           ref_v=0.3, ref_omega=0.0, target_x=0.0, target_y=0.0,
-                           target_theta=0.0, e_l=0.0, e_theta=0.0, e_r=0.0, upstream="1"),
-                  CmdMsg(robot="2", tick=400, stamp=1.0, v=0.1, omega=0.0))),
-        ("bus", "keys of the two messages (Keys.state/cmd, checked per call)",
+        ("bus", "build StateMsg + CmdMsg, checked (bus/outbound.py: clip the floats)",
+         lambda: (state_msg("2", 400, 4.0, 1.0, -1.0, 1.0, 0.0, *target[3:], *target[:3],
+                            *tr[2:5], "1"), cmd_msg("2", 400, 1.0, tr.v, tr.omega))),
+        ("bus", "keys of the two messages (Keys.state/cmd, cached)",
          lambda: (agent.keys.state("2"), agent.keys.cmd("2"))),
-        ("bus", "encode StateMsg + CmdMsg (validated)", lambda: (encode(state), encode(cmd))),
+        ("bus", "build + encode checked StateMsg + CmdMsg (no second decode) - build",
+         lambda: (encode(state_msg("2", 400, 4.0, 1.0, -1.0, 1.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0,
+                                   0.0, 0.0, 0.0, "1")), encode(cmd_msg("2", 400, 1.0, 0.1, 0.0)))),
+        ("ref", "(not the tick's) encode unchecked StateMsg + CmdMsg (validated by decode)",
+         lambda: (encode(state), encode(cmd))),
     ]
-    total = {}
+    total: dict[str, float] = {}
+    costs: dict[str, float] = {}
     print(f"   stages of one agent tick, each alone (best of {repeats} x {number}, CPU µs):")
     for owner, label, fn in stages:
         timer = timeit.Timer(fn, timer=time.thread_time)
         cost = min(timer.repeat(repeats, number)) / number * 1e6
-        total[owner] = total.get(owner, 0.0) + cost
+        if label.endswith(" - build"):  # the mark is used once: build again, subtract it
+            cost -= costs["build"]
+        costs[label.split()[0]] = cost
+        if owner != "ref":
+            total[owner] = total.get(owner, 0.0) + cost
         print(f"   {cost:6.2f}  [{owner:5}] {label}")
     print("   " + ", ".join(f"{o} {t:.1f}" for o, t in total.items())
           + f"; sum {sum(total.values()):.1f} µs")

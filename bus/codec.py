@@ -11,7 +11,9 @@ unpacking, lets the kind's decoder check version, kind, types and bounds
 (NaN and ±inf fail the bounds), checks the sender against the one the key
 implies, and raises only :class:`InvalidMessage` (a ValueError) with a short
 ``reason`` code. :func:`encode` runs the same decoder on what it packs, so a
-message the receivers would reject never leaves.
+message the receivers would reject never leaves; a message built by one of
+:mod:`bus.outbound`'s checked constructors (valid by construction: what an
+agent puts every tick) is packed without that second decode.
 
 msgspec says *that* a payload is invalid and where; the reason code for the
 counters comes from :func:`_diagnose`, which only runs on rejected payloads
@@ -57,6 +59,7 @@ from bus.messages import (
     StatusMsg,
     TruthMsg,
 )
+from bus.outbound import take_checked
 
 __all__ = [
     "MAX_ANGLE", "MAX_COUNT", "MAX_DEPTH", "MAX_HEADING", "MAX_ITEMS", "MAX_LINKS", "MAX_OMEGA",
@@ -115,6 +118,8 @@ def encode(msg: Message) -> bytes:
     payload = _ENCODER.encode(_Envelope(SCHEMA_VERSION, msg.KIND, msg))
     if len(payload) > MAX_PAYLOAD:
         raise InvalidMessage("oversize", f"{msg.KIND} message of {len(payload)} bytes")
+    if take_checked(msg):  # valid by construction (bus/outbound.py): no second decode
+        return payload
     try:
         _DECODERS[msg.KIND].decode(payload)
     except _DECODE_ERRORS as err:
@@ -168,8 +173,10 @@ def decode(
         msg = decoder.decode(data).data
     except (*_DECODE_ERRORS, InvalidMessage) as err:
         raise _diagnose(data, expected_kind, err) from None
-    sender = msg.sender()
-    if expected_sender is not None and sender is not None and sender != expected_sender:
+    if expected_sender is None or msg.SENDER is None:  # (no method call: every message)
+        return msg
+    sender = getattr(msg, msg.SENDER)
+    if sender != expected_sender:
         detail = f"{msg.KIND} claims {sender!r}, key says {expected_sender!r}"
         raise InvalidMessage("sender", detail)
     return msg

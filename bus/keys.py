@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 PREFIX = "flexform"
 """First chunk of every key."""
@@ -115,29 +116,28 @@ class Keys:
     def __post_init__(self) -> None:
         check_id(self.swarm, "swarm")
 
-    @property
+    @cached_property
     def root(self) -> str:
         """``flexform/<swarm>``, the prefix of every key of this swarm."""
         return f"{PREFIX}/{self.swarm}"
 
-    def _robot(self, robot_id: str, plane: str) -> str:
-        return f"{self.root}/robot/{check_robot_id(robot_id)}/{plane}"
-
+    # The per-robot keys are built and checked once per (swarm, robot, plane)
+    # (_robot_key's cache): processes ask for the same few every tick.
     def state(self, robot_id: str) -> str:
         """Data plane: the state a robot's agent publishes."""
-        return self._robot(robot_id, "state")
+        return _robot_key(self.root, robot_id, "state")
 
     def odom(self, robot_id: str) -> str:
         """Sensor plane: the pose the world measures for a robot."""
-        return self._robot(robot_id, "odom")
+        return _robot_key(self.root, robot_id, "odom")
 
     def cmd(self, robot_id: str) -> str:
         """Actuation plane: the (v, omega) command an agent sends the world."""
-        return self._robot(robot_id, "cmd")
+        return _robot_key(self.root, robot_id, "cmd")
 
     def status(self, robot_id: str) -> str:
         """Queryable key on which an agent answers with its status."""
-        return self._robot(robot_id, "status")
+        return _robot_key(self.root, robot_id, "status")
 
     def reference(self) -> str:
         """Data plane: the formation reference (virtual leader)."""
@@ -195,6 +195,16 @@ class Keys:
         return parse_robot_key(key, swarm=self.swarm)
 
 
+#: distinct keys remembered by the caches below (a swarm has 4 per robot)
+KEY_CACHE_SIZE = 4096
+
+
+@lru_cache(maxsize=KEY_CACHE_SIZE)
+def _robot_key(root: str, robot_id: str, plane: str) -> str:
+    """``<root>/robot/<id>/<plane>``; ValueError for a bad id (not cached)."""
+    return f"{root}/robot/{check_robot_id(robot_id)}/{plane}"
+
+
 def parse_robot_key(key: object, swarm: str | None = None) -> tuple[str, str] | None:
     """Split ``flexform/<swarm>/robot/<id>/<plane>`` into ``(id, plane)``.
 
@@ -212,7 +222,12 @@ def parse_robot_key(key: object, swarm: str | None = None) -> tuple[str, str] | 
         the key is not a concrete per-robot key (wildcards, the reserved id
         "ref", other planes, other swarms).
     """
-    parts = str(key).split("/")
+    return _parse_robot_key(str(key), swarm)
+
+
+@lru_cache(maxsize=KEY_CACHE_SIZE)  # a receiver sees the same few keys again and again
+def _parse_robot_key(key: str, swarm: str | None) -> tuple[str, str] | None:
+    parts = key.split("/")
     if len(parts) != 5 or parts[0] != PREFIX or parts[2] != "robot":
         return None
     _, key_swarm, _, robot_id, plane = parts

@@ -61,7 +61,7 @@ class MemoryNode(Inbox):
     def __init__(self, bus: MemoryBus) -> None:
         self.bus = bus
         self.keys = bus.keys
-        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.inbox: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
         self._subs: dict[str, tuple[str, str]] = {}  # tag -> (key, "sub" | "alive")
         self._tokens: set[str] = set()
         self.served: list[tuple[str, Callable[[], bytes]]] = []

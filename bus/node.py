@@ -73,7 +73,7 @@ class BusNode(Protocol):
     :class:`bus.memory.MemoryNode` in one process for tests."""
 
     keys: Keys
-    inbox: queue.Queue[Inbound]
+    inbox: queue.SimpleQueue[Inbound]
 
     def subscribe(self, tag: str, key: str) -> None: ...
     def listen(self, tag: str, key: str) -> None: ...
@@ -92,9 +92,10 @@ class BusNode(Protocol):
 
 
 class Inbox:
-    """The one place a process waits: a thread-safe queue of :class:`Inbound`."""
+    """The one place a process waits: a thread-safe queue of :class:`Inbound`
+    (``queue.SimpleQueue``: in C, a put and a get cost ~0.12 µs, ``queue.Queue``'s ~1.3)."""
 
-    inbox: queue.Queue[Inbound]
+    inbox: queue.SimpleQueue[Inbound]
 
     def next(self, timeout: float | None, on: str | None = None) -> Inbound | None:
         """The next item (None after ``timeout`` s); ``on``: see :meth:`Node.next`."""
@@ -173,7 +174,7 @@ class Node(Inbox):
         self.cfg = cfg
         self.keys: Keys = cfg.keys
         self.session = open_session(cfg, timeout=open_timeout)
-        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.inbox: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
         self._subs: dict[str, Any] = {}
         self._channels: dict[str, tuple[Any, str]] = {}  # tag -> (subscriber, wake key)
         self._pubs: dict[str, Any] = {}

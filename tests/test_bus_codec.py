@@ -492,13 +492,3 @@ def test_headings_are_not_wrapped_so_long_turns_stay_valid() -> None:
     assert decode(encode(state), "state", "2") == state
     truth = msgspec.structs.replace(TRUTH, theta=(3600.0, -3600.0))
     assert decode(encode(truth), "truth") == truth
-
-
-def test_agent_outputs_are_clipped_to_the_codec_limits() -> None:
-    from agent.process import _finite
-    from bus.codec import MAX_ANGLE, MAX_HEADING, MAX_POSITION, MAX_SPEED
-
-    assert _finite(math.nan) == 0.0 and _finite(-math.inf, MAX_SPEED) == 0.0
-    assert _finite(1e12, MAX_HEADING) == MAX_HEADING
-    assert _finite(-1e12) == -MAX_POSITION
-    assert _finite(250.0, MAX_SPEED) == MAX_SPEED and _finite(-7.0, MAX_ANGLE) == -7.0

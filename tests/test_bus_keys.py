@@ -101,3 +101,35 @@ def test_parse_rejects_non_robot_keys(key: str) -> None:
 def test_robot_id_predicate() -> None:
     assert is_robot_id("1") and is_robot_id("r2")
     assert not is_robot_id(REF_ID) and not is_robot_id("") and not is_robot_id(1)
+
+
+def test_per_robot_keys_are_built_and_checked_once_then_cached() -> None:
+    from bus.keys import _robot_key
+
+    keys = Keys("cache")
+    first = keys.state("7")
+    hits = _robot_key.cache_info().hits
+    assert keys.state("7") is first and _robot_key.cache_info().hits == hits + 1
+    assert Keys("cache").cmd("7") == "flexform/cache/robot/7/cmd"
+    assert Keys("other").state("7") == "flexform/other/robot/7/state"  # per swarm
+    for _ in range(2):  # a bad id is refused every time, never cached
+        with pytest.raises(ValueError, match="robot id"):
+            keys.odom("ref")
+
+
+@pytest.mark.parametrize("key", [
+    "flexform/s/robot/2/state", "flexform/s/robot/2/cmd", "flexform/t/robot/2/state",
+    "flexform/s/robot/*/state", "flexform/s/robot/ref/state", "flexform/s/formation/reference",
+    "flexform/s/robot/2/other", "",
+])  # fmt: skip
+def test_parse_robot_key_gives_the_same_answer_from_its_cache(key: str) -> None:
+    from bus.keys import _parse_robot_key
+
+    first = parse_robot_key(key, "s")
+    hits = _parse_robot_key.cache_info().hits
+    assert parse_robot_key(key, "s") == first
+    assert _parse_robot_key.cache_info().hits == hits + 1
+    expected = key.split("/")[3:] if key.startswith("flexform/s/robot/") else None
+    if expected is not None and (expected[0] in ("*", "ref") or expected[1] == "other"):
+        expected = None
+    assert first == (None if expected is None else tuple(expected))

@@ -144,3 +144,23 @@ def test_a_realtime_agent_uses_a_message_from_the_tick_after_it_was_sent() -> No
     tick(6)
     assert agent.uplink.held_seq == 5 and agent.uplink.counters["late"] == 1
     assert int(agent.uplink.counters["received"]) == 3
+
+
+def test_agent_reattaches_when_its_upstreams_token_goes_and_comes_back() -> None:
+    """The lost robots are recomputed only when a token comes or goes (not every
+    tick): each change still moves the agent's link at once."""
+    scenario = load_scenario(SCENARIO1)
+    bus = MemoryBus("m")
+    agent = Agent(scenario, "2", bus.node(), "lockstep")
+    agent.start()
+    other = bus.node()
+    token = bus.keys.alive("agent", "1")
+    upstreams = []
+    for change in (other.declare_token, other.undeclare_token, other.declare_token):
+        change(token)
+        _handle_all(agent, agent.node)  # type: ignore[arg-type]
+        for _ in range(2):  # the second tick reuses what the first found
+            agent._set_role(agent._role_for(0.0), tick=0)
+            upstreams.append((agent.role.upstream, agent.data_keys()))
+    ref, one = (("ref", (bus.keys.reference(),)), ("1", (bus.keys.state("1"),)))
+    assert upstreams == [one, one, ref, ref, one, one]
