@@ -299,13 +299,15 @@ class Agent:
             if item.tag == "odom":
                 deferred.append(item)  # a later tick's odometry (the world gave up on us)
                 continue
-            self.handle(item)
-        self.node.requeue(deferred)
-        msg = self.pending.get(seq)
+            self._handlers[item.tag](item)
+        if deferred:
+            self.node.requeue(deferred)
+        msg = self.pending.pop(seq, None)
         if msg is None:
             self.missing += 1
-        for old in [s for s in self.pending if s <= seq]:
-            del self.pending[old]
+        if self.pending:  # (usually empty now: no scan)
+            for old in [s for s in self.pending if s <= seq]:
+                del self.pending[old]
         return msg
 
     def _accept(self, msg: StateMsg) -> None:

@@ -162,7 +162,7 @@ def decode(
     TypeError
         If ``payload`` is not bytes-like (a programming error).
     """
-    data = _as_bytes(payload)
+    data = payload if type(payload) is bytes else _as_bytes(payload)  # (no call: the usual)
     if len(data) > MAX_PAYLOAD:
         raise InvalidMessage("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
     try:

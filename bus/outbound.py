@@ -40,12 +40,6 @@ def take_checked(msg: Message) -> bool:
     return _checked.pop(id(msg), None) is msg
 
 
-def _mark(msg: Message) -> None:
-    if len(_checked) >= MAX_CHECKED:
-        _checked.clear()
-    _checked[id(msg)] = msg
-
-
 def _bounds(cls: type[Message], name: str) -> tuple[float, float]:
     """(low, high) of a float field, from its ``Meta(ge=..., le=...)``."""
     hint = get_type_hints(cls, include_extras=True)[name]
@@ -59,28 +53,27 @@ def _fit(value: Any, low: float, high: float) -> float:
     return min(max(v, low), high) if math.isfinite(v) else 0.0
 
 
-_good_ids: set[tuple[type[Message], str, str]] = set()
+#: (class, ids...) of the constructors' calls whose ids passed the decoder's rules
+_good_ids: set[tuple[Any, ...]] = set()
 
 
 def _id_ok(cls: type[Message], name: str, value: object) -> bool:
-    """An id field's value passes the decoder's rule (checked once per value)."""
+    """An id field's value passes the decoder's own rule for the field."""
     if type(value) is not str:
         return False
-    if (cls, name, value) in _good_ids:  # type: ignore[comparison-overlap]
-        return True
-    hint = get_type_hints(cls, include_extras=True)[name]
     try:
-        msgspec.convert(value, hint, strict=True)
-    except (msgspec.ValidationError, TypeError):
+        msgspec.convert(value, get_type_hints(cls, include_extras=True)[name], strict=True)
+    except msgspec.ValidationError:
         return False
-    if len(_good_ids) >= MAX_CHECKED:  # an agent has two or three ids: never, in practice
-        _good_ids.clear()
-    _good_ids.add((cls, name, value))
     return True
 
 
-def _count_ok(value: object) -> bool:
-    return type(value) is int and 0 <= value <= _COUNT_MAX
+def _remember(ids: tuple[Any, ...]) -> bool:
+    """Keep ids that passed (checked once per distinct value; an agent has two or three)."""
+    if len(_good_ids) >= MAX_CHECKED:
+        _good_ids.clear()
+    _good_ids.add(ids)
+    return True
 
 
 _COUNT_MAX = int(get_type_hints(StateMsg, include_extras=True)["seq"].__metadata__[0].le)
@@ -130,9 +123,14 @@ def state_msg(robot: str, seq: int, t: float, stamp: float, x: float, y: float,
         e_r if type(e_r) is float and _P_LO <= e_r <= _P_HI else _fit(e_r, _P_LO, _P_HI),
         upstream,
     )  # fmt: skip
-    if (_count_ok(seq) and _id_ok(StateMsg, "robot", robot)
-            and _id_ok(StateMsg, "upstream", upstream)):
-        _mark(msg)
+    # (inline: a tuple and a set lookup for the usual, already checked ids)
+    if type(seq) is int and 0 <= seq <= _COUNT_MAX and (
+            (StateMsg, robot, upstream) in _good_ids
+            or (_id_ok(StateMsg, "robot", robot) and _id_ok(StateMsg, "upstream", upstream)
+                and _remember((StateMsg, robot, upstream)))):
+        if len(_checked) >= MAX_CHECKED:
+            _checked.clear()
+        _checked[id(msg)] = msg
     return msg
 
 
@@ -144,6 +142,10 @@ def cmd_msg(robot: str, tick: int, stamp: float, v: float, omega: float) -> CmdM
         v if type(v) is float and _S_LO <= v <= _S_HI else _fit(v, _S_LO, _S_HI),
         omega if type(omega) is float and _O_LO <= omega <= _O_HI else _fit(omega, _O_LO, _O_HI),
     )  # fmt: skip
-    if _count_ok(tick) and _id_ok(CmdMsg, "robot", robot):
-        _mark(msg)
+    if type(tick) is int and 0 <= tick <= _COUNT_MAX and (
+            (CmdMsg, robot) in _good_ids
+            or (_id_ok(CmdMsg, "robot", robot) and _remember((CmdMsg, robot)))):
+        if len(_checked) >= MAX_CHECKED:
+            _checked.clear()
+        _checked[id(msg)] = msg
     return msg
