@@ -85,13 +85,10 @@ def line_target(leader: RefState, offset, xp=None) -> RefState:
         s = _param(offset, leader)
         xp = namespace(s, leader.theta)
     x = leader.x - s * xp.sin(leader.theta)  # (22)/(23)
-    return RefState(
-        x,
-        leader.y + s * xp.cos(leader.theta),
-        _full(leader.theta, x),
-        leader.v - s * leader.omega,
-        _full(leader.omega, x),
-    )
+    y, v = leader.y + s * xp.cos(leader.theta), leader.v - s * leader.omega
+    if xp is FLOAT:  # one robot on floats: no shape to widen to
+        return RefState(x, y, leader.theta, v, leader.omega)
+    return RefState(x, y, _full(leader.theta, x), v, _full(leader.omega, x))
 
 
 def _arc_offset(arc, curvature, xp) -> tuple:
@@ -139,13 +136,11 @@ def column_target(leader: RefState, spacing, xp=None) -> RefState:
     forward, left, turn = _arc_offset(-l_d, curvature, xp)
     c, s = xp.cos(leader.theta), xp.sin(leader.theta)
     x = leader.x + c * forward - s * left
-    return RefState(
-        x,
-        leader.y + s * forward + c * left,
-        leader.theta + turn,  # (24d)
-        _full(leader.v, x),
-        _full(leader.omega, x),
-    )
+    y = leader.y + s * forward + c * left
+    theta = leader.theta + turn  # (24d)
+    if xp is FLOAT:  # one robot on floats: no shape to widen to
+        return RefState(x, y, theta, leader.v, leader.omega)
+    return RefState(x, y, theta, _full(leader.v, x), _full(leader.omega, x))
 
 
 def apply_hops(source: RefState, kinds: np.ndarray, params: np.ndarray) -> RefState:
