@@ -27,8 +27,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import zenoh
 
@@ -49,8 +48,10 @@ MSGPACK = zenoh.Encoding(ENCODING)
 (zenoh 1.10 predefines no msgpack encoding: this one travels as its string)."""
 
 
-@dataclass(frozen=True)
-class Inbound:
+class Inbound(NamedTuple):
+    """One received sample (a NamedTuple: built twice per tick by an agent, in
+    ~0.26 µs where a frozen dataclass takes ~0.65)."""
+
     tag: str  #: what the subscription was for (e.g. "data", "odom", "alive")
     key: str
     payload: bytes
