@@ -27,6 +27,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
@@ -665,6 +666,109 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
           + f"; sum {sum(total.values()):.1f} µs")
 
 
+def agent_tick_calls(ticks: int = 200) -> float:
+    """Python calls per tick (``sys.setprofile``: Python and C functions), the count
+    that matters more in a real swarm than in this loop (cold caches after idle)."""
+    agent, node, feed = _offline_agent()
+    items = [feed(k) for k in range(300, 300 + ticks)]
+    count = [0]
+
+    def on_call(frame, event, arg) -> None:
+        if event in ("call", "c_call"):
+            count[0] += 1
+
+    sys.setprofile(on_call)
+    try:
+        for leader, odom in items:
+            _tick(agent, node, leader, odom)
+    finally:
+        sys.setprofile(None)
+    calls = (count[0] - 1) / ticks  # (the setprofile call itself)
+    print(f"   Python calls per tick (sys.setprofile, C functions included): {calls:.0f}")
+    return calls
+
+
+def _tick_cost(agent: Agent, node: _OfflineNode, items) -> float:
+    t0 = time.thread_time()
+    for leader, odom in items:
+        _tick(agent, node, leader, odom)
+    return (time.thread_time() - t0) / len(items)
+
+
+def _stub_stage(stage: str, agent: Agent, items) -> Callable[[], None]:
+    """Replace one stage of ``agent``'s tick by a stub that returns a result made
+    beforehand; returns the undo."""
+    import agent.process as agent_process
+    import model.command as model_command
+
+    undo: list[tuple[object, str, object]] = []
+
+    def swap(owner: object, name: str, value: object) -> None:
+        undo.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, value)
+
+    up, sc = agent.uplink, agent.sc
+    if stage == "decode":  # each payload decoded beforehand, by identity
+        real, memo = agent_process.try_decode, {}
+        for leader, odom in items:
+            memo[id(odom.payload)] = real(odom.payload, agent.bus_counters, "odom", "2")
+            if leader is not None:
+                memo[id(leader.payload)] = real(leader.payload, agent.bus_counters, "state", "1")
+        swap(agent_process, "try_decode", lambda payload, *a: memo[id(payload)])
+    elif stage == "target + law":
+        result = agent_process.command(up, 400, sc.control, -1.0, 1.0, 0.0, sc.gains)
+        swap(agent_process, "command", lambda *a: result)
+    elif stage == "law":
+        target, _ = agent_process.command(up, 400, sc.control, -1.0, 1.0, 0.0, sc.gains)
+        result = model_command.control_step(-1.0, 1.0, 0.0, target, True, sc.gains)
+        swap(model_command, "control_step", lambda *a: result)
+    elif stage == "uplink accept":
+        swap(up, "accept", lambda *a: None)
+    elif stage == "build + encode":
+        state = agent_process.state_msg("2", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                        0.0, 0.0, 0.0, 0.0, "1")
+        cmd = agent_process.cmd_msg("2", 1, 0.0, 0.0, 0.0)
+        swap(agent_process, "state_msg", lambda *a: state)
+        swap(agent_process, "cmd_msg", lambda *a: cmd)
+        swap(agent.node, "publish", lambda key, msg: None)
+    elif stage == "role":
+        swap(agent, "_role_for", lambda t: agent.role)
+        swap(agent, "_set_role", lambda role, tick: None)
+
+    def restore() -> None:
+        for owner, name, value in reversed(undo):
+            setattr(owner, name, value)
+    return restore
+
+
+def agent_tick_in_tick(rounds: int = 5, ticks: int = 1000) -> None:
+    """What each stage costs inside the tick: the tick with the stage replaced by a
+    stub (its result made beforehand) against the tick as it is, two fresh agents
+    fed the same messages, interleaved; median of ``rounds`` differences. A stub
+    also takes the stage's code out of the caches, so this counts what the stage
+    costs the others too (why it exceeds the stage timed alone)."""
+    stages = ["decode", "target + law", "law", "uplink accept", "build + encode", "role"]
+    diffs: dict[str, list[float]] = {s: [] for s in stages}
+    ticks_us: list[float] = []
+    for _ in range(rounds):
+        for stage in stages:
+            (base, base_node, base_feed), (stub, stub_node, stub_feed) = (
+                _offline_agent(), _offline_agent())
+            base_items = [base_feed(k) for k in range(300, 300 + ticks)]
+            stub_items = [stub_feed(k) for k in range(300, 300 + ticks)]
+            whole = _tick_cost(base, base_node, base_items)
+            restore = _stub_stage(stage, stub, stub_items)
+            try:
+                diffs[stage].append(whole - _tick_cost(stub, stub_node, stub_items))
+            finally:
+                restore()
+            ticks_us.append(whole)
+    print(f"   in the tick (stage stubbed out, difference; median of {rounds}; the tick's "
+          f"median {statistics.median(ticks_us) * 1e6:.1f} µs here):")
+    for stage in stages:
+        print(f"   {statistics.median(diffs[stage]) * 1e6:6.1f}  {stage}")
+
+
 def p5(repeats: int = 3) -> None:
     port = free_tcp_port()
     router = _router(port)
@@ -737,7 +841,9 @@ def _run(args: argparse.Namespace) -> None:
     if "P4" in only or "TICK" in only:
         agent_step_cost()
     if "TICK" in only:
+        agent_tick_calls()
         agent_tick_stages()
+        agent_tick_in_tick()
 
 
 if __name__ == "__main__":
