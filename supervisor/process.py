@@ -2,12 +2,11 @@
 
 It publishes the formation reference at every tick of the world's clock
 (driven live by ``flexform drive``, switched live by ``flexform formation
-set``: supervisor/live.py),
-carries out the scenario's process faults at their ticks (through a
-:class:`ProcessControl`: signals to local child processes, or plan messages
-to processes it does not own), observes every robot's state and command
-(as an observer, not part of the control graph) and records the run into
-the same outputs as ``flexform sim``.
+set``: supervisor/live.py), carries out the scenario's process faults at
+their ticks (through a :class:`ProcessControl`: signals to local child
+processes, or plan messages to processes it does not own), observes every
+robot's state and command (as an observer, off the control graph) and
+records the run into the same outputs as ``flexform sim``.
 """
 
 from __future__ import annotations
@@ -101,10 +100,8 @@ class Supervisor:
         """``recorder``: a live recording.rerun_log.Recorder (None: the run is
         logged to Rerun from the recorded arrays at the end, off the loop).
         ``time_mode``: the world's, for the tick a live change lands at."""
-        self.sc, self.node = scenario, node
-        self.recorder = recorder
+        self.sc, self.node, self.recorder, self.progress = scenario, node, recorder, progress
         self.procs = procs or BusProcessControl(node)
-        self.progress = progress
         self.ids = scenario.robot_ids
         self.index = {rid: i for i, rid in enumerate(self.ids)}
         self.live = LiveControl(scenario, time_mode)
@@ -318,7 +315,7 @@ class Supervisor:
             if faults and k > msg.tick:
                 break
             for fault in faults:
-                self._carry_out(fault)
+                self._carry_out(fault, k)
             if k == self._await_tick:
                 self._await_switch()
             self._publish_reference(k)
@@ -339,7 +336,12 @@ class Supervisor:
         if self.recorder is not None:
             self.recorder.log_event(t, kind, text)
 
-    def _carry_out(self, fault: ProcessFault) -> None:
+    def _carry_out(self, fault: ProcessFault, k: int) -> None:
+        if fault.action != "resume" and fault.target in self.alive \
+                and self.live.time_mode == "lockstep":
+            # its state of tick k - 1 may still be in its zenoh batch (the world moved
+            # on at its command, sent first): kill between two ticks, as the engine does
+            self._wait(lambda: self._state_recorded(fault.target, k - 1))
         self.event(fault.at, fault.action, fault.target)
         if fault.action == "kill":
             self.procs.kill(fault.target)
@@ -351,6 +353,9 @@ class Supervisor:
             self.procs.pause(fault.target, fault.duration or 0.0)
         elif fault.action == "resume":
             self.procs.resume(fault.target)
+
+    def _state_recorded(self, robot: str, k: int) -> bool:
+        return k < 0 or not np.isnan(self.data["e_l"][0, k, self.index[robot]])
 
     def _wait(self, condition: Callable[[], bool]) -> None:
         """Keep the bus flowing (as the clock stands still) until condition holds."""
