@@ -49,6 +49,8 @@ class _Links:
     src_key: np.ndarray
     dst_key: np.ndarray
     noisy: np.ndarray  #: bool: robot-to-robot links carry measurement noise
+    sender: np.ndarray  #: ``upstream`` with the reference's N as 0: an index into the robots
+    from_ref: tuple[int, ...]  #: the robots whose upstream is the reference
 
 
 def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int,
@@ -61,8 +63,9 @@ def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int,
     kinds, params = hop_arrays(roles, ids, depth)
     src_key, dst_key = link_keys([s for s, _ in names], [d for _, d in names])
     noisy = np.array([s != REF_ID for s, _ in names])
+    from_ref = upstream == len(ids)
     return _Links(upstream, names, HopChain(kinds, params.astype(dtype)), src_key, dst_key,
-                  noisy)
+                  noisy, np.where(from_ref, 0, upstream), tuple(np.flatnonzero(from_ref).tolist()))
 
 
 def simulate(scenario: Scenario, seeds: Sequence[int] | np.ndarray | None = None, *,
@@ -95,7 +98,10 @@ class _Engine:
         self.all_running = self.procs.running.all(axis=1)
         self.depth = max_depth(scenario.phases)
         self.horizon = int(np.ceil(model.max_delay / scenario.dt)) + 3
-        self.data = {f: np.zeros((self.B, self.K, self.N), dtype=dtype) for f in fields}
+        # np.full, not np.zeros: it writes the pages in order now, where calloc's
+        # lazily mapped zeros would be faulted in by the scattered block copies of
+        # _record (~0.4 s of a 2.6 s run at 4,000 trials, docs/performance.md)
+        self.data = {f: np.full((self.B, self.K, self.N), 0, dtype=dtype) for f in fields}
         # Samples go to a (ticks, trials, robots) block first and into ``data`` every
         # RECORD_BLOCK ticks: a tick's row of ``data`` is a (trials, robots) slice with
         # one robot row per trial, a cache line apart; a block's is a run per trial.
@@ -121,8 +127,9 @@ class _Engine:
         self.uplink = Uplink((B, N), self.depth, self.model, self.sc.noise, self.seed_col,
                              self.sc.dt, dtype=self.dtype, route_capacity=route_slots(self.sc))
         self.counters = self.uplink.counters
-        # what each sender published, by tick: slot, (x, y, θ, v, ω), trial, sender
-        self.outbox = np.zeros((H, 5, B, N + 1), dtype=self.dtype)
+        # what each robot published, by tick: slot, (x, y, θ, v, ω), trial, robot (the
+        # reference's messages are ref_msg): a slot's field is one contiguous copy
+        self.outbox = np.zeros((H, 5, B, N), dtype=self.dtype)
         self.sent = np.zeros((H, N + 1), dtype=bool)
         self.cmd = (np.zeros((B, N), dtype=self.dtype), np.zeros((B, N), dtype=self.dtype))
         self.silent_ticks = np.zeros(N, dtype=np.int64)
@@ -184,10 +191,15 @@ class _Engine:
         seq = arrivals.newest if new.all() else np.where(new, arrivals.newest, 0)
         if k > 0 and (arrivals.newest == k - 1).all():
             # the usual tick: everyone uses what its upstream published at k - 1
-            msg = np.take(self.outbox[(k - 1) % self.horizon], links.upstream, axis=-1)
+            msg = np.take(self.outbox[(k - 1) % self.horizon], links.sender, axis=-1)
+            for i in links.from_ref:  # (one column each: faster than a fancy index)
+                msg[:, :, i] = self.ref_msg[k - 1][:, None]
         else:
-            msg = np.moveaxis(self.outbox[seq % self.horizon, :, self.trial_rows,
-                                          links.upstream], -1, 0)
+            msg = np.moveaxis(self.outbox[seq % self.horizon, :, self.trial_rows, links.sender],
+                              -1, 0)
+            if links.from_ref:
+                ref = np.moveaxis(self.ref_msg[seq], -1, 0)
+                msg = np.where(links.upstream == self.N, ref, msg)
         self.uplink.accept(new, msg, seq, links.noisy, links.src_key, links.dst_key,
                            links.hops)
 
@@ -213,8 +225,7 @@ class _Engine:
     def _publish(self, k: int, target: RefState, running: np.ndarray | bool) -> None:
         slot = self.outbox[k % self.horizon]
         for i, value in enumerate((self.x, self.y, self.theta, target.v, target.omega)):
-            slot[i, :, :self.N] = value
-        slot[:, :, self.N] = self.ref_msg[k][:, None]
+            slot[i] = value
         self.sent[k % self.horizon, :self.N] = running
         self.sent[k % self.horizon, self.N] = True
 

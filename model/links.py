@@ -38,7 +38,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from model.rng import extend, extend_int, mix_keys, stable_id, to_unit, uniform, uniform_int
+from model.rng import extend, extend_int, mix_keys, signed_unit, stable_id, uniform, uniform_int
 
 # Channels of the counter-based random numbers (one per kind of decision).
 _CH_DROP, _CH_BURST, _CH_BURST_LOSS, _CH_JITTER, _CH_DUP, _CH_REORDER = range(1, 7)
@@ -417,4 +417,4 @@ class MeasurementNoise:
         shape = (-1, *[1] * at_seq.ndim)
         channels = (_CH_NOISE + np.array(components, dtype=np.uint64)).reshape(shape)
         amps = np.array(amplitudes).reshape(shape) * scale
-        return components, amps * (2.0 * to_unit(extend(at_seq, channels)) - 1.0)
+        return components, signed_unit(extend(at_seq, channels), amps)

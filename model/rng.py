@@ -112,6 +112,21 @@ def to_unit(state) -> np.ndarray:
     return (np.asarray(state, dtype=np.uint64) >> _S11).astype(np.float64) * _UNIT
 
 
+def signed_unit(state: np.ndarray, scale) -> np.ndarray:
+    """``scale * (2 * to_unit(state) - 1)``, bit for bit, in place on ``state`` (a
+    fresh uint64 array of the caller's) and one float64 array: a batch's noise
+    draws without four temporaries. (2 * (n * 2**-53) == n * 2**-52 exactly, for
+    n < 2**53, and a product does not depend on its operands' order.)"""
+    state >>= _S11
+    u = state.astype(np.float64)
+    u *= 2.0 * _UNIT
+    u -= 1.0
+    if np.broadcast_shapes(u.shape, np.shape(scale)) != u.shape:
+        return scale * u  # a scale that widens the draws: not in place
+    u *= scale
+    return u
+
+
 def uniform(seed, *keys) -> np.ndarray:
     """Uniform numbers in [0, 1), one per broadcast element of the inputs.
 
