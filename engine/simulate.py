@@ -201,7 +201,7 @@ class _Engine:
                 ref = np.moveaxis(self.ref_msg[seq], -1, 0)
                 msg = np.where(links.upstream == self.N, ref, msg)
         self.uplink.accept(new, msg, seq, links.noisy, links.src_key, links.dst_key,
-                           links.hops)
+                           links.hops, owned=True)
 
     def _record(self, k: int, target: RefState, tracking, running: np.ndarray) -> None:
         """Pose is ground truth; the rest is what the agent says (its state and

@@ -158,10 +158,12 @@ class Uplink:
         return Arrivals(newest, arrivals.arrived, arrivals.late)
 
     def accept(self, new: np.ndarray | bool, msg, seq, noisy: np.ndarray | bool, src_key,
-               dst_key, hops: HopChain) -> None:
+               dst_key, hops: HopChain, owned: bool = False) -> None:
         """Take the upstream state ``msg`` (x, y, θ, v, ω: 5 floats for shape (),
         else an array (5, *shape)) sent at ``seq`` where ``new``; ``hops``: the
-        chain to use it with (the engine's configuration's, an agent's own)."""
+        chain to use it with (the engine's configuration's, an agent's own).
+        ``owned``: ``msg`` is a fresh array the caller gives away (the engine's
+        gather), used without a copy when it is already C-ordered in our dtype."""
         if self.scalar:
             self._accept_one(msg, int(seq), bool(noisy), src_key, dst_key, hops)
             if self.route is not None:
@@ -170,7 +172,7 @@ class Uplink:
         new = np.asarray(new, dtype=bool)
         # our copy, C-ordered whatever the caller's layout (a gather along the robot
         # axis is robot-major): everything computed from the held state inherits it
-        msg = np.array(msg, dtype=self.dtype, order="C")
+        msg = (np.asarray if owned else np.array)(msg, dtype=self.dtype, order="C")
         self._add_noise(msg, seq, np.asarray(noisy, dtype=bool), src_key, dst_key)
         if new.all():  # the usual tick: every robot heard its upstream
             self.held = RefState(*(np.broadcast_to(msg, (5, *self.shape)).copy()
@@ -230,7 +232,8 @@ class Uplink:
             return
         link, seq = self._link_state(src_key, dst_key), np.asarray(seq)
         robots: slice | np.ndarray = slice(None)
-        if not noisy.all():  # the noisy robots' columns only (the last axis)
+        partial = not noisy.all()
+        if partial:  # the noisy robots' columns only (the last axis)
             key = noisy.tobytes()
             robots = self._noisy_robots.get(key)
             if robots is None:
@@ -238,9 +241,16 @@ class Uplink:
             link = link[..., robots]
             seq = seq[..., robots] if seq.ndim else seq
         components, noise = self.noise.sample_link(link, seq)
+        if partial:
+            # spread over every robot's column, -0.0 (the identity of +, for -0.0 too)
+            # on the others': an add on a few columns of every trial is a short strided
+            # loop per trial, 20x slower than one over the whole contiguous field
+            spread = np.full((len(components), *msg.shape[1:]), -0.0, dtype=self.dtype)
+            spread[..., robots] = noise
+            noise = spread
         noise = noise.astype(self.dtype, copy=False)
         for i, component in enumerate(components):
-            msg[component][..., robots] += noise[i]
+            msg[component] += noise[i]
 
     def _link_state(self, src_key, dst_key) -> np.ndarray | int:
         """The random-number state of (seed, link), mixed once per link (a
