@@ -21,7 +21,8 @@ the float64 engine's (it must, bit for bit). A robot-step is one robot through o
 control tick. Times are the process's CPU time (``time.process_time``,
 best of ``--repeat``), which a machine shared with other jobs disturbs less
 than the wall clock; the wall time of the same best run is shown too.
-``--sweep`` adds the float32 batch at 100, 1,000 and 4,000 trials.
+``--sweep`` adds the float32 batch at SWEEP's batch sizes and names the
+fastest of the batch sizes tried (the rate is per CPU second: one core).
 ``--profile FILE`` also writes a cProfile of the batch run (read it with
 ``python -m pstats FILE``).
 """
@@ -46,6 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 #: the batch engine's target throughput [robot-steps/s]
 TARGET = 10e6
+#: batch sizes (trials) of ``--sweep``
+SWEEP = (100, 1000, 2000, 4000, 8000)
 
 
 # ------------------------------------------------------------------ float path
@@ -123,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="simulated seconds of scenario 1 per run (default 10)")
     p.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
     p.add_argument("--sweep", action="store_true",
-                   help="also time the float32 batch at 100, 1000 and 4000 trials")
+                   help="also time the float32 batch at "
+                        f"{', '.join(map(str, SWEEP))} trials")
     p.add_argument("--profile", type=Path, help="write a cProfile of the batch run here")
     args = p.parse_args(argv)
 
@@ -160,10 +164,12 @@ def main(argv: list[str] | None = None) -> int:
              rate_batch64),
             ("engine, one run, all fields float64", t_single, w_single, rate_single),
             ("float path (agents' code), one run", t_float, w_float, rate_float)]
+    tried = {args.trials: rate_batch}  # float32 rate by batch size
     if args.sweep:
-        for trials in (100, 1000, 4000):
+        for trials in SWEEP:
             t, w, _ = _best(lambda n=trials: batch(trials=np.arange(n)), args.repeat)
             rows.append((f"  float32 batch, {trials} trials", t, w, trials * N * K / t))
+            tried[trials] = max(tried.get(trials, 0.0), trials * N * K / t)
     for name, cpu, wall, rate in rows:
         print(f"{name:<46}{cpu:>9.3f}{wall:>10.3f}{rate:>15,.0f}")
     print(f"float path: {owned / steps_float * 1e6:.1f} us per robot-tick in receive side + "
@@ -180,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"float32 batch vs float64: max |Δe_l| {gap['e_l']:.1e} m, "
           f"max |Δe_θ| {gap['e_theta']:.1e} rad")
     print(f"batch vs target {TARGET:,.0f}/s: {rate_batch / TARGET:.2f}x")
+    size, rate = max(tried.items(), key=lambda item: item[1])
+    print(f"best float32 batch size tried: {size} trials, {rate:,.0f} robot-steps/s "
+          f"({rate / TARGET:.2f}x the target)")
 
     if args.profile:
         prof = cProfile.Profile()

@@ -100,13 +100,19 @@ class _Engine:
         self.horizon = int(np.ceil(model.max_delay / scenario.dt)) + 3
         # np.full, not np.zeros: it writes the pages in order now, where calloc's
         # lazily mapped zeros would be faulted in by the scattered block copies of
-        # _record (~0.4 s of a 2.6 s run at 4,000 trials, docs/performance.md)
+        # _record (2-3x slower, docs/performance.md)
         self.data = {f: np.full((self.B, self.K, self.N), 0, dtype=dtype) for f in fields}
         # Samples go to a (ticks, trials, robots) block first and into ``data`` every
         # RECORD_BLOCK ticks: a tick's row of ``data`` is a (trials, robots) slice with
         # one robot row per trial, a cache line apart; a block's is a run per trial.
         self._block = {f: np.zeros((min(RECORD_BLOCK, self.K), self.B, self.N), dtype=dtype)
                        for f in fields}
+        # Both seen with one item per (trial, tick): the robots' row as raw bytes, so
+        # the block's copy into ``data`` moves whole rows (bit for bit, NaN too) in a
+        # loop per trial over its ticks, not a 4-element loop per (trial, tick).
+        row = np.dtype((np.void, self.N * self.dtype.itemsize))
+        self._rows = {f: (self._block[f].view(row)[..., 0], self.data[f].view(row)[..., 0])
+                      for f in fields}
         self.events: list[tuple[float, str, str]] = []
         self._link_cache: dict[tuple[int, frozenset[str]], _Links] = {}
         self._config_ticks = self._configuration_changes()
@@ -217,10 +223,10 @@ class _Engine:
             value = values[name]
             if down and name not in ("x", "y", "theta"):
                 value = np.where(running, value, np.nan)
-            block = self._block[name]
-            block[row] = value
+            self._block[name][row] = value
             if flush:
-                self.data[name][:, k - row:k + 1, :] = block[:row + 1].transpose(1, 0, 2)
+                block, data = self._rows[name]
+                data[:, k - row:k + 1] = block[:row + 1].T
 
     def _publish(self, k: int, target: RefState, running: np.ndarray | bool) -> None:
         slot = self.outbox[k % self.horizon]
