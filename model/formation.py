@@ -264,10 +264,19 @@ def _hop_columns(state: RefState, split: _Split) -> RefState:
     out = [f.astype(dtype) for f in fields]  # copies: the identity robots' values stay
     for hop, robots in ((column_target, split.column), (line_target, split.line)):
         index, param = robots
-        moved = hop(RefState(*(f[..., index] for f in fields)), param)
+        moved = hop(RefState(*(_columns(f, index) for f in fields)), param)
         for o, m in zip(out, moved, strict=True):
             o[..., index] = m
     return RefState(*out)
+
+
+def _columns(field: np.ndarray, index: slice | np.ndarray) -> np.ndarray:
+    """The columns ``index`` of a field: a C-ordered copy when there are several,
+    so that each of the hop's ~20 operations is one flat loop, not a loop of a
+    few elements per trial (2x faster at 8,000 trials); one column is a plain
+    strided view, which numpy loops over as fast."""
+    columns = field[..., index]
+    return np.ascontiguousarray(columns) if columns.shape[-1] > 1 else columns
 
 
 def predict(state: RefState, age, xp=None) -> RefState:
