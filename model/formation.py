@@ -273,7 +273,7 @@ def _hop_columns(state: RefState, split: _Split) -> RefState:
 def _columns(field: np.ndarray, index: slice | np.ndarray) -> np.ndarray:
     """The columns ``index`` of a field: a C-ordered copy when there are several,
     so that each of the hop's ~20 operations is one flat loop, not a loop of a
-    few elements per trial (2x faster at 8,000 trials); one column is a plain
+    few elements per trial (up to 2x faster at 8,000 trials); one column is a plain
     strided view, which numpy loops over as fast."""
     columns = field[..., index]
     return np.ascontiguousarray(columns) if columns.shape[-1] > 1 else columns
