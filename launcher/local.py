@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import os
 import signal
 import subprocess
 import sys
@@ -37,23 +36,11 @@ from model.scenario import Scenario, to_toml
 from recording.live import finish_recording, live_recorder
 from supervisor.process import Supervisor
 
-#: how much lower the agents' CPU priority is than the world's, the router's and
-#: the supervisor's (nice values): on a machine with fewer cores than robots, the
-#: simulated world and the network keep time and the robots' computers are what
-#: runs short, as on real robots, whose computers are their own
-AGENT_NICE = 5
-
 
 def _die_with_parent() -> None:
     """In the child: get SIGTERM when the launcher dies, even by SIGKILL."""
     with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-def _agent_child() -> None:
-    """In an agent's child: die with the launcher, at AGENT_NICE."""
-    _die_with_parent()
-    os.nice(AGENT_NICE)
 
 
 class LocalProcesses:
@@ -85,7 +72,7 @@ class LocalProcesses:
                f".log").open("ab")
         self.children[name] = subprocess.Popen(
             self._argv(name), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent if name in ("router", "world") else _agent_child)
+            preexec_fn=_die_with_parent)
         log.close()
 
     # ProcessControl

@@ -13,13 +13,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import psutil
 import pytest
 from swarm_helpers import SwarmRun, statuses, wait_until
 
-from bus.session import free_tcp_port
 from engine.simulate import simulate
-from launcher.local import AGENT_NICE, LocalProcesses, run_swarm
+from launcher.local import LocalProcesses, run_swarm
 from launcher.tuning import CPU_LATENCY, cpu_latency, held_cpu_latency
 from model.errors import UsageError
 from model.links import LinkFault
@@ -112,20 +110,3 @@ def test_a_mesh_run_equals_the_engine_and_answers_operators(tmp_path):
         assert 0 in held, held
         if before:
             assert held_cpu_latency() == before
-
-
-def test_agents_run_at_a_lower_priority_than_the_world_and_the_router(tmp_path):
-    """On a machine with fewer cores than robots the world and the network keep
-    time; the agents are what runs short (AGENT_NICE)."""
-    scenario = tmp_path / "s.toml"
-    scenario.write_text(SCENARIO1.read_text())
-    procs = LocalProcesses(scenario, f"tcp/127.0.0.1:{free_tcp_port()}", "lockstep",
-                           tmp_path / "logs", "nice")
-    try:
-        for name in ("router", "world", "1"):
-            procs.spawn(name)
-        nice = {name: psutil.Process(child.pid).nice() for name, child in procs.children.items()}
-    finally:
-        procs.stop_all(grace=2.0)
-    assert nice["1"] == nice["world"] + AGENT_NICE == nice["router"] + AGENT_NICE, nice
-    assert all(child.poll() is not None for child in procs.children.values())
