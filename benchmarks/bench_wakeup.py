@@ -169,7 +169,7 @@ def echo_threads(n: int = 16, ticks: int = 1000) -> None:
         time.sleep(0.7)
         for i in range(n):
             up = str(i - 1) if i % 4 else "ref"
-            echoes.append(_spawn(bs.FLOOR4, endpoint, str(i), up))
+            echoes.append(_spawn(bs.FLOOR4, endpoint, str(i), up, bs.FLOOR_MODE[0]))
         node = bs.Node(bs.BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
         try:
             cmds = node.session.declare_subscriber("bench/f4/cmd/*")
