@@ -46,8 +46,9 @@ from model.scenario import load_scenario, parse_scenario, with_duration  # noqa:
 
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 CLI = [sys.executable, "-m", "cli"]
-#: run_swarm's switches for every swarm run here (--mesh, --low-latency)
-SWARM_OPTIONS: dict[str, bool] = {}
+#: run_swarm's switches for every swarm run here (--mesh); the PM QoS request is
+#: this benchmark's to hold (--low-latency: for everything, floors included)
+SWARM_OPTIONS: dict[str, bool | str] = {"low_latency": "off"}
 #: the zero-work floors' zenoh mode: "peer" with --mesh, so they mesh as the swarm does
 FLOOR_MODE = ["client"]
 

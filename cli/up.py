@@ -13,6 +13,7 @@ from bus.session import add_time_mode_argument, free_tcp_port, install_signal_ha
 from cli.args import local_endpoint, output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
+from launcher.tuning import LOW_LATENCY_MODES, can_hold
 from model.errors import UsageError
 from model.scenario import load_scenario, with_duration
 from recording.rerun_log import VIEWER_MODES
@@ -34,7 +35,7 @@ class UpConfig:
     secure: bool = False  #: an identity per process, the router's access control
     tls: bool = False  #: with secure: mutual TLS as well
     mesh: bool = False  #: the processes are zenoh peers meshed directly, not router clients
-    low_latency: bool = False  #: hold /dev/cpu_dma_latency at 0 while the swarm runs
+    low_latency: str = "auto"  #: hold /dev/cpu_dma_latency at 0 while the swarm runs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -67,10 +68,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="make the processes zenoh peers that talk to each other directly (the "
                         "router stays for discovery and operators): one hop per message instead "
                         "of two; not with --secure (docs/performance.md)")
-    p.add_argument("--low-latency", action="store_true",
+    p.add_argument("--low-latency", choices=LOW_LATENCY_MODES, default="auto",
                    help="hold Linux's PM QoS request /dev/cpu_dma_latency at 0 while the swarm "
-                        "runs, so idle CPUs poll instead of halting and wake-ups cost less "
-                        "(uses more power; needs root or write access to the device)")
+                        "runs, so idle CPUs poll instead of halting and waking a process costs "
+                        "less (uses more power): auto when this user may (root or write access "
+                        "to the device; default), on (an error if it cannot), off")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=from_args)
 
@@ -94,9 +96,10 @@ def main(config: UpConfig) -> int:
         scenario = scenario.replace(seed=config.seed)
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
+    held = config.low_latency == "on" or (config.low_latency == "auto" and can_hold())
     print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
-          f"or flexform formation set --connect {endpoint} --swarm {config.swarm})",
-          file=sys.stderr, flush=True)
+          f"or flexform formation set --connect {endpoint} --swarm {config.swarm}); low "
+          f"CPU latency {'held' if held else 'not held'}", file=sys.stderr, flush=True)
     started = time.monotonic()
     interrupted = False
     try:

@@ -29,7 +29,7 @@ from bus.session import (
     free_tcp_port,
 )
 from launcher.secure import KeyDir, prepare_run
-from launcher.tuning import cpu_latency
+from launcher.tuning import low_latency as low_latency_request
 from model.errors import UsageError
 from model.result import EngineResult
 from model.scenario import Scenario, to_toml
@@ -143,7 +143,7 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
               endpoint: str | None = None, viewer: str = "none",
               live_recording: bool = False, secure: bool = False,
               tls: bool = False, mesh: bool = False,
-              low_latency: bool = False) -> EngineResult:
+              low_latency: str = "auto") -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
@@ -152,14 +152,14 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
     router enforces the scenario's access control; ``tls`` adds mutual TLS.
     ``mesh``: the processes are zenoh peers that talk directly to each other
     (the router is there for discovery and operators) instead of clients of
-    the router. ``low_latency``: hold the PM QoS CPU latency request at 0
-    while the swarm runs (launcher/tuning.py; needs root).
+    the router. ``low_latency``: whether to hold the PM QoS CPU latency request
+    at 0 while the swarm runs (launcher/tuning.py: auto, on, off).
     """
     if time_mode not in TIME_MODES:
         raise ValueError(f"time_mode must be one of {TIME_MODES}, got {time_mode!r}")
     if mesh and secure:
         raise UsageError("a mesh bypasses the router's access control: not with secure")
-    with cpu_latency(0) if low_latency else contextlib.nullcontext():
+    with low_latency_request(low_latency):
         return _run_swarm(scenario, time_mode, out_dir, quiet, swarm, endpoint, viewer,
                           live_recording, secure, tls, mesh)
 

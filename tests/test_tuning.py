@@ -4,7 +4,6 @@ run still equals the engine and still answers operators through the router."""
 
 from __future__ import annotations
 
-import os
 import struct
 import subprocess
 import sys
@@ -18,14 +17,14 @@ from swarm_helpers import SwarmRun, statuses, wait_until
 
 from engine.simulate import simulate
 from launcher.local import LocalProcesses, run_swarm
-from launcher.tuning import CPU_LATENCY, cpu_latency, held_cpu_latency
+from launcher.tuning import can_hold, cpu_latency, held_cpu_latency, low_latency
 from model.errors import UsageError
 from model.links import LinkFault
 from model.scenario import load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
-CAN_HOLD = CPU_LATENCY.exists() and os.access(CPU_LATENCY, os.W_OK)
+CAN_HOLD = can_hold()
 
 
 def test_the_request_is_written_as_a_native_int_and_released(tmp_path):
@@ -52,6 +51,26 @@ def test_the_kernel_holds_the_limit_only_inside_the_block():
         assert held_cpu_latency() == 0
     if before:  # nobody else on the machine holds a request of 0
         assert held_cpu_latency() == before
+
+
+def test_low_latency_modes(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    with low_latency("auto", device):  # writable: held
+        assert held_cpu_latency(device) == 0
+    device.write_bytes(struct.pack("i", 7))
+    with low_latency("off", device):
+        assert held_cpu_latency(device) == 7
+    missing = tmp_path / "none"
+    with low_latency("auto", missing):  # cannot: quietly not held
+        pass
+    with pytest.raises(UsageError, match="cannot open"), low_latency("on", missing):
+        pass
+    with pytest.raises(ValueError, match="one of"):
+        low_latency("sometimes", device)
+    cli = subprocess.run([sys.executable, "-m", "cli", "up", str(SCENARIO1), "--low-latency",
+                          "sometimes"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2 and "invalid choice" in cli.stderr
 
 
 def test_mesh_and_secure_do_not_mix(tmp_path):
@@ -85,7 +104,7 @@ def test_a_mesh_run_equals_the_engine_and_answers_operators(tmp_path):
     faults = (LinkFault(link="1->2", start=3.0, end=9.0, drop=0.3, latency=0.05, jitter=0.03),)
     scenario = with_duration(load_scenario(SCENARIO1), 15.0).replace(link_faults=faults)
     before = held_cpu_latency()
-    run = SwarmRun(scenario, tmp_path / "run", swarm="mesh", mesh=True, low_latency=CAN_HOLD)
+    run = SwarmRun(scenario, tmp_path / "run", swarm="mesh", mesh=True)  # low latency: auto
     held: list[int | None] = []
 
     def sample() -> None:
