@@ -26,17 +26,18 @@ import argparse
 import contextlib
 import os
 import statistics
-import struct
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_swarm as bs
+
+from launcher.tuning import cpu_latency
+from model.errors import UsageError
 
 ROOT = bs.ROOT
 SLEEPER = r"""
@@ -220,17 +221,6 @@ def tick_after_idle(ticks: int = 300) -> None:
         print(f"   {label:20s} {total / ticks * 1e6:6.1f} us")
 
 
-@contextlib.contextmanager
-def cpu_latency_zero() -> Iterator[None]:
-    """Hold the PM QoS request ``/dev/cpu_dma_latency`` = 0 (root only)."""
-    fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
-    try:
-        os.write(fd, struct.pack("i", 0))
-        yield
-    finally:
-        os.close(fd)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", default="WAKE,PUT,ECHO,TICK",
@@ -252,12 +242,12 @@ def main() -> None:
         tick_after_idle()
     if args.qos:
         try:
-            with cpu_latency_zero():
+            with cpu_latency(0):
                 print("with /dev/cpu_dma_latency held at 0:")
                 put_after_idle()
                 tick_after_idle()
-        except OSError as err:
-            print(f"--qos: cannot hold /dev/cpu_dma_latency ({err.strerror}): needs root")
+        except UsageError as err:
+            print(f"--qos: {err}")
 
 
 if __name__ == "__main__":
