@@ -17,6 +17,7 @@ is always switched off.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import os
@@ -406,3 +407,14 @@ def run_until_signal(work: Callable[[], int], interrupted: int = 0) -> int:
         return work()
     except (SystemExit, KeyboardInterrupt):
         return interrupted
+    finally:
+        # work and cleanup done: a signal while zenoh's threads wind down just exits
+        signal.signal(signal.SIGTERM, _exit_now)
+        signal.signal(signal.SIGINT, _exit_now)
+
+
+def _exit_now(signum: int, frame: FrameType | None) -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(128 + signum)

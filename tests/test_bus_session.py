@@ -333,3 +333,37 @@ def test_sigterm_runs_cleanup_and_exits() -> None:
             proc.wait()
     assert "cleaned" in out, err
     assert proc.returncode == 128 + 15, err
+
+
+AFTER_WORK = textwrap.dedent(
+    """
+    import threading
+    from bus.session import run_until_signal
+    def work():
+        # a non-daemon thread keeps the interpreter in its shutdown after the
+        # work, as zenoh's threads can while a session winds down
+        threading.Thread(target=threading.Event().wait, args=(30,)).start()
+        print("done", flush=True)
+        return 0
+    run_until_signal(work)
+    """
+)
+
+
+def test_a_signal_after_the_work_ends_the_process_without_a_traceback() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", AFTER_WORK], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "done"
+        time.sleep(0.3)  # in threading._shutdown now
+        proc.terminate()
+        _, err = proc.communicate(timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + 15, err
+    assert "Traceback" not in err, err
