@@ -318,21 +318,29 @@ CHILD = textwrap.dedent(
 )
 
 
-def test_sigterm_runs_cleanup_and_exits() -> None:
+def _terminated(script: str, ready: str, settle: float = 0.0) -> tuple[str, str, int]:
+    """Run ``script``, SIGTERM it ``settle`` s after it prints ``ready``: its
+    stdout, stderr and exit status."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
         assert proc.stdout is not None
-        assert proc.stdout.readline().strip() == "ready"
+        assert proc.stdout.readline().strip() == ready
+        time.sleep(settle)
         proc.terminate()
         out, err = proc.communicate(timeout=5.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return out, err, proc.returncode
+
+
+def test_sigterm_runs_cleanup_and_exits() -> None:
+    out, err, status = _terminated(CHILD, "ready")
     assert "cleaned" in out, err
-    assert proc.returncode == 128 + 15, err
+    assert status == 128 + 15, err
 
 
 AFTER_WORK = textwrap.dedent(
@@ -351,19 +359,6 @@ AFTER_WORK = textwrap.dedent(
 
 
 def test_a_signal_after_the_work_ends_the_process_without_a_traceback() -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-c", AFTER_WORK], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        assert proc.stdout.readline().strip() == "done"
-        time.sleep(0.3)  # in threading._shutdown now
-        proc.terminate()
-        _, err = proc.communicate(timeout=5.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 128 + 15, err
+    _, err, status = _terminated(AFTER_WORK, "done", settle=0.3)  # in threading._shutdown
+    assert status == 128 + 15, err
     assert "Traceback" not in err, err
