@@ -27,7 +27,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import psutil
@@ -334,38 +334,48 @@ def _run_measured(scenario, mode: str, swarm: str, **kwargs) -> dict[str, float]
     return figures
 
 
-def p2_floor(n: int = 4, ticks: int = 2000) -> float:
-    """The same tick with no work: a world that puts n odometry-sized messages and
-    waits for n echoes, n echo processes, one router; raw zenoh-python."""
+@contextlib.contextmanager
+def floor_processes(script: str, argvs: list[list[str]]) -> Iterator[
+        tuple[list[subprocess.Popen], subprocess.Popen, Node]]:
+    """A zero-work floor's processes: one router, an echo running ``script`` per
+    entry of ``argvs`` (each given the endpoint first and FLOOR_MODE last), all
+    ready; and this process's node on the same bus. Everything ends on exit."""
     port = free_tcp_port()
     router = _router(port)
     endpoint = f"tcp/127.0.0.1:{port}"
-    echoes = []
+    echoes: list[subprocess.Popen] = []
     try:
         time.sleep(0.7)
-        for i in range(n):
-            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR, endpoint, str(i),
-                                            FLOOR_MODE[0]],
-                                           cwd=ROOT, stdout=subprocess.PIPE, text=True))
+        for argv in argvs:
+            echoes.append(subprocess.Popen(
+                [sys.executable, "-c", script, endpoint, *argv, FLOOR_MODE[0]],
+                cwd=ROOT, stdout=subprocess.PIPE, text=True))
         for echo in echoes:
             assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
         node = Node(BusConfig(mode=FLOOR_MODE[0], connect=(endpoint,), swarm="bench"))
         try:
-            node.subscribe("cmd", "bench/floor/cmd/*")
-            pubs = [node.session.declare_publisher(f"bench/floor/odom/{i}") for i in range(n)]
-            time.sleep(0.5)
-            payload = encode(_state(0))[:100]
-            t0 = time.perf_counter()
-            for _ in range(ticks):
-                for pub in pubs:
-                    pub.put(payload)
-                for _ in range(n):
-                    node.next(2.0)
-            return (time.perf_counter() - t0) / ticks
+            yield echoes, router, node
         finally:
             node.close()
     finally:
         _stop_floor(echoes, router)
+
+
+def p2_floor(n: int = 4, ticks: int = 2000) -> float:
+    """The same tick with no work: a world that puts n odometry-sized messages and
+    waits for n echoes, n echo processes, one router; raw zenoh-python."""
+    with floor_processes(FLOOR, [[str(i)] for i in range(n)]) as (_, _, node):
+        node.subscribe("cmd", "bench/floor/cmd/*")
+        pubs = [node.session.declare_publisher(f"bench/floor/odom/{i}") for i in range(n)]
+        time.sleep(0.5)
+        payload = encode(_state(0))[:100]
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            for pub in pubs:
+                pub.put(payload)
+            for _ in range(n):
+                node.next(2.0)
+        return (time.perf_counter() - t0) / ticks
 
 
 def p2(duration: float = 20.0) -> None:
@@ -439,45 +449,32 @@ def p4_floor(n: int, ticks: int) -> dict[str, float]:
     n odometry messages per tick and reads the commands, a recorder here that
     takes every state; one router. Late share of commands and CPU per robot-tick
     of all processes (router included)."""
-    port = free_tcp_port()
-    router = _router(port)
-    endpoint = f"tcp/127.0.0.1:{port}"
-    echoes = []
-    try:
-        time.sleep(0.7)
-        for i in range(n):
-            up = str(i - 1) if i % 4 else "ref"
-            echoes.append(subprocess.Popen([sys.executable, "-c", FLOOR4, endpoint, str(i), up,
-                                            FLOOR_MODE[0]],
-                                           cwd=ROOT, stdout=subprocess.PIPE, text=True))
-        for echo in echoes:
-            assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
-        node = Node(BusConfig(mode=FLOOR_MODE[0], connect=(endpoint,), swarm="bench"))
-        try:
-            cmds = node.session.declare_subscriber("bench/f4/cmd/*")
-            states = node.session.declare_subscriber("bench/f4/state/*")
-            pubs = [node.session.declare_publisher(f"bench/f4/odom/{i}") for i in range(n)]
-            time.sleep(0.5)
-            late = seen = 0
-            start = time.monotonic()
-            cpu1 = _floor_cpu(echoes, router)
-            for k in range(ticks):
-                payload = k.to_bytes(8, "little") + b"o" * 91
-                for pub in pubs:
-                    pub.put(payload)
-                time.sleep(max(start + (k + 1) * 0.01 - time.monotonic(), 0.0))
-                got = 0
-                while (sample := cmds.try_recv()) is not None:
-                    got += int.from_bytes(sample.payload.to_bytes()[:8], "little") == k
-                while states.try_recv() is not None:
-                    seen += 1
-                late += n - got
-            cpu2 = _floor_cpu(echoes, router)
-            return {"late": 100 * late / (n * ticks), "per_robot_tick": (cpu2 - cpu1) / (n * ticks)}
-        finally:
-            node.close()
-    finally:
-        _stop_floor(echoes, router)
+    with floor_processes(FLOOR4, p4_floor_argvs(n)) as (echoes, router, node):
+        cmds = node.session.declare_subscriber("bench/f4/cmd/*")
+        states = node.session.declare_subscriber("bench/f4/state/*")
+        pubs = [node.session.declare_publisher(f"bench/f4/odom/{i}") for i in range(n)]
+        time.sleep(0.5)
+        late = 0
+        start = time.monotonic()
+        cpu1 = _floor_cpu(echoes, router)
+        for k in range(ticks):
+            payload = k.to_bytes(8, "little") + b"o" * 91
+            for pub in pubs:
+                pub.put(payload)
+            time.sleep(max(start + (k + 1) * 0.01 - time.monotonic(), 0.0))
+            got = 0
+            while (sample := cmds.try_recv()) is not None:
+                got += int.from_bytes(sample.payload.to_bytes()[:8], "little") == k
+            while states.try_recv() is not None:
+                pass
+            late += n - got
+        cpu2 = _floor_cpu(echoes, router)
+        return {"late": 100 * late / (n * ticks), "per_robot_tick": (cpu2 - cpu1) / (n * ticks)}
+
+
+def p4_floor_argvs(n: int) -> list[list[str]]:
+    """Each P4 floor echo's id and upstream: chains of subgroups of 4."""
+    return [[str(i), str(i - 1) if i % 4 else "ref"] for i in range(n)]
 
 
 def _stop_floor(echoes: list[subprocess.Popen], router: subprocess.Popen) -> None:

@@ -162,35 +162,21 @@ def echo_threads(n: int = 16, ticks: int = 1000) -> None:
     clock = os.sysconf("SC_CLK_TCK")
     print(f"ECHO: one zero-work echo of the P4 floor (N = {n}, {ticks} ticks at 100 Hz): "
           f"CPU per tick by thread (resolution {1e6 / clock / ticks:.0f} us)")
-    port = bs.free_tcp_port()
-    router = bs._router(port)
-    endpoint = f"tcp/127.0.0.1:{port}"
-    echoes: list[subprocess.Popen] = []
-    try:
-        time.sleep(0.7)
-        for i in range(n):
-            up = str(i - 1) if i % 4 else "ref"
-            echoes.append(_spawn(bs.FLOOR4, endpoint, str(i), up, bs.FLOOR_MODE[0]))
-        node = bs.Node(bs.BusConfig(mode="client", connect=(endpoint,), swarm="bench"))
-        try:
-            cmds = node.session.declare_subscriber("bench/f4/cmd/*")
-            states = node.session.declare_subscriber("bench/f4/state/*")
-            pubs = [node.session.declare_publisher(f"bench/f4/odom/{i}") for i in range(n)]
-            time.sleep(0.5)
-            before = _thread_cpu(echoes[1].pid)
-            start = time.monotonic()
-            for k in range(ticks):
-                payload = k.to_bytes(8, "little") + b"o" * 91
-                for pub in pubs:
-                    pub.put(payload)
-                time.sleep(max(start + (k + 1) * 0.01 - time.monotonic(), 0.0))
-                while cmds.try_recv() is not None or states.try_recv() is not None:
-                    pass
-            after = _thread_cpu(echoes[1].pid)
-        finally:
-            node.close()
-    finally:
-        bs._stop_floor(echoes, router)
+    with bs.floor_processes(bs.FLOOR4, bs.p4_floor_argvs(n)) as (echoes, _, node):
+        cmds = node.session.declare_subscriber("bench/f4/cmd/*")
+        states = node.session.declare_subscriber("bench/f4/state/*")
+        pubs = [node.session.declare_publisher(f"bench/f4/odom/{i}") for i in range(n)]
+        time.sleep(0.5)
+        before = _thread_cpu(echoes[1].pid)
+        start = time.monotonic()
+        for k in range(ticks):
+            payload = k.to_bytes(8, "little") + b"o" * 91
+            for pub in pubs:
+                pub.put(payload)
+            time.sleep(max(start + (k + 1) * 0.01 - time.monotonic(), 0.0))
+            while cmds.try_recv() is not None or states.try_recv() is not None:
+                pass
+        after = _thread_cpu(echoes[1].pid)
     total = switches = 0.0
     for tid, (name, cpu, ctx) in sorted(after.items(), key=lambda item: item[1][0]):
         if tid not in before:

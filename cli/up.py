@@ -13,7 +13,7 @@ from bus.session import add_time_mode_argument, free_tcp_port, install_signal_ha
 from cli.args import local_endpoint, output_dir, positive_float, whole
 from cli.summary import summary
 from launcher.local import run_swarm
-from launcher.tuning import LOW_LATENCY_MODES, can_hold
+from launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from model.errors import UsageError
 from model.scenario import load_scenario, with_duration
 from recording.rerun_log import VIEWER_MODES
@@ -96,7 +96,7 @@ def main(config: UpConfig) -> int:
         scenario = scenario.replace(seed=config.seed)
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
-    held = config.low_latency == "on" or (config.low_latency == "auto" and can_hold())
+    held = wants_hold(config.low_latency)
     print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
           f"or flexform formation set --connect {endpoint} --swarm {config.swarm}); low "
           f"CPU latency {'held' if held else 'not held'}", file=sys.stderr, flush=True)

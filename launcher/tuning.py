@@ -69,10 +69,13 @@ def can_hold(device: Path = CPU_LATENCY) -> bool:
     return device.exists() and os.access(device, os.W_OK)
 
 
-def low_latency(mode: str, device: Path = CPU_LATENCY) -> AbstractContextManager[None]:
-    """The request for ``mode`` (one of LOW_LATENCY_MODES) as a context manager."""
+def wants_hold(mode: str, device: Path = CPU_LATENCY) -> bool:
+    """Whether ``mode`` (one of LOW_LATENCY_MODES) makes the request here."""
     if mode not in LOW_LATENCY_MODES:
         raise ValueError(f"low latency must be one of {LOW_LATENCY_MODES}, got {mode!r}")
-    if mode == "on" or (mode == "auto" and can_hold(device)):
-        return cpu_latency(0, device)
-    return contextlib.nullcontext()
+    return mode == "on" or (mode == "auto" and can_hold(device))
+
+
+def low_latency(mode: str, device: Path = CPU_LATENCY) -> AbstractContextManager[None]:
+    """The request for ``mode`` (one of LOW_LATENCY_MODES) as a context manager."""
+    return cpu_latency(0, device) if wants_hold(mode, device) else contextlib.nullcontext()
