@@ -5,7 +5,7 @@ VENV := .venv
 STAMP := $(VENV)/.installed-stamp
 SCENARIO ?= scenarios/paper-scenario1-delta.toml
 
-.PHONY: demo sim test lint bench results experiments system-deps clean
+.PHONY: demo sim test lint bench results experiments system-deps compose-smoke clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "flexform needs Python >= 3.11")'
@@ -25,9 +25,17 @@ demo: $(STAMP)
 sim: $(STAMP)
 	$(VENV)/bin/flexform sim $(SCENARIO) --out runs/sim
 
+# As root (as CI runs) the Docker image is built and the 4-robot compose swarm
+# run first (scripts/compose-smoke, about 3 minutes cold), so what users run in
+# Docker is checked, and the compose tests find `docker compose` installed.
 test: $(STAMP) system-deps
 	$(VENV)/bin/ruff check .
+	@if [ "$$(id -u)" = 0 ]; then scripts/compose-smoke; \
+	 else echo "make test: not root, so no Docker: scripts/compose-smoke skipped"; fi
 	$(VENV)/bin/pytest -q
+
+compose-smoke:
+	scripts/compose-smoke
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
