@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from bus.codec import StateMsg
+from flexform.bus.codec import StateMsg
 
 InFlight = list[tuple[float, int, StateMsg]]  #: (wall-clock due time, seq, message)
 
@@ -12,7 +12,7 @@ InFlight = list[tuple[float, int, StateMsg]]  #: (wall-clock due time, seq, mess
 def newest_due(in_flight: InFlight, now: float, k: int, held_seq: int,
                counters: dict[str, Any]) -> tuple[InFlight, StateMsg | None]:
     """Tick k at wall time ``now``: (what stays in flight, the newest message sent
-    before tick k whose delay is over). As in lockstep (model/uplink.py), a message
+    before tick k whose delay is over). As in lockstep (control/uplink.py), a message
     sent at tick j is for tick j + 1 on: one sent in this very tick waits for the
     next, or which one an agent used would depend on which of two processes ran
     first. Counts ``received`` and ``late`` (older than what is held, or

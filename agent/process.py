@@ -6,7 +6,7 @@ It also hears its odometry, the control plane and the agents' liveliness
 tokens (to skip over lost robots). Modes:
 
 - lockstep: at tick k it waits for exactly the upstream message the link
-  model says is due by k (model/uplink.py), then computes;
+  model says is due by k (control/uplink.py), then computes;
 - realtime: it acts on the newest message sent before the tick whose
   (wall-clock) delay is over.
 """
@@ -22,26 +22,34 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from agent.inflight import InFlight, newest_due
-from bus.codec import Counters, FaultsMsg, OdomMsg, PlanMsg, StateMsg, StatusMsg, try_decode
-from bus.keys import REF_ID
-from bus.node import DELETE, BusNode, Inbound, Node, update_alive
-from bus.outbound import cmd_msg, state_msg
-from bus.session import (
+from flexform.agent.inflight import InFlight, newest_due
+from flexform.bus.codec import (
+    Counters,
+    FaultsMsg,
+    OdomMsg,
+    PlanMsg,
+    StateMsg,
+    StatusMsg,
+    try_decode,
+)
+from flexform.bus.node import DELETE, BusNode, Inbound, Node, update_alive
+from flexform.bus.outbound import cmd_msg, state_msg
+from flexform.bus.session import (
     BusConfig,
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
     run_until_signal,
 )
-from model.command import command, route_slots
-from model.errors import UsageError
-from model.formation import HopChain
-from model.hierarchy import Role, hop_arrays, max_depth, roles_without
-from model.links import LinkFault, LinkModel, link_keys
-from model.live import with_live_phase
-from model.scenario import Scenario, ScenarioError, check_start_plan, load_scenario, parse_phase
-from model.uplink import Uplink
+from flexform.control.command import command, route_slots
+from flexform.control.formation import HopChain
+from flexform.control.hierarchy import Role, hop_arrays, max_depth, roles_without
+from flexform.control.uplink import Uplink
+from flexform.errors import UsageError
+from flexform.faults.links import LinkFault, LinkModel, link_keys
+from flexform.ids import REF_ID
+from flexform.scenarios import Scenario, ScenarioError, check_start_plan, load_scenario, parse_phase
+from flexform.scenarios.live import with_live_phase
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
 LOCKSTEP_WAIT = 2.0
@@ -61,12 +69,12 @@ class _Pose:
 class Agent:
     """One robot's agent process: hears its odometry and exactly one data key (its
     upstream's state or the formation reference), keeps what it heard through the
-    receive side (model/uplink.py: the link fault model, noise, the held state), and
+    receive side (control/uplink.py: the link fault model, noise, the held state), and
     each tick publishes its own state downstream and a command to the world.
 
     Lockstep: the tick waits for the upstream message the link model says is due;
     realtime: it acts on the newest odometry with whatever has arrived. A lost upstream
-    (its liveliness token gone) makes it re-attach further up (model/hierarchy.py)."""
+    (its liveliness token gone) makes it re-attach further up (control/hierarchy.py)."""
 
     def __init__(self, scenario: Scenario, robot: str, node: BusNode, mode: str,
                  seed: int | None = None) -> None:
@@ -81,7 +89,7 @@ class Agent:
         self.depth = max_depth(scenario.phases)
         self.uplink = Uplink((), self.depth, LinkModel(scenario.link_faults), scenario.noise,
                              self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY,
-                             route_capacity=route_slots(scenario))
+                             route_capacity=route_slots(scenario.phases, scenario.control))
         self.bus_counters = Counters()
         self.alive: set[str] = set()
         self.seen: set[str] = set()  # robots whose token we have seen at some point

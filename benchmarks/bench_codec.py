@@ -29,7 +29,7 @@ import msgspec
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bus import codec  # noqa: E402
+from flexform.bus import codec  # noqa: E402
 
 N_TRUTH = 10  # robots in the truth message
 

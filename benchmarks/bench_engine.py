@@ -55,20 +55,20 @@ SWEEP = (100, 1000, 2000, 4000, 8000)
 
 def float_loop(scenario, ref, ticks: int) -> tuple[int, list[float], float]:
     """Scenario 1's robots, one at a time on Python floats, through the agents'
-    own code (model/uplink.py, model/command.py, model/kinematics.py): the
+    own code (control/uplink.py, control/command.py, plant/kinematics.py): the
     information rule, link model, noise, prediction, hops, law, actuation
     limits and unicycle step of each robot, as a lockstep agent runs them,
-    without the bus. ``ref``: the formation reference (model/reference.py).
+    without the bus. ``ref``: the formation reference (scenarios/reference.py).
     Returns (robot-steps, last e_l, CPU seconds spent in the receive side +
     target + law, the part of an agent's tick this code owns)."""
-    from bus.keys import REF_ID
-    from model.actuation import applied_command
-    from model.command import command
-    from model.formation import HopChain
-    from model.hierarchy import hop_arrays, max_depth, natural_roles
-    from model.kinematics import unicycle_step
-    from model.links import LinkModel, link_keys
-    from model.uplink import Uplink
+    from flexform.control.command import command
+    from flexform.control.formation import HopChain
+    from flexform.control.hierarchy import hop_arrays, max_depth, natural_roles
+    from flexform.control.uplink import Uplink
+    from flexform.faults.links import LinkModel, link_keys
+    from flexform.ids import REF_ID
+    from flexform.plant.actuation import applied_command
+    from flexform.plant.kinematics import unicycle_step
 
     ids, dt, lim = scenario.robot_ids, scenario.dt, scenario.limits
     roles, depth = natural_roles(scenario.phases[0]), max_depth(scenario.phases)
@@ -132,9 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))  # a script run from anywhere in the checkout
-    from engine.simulate import simulate
-    from model.reference import build_reference
-    from model.scenario import load_scenario, with_duration
+    from flexform.engine.simulate import simulate
+    from flexform.scenarios import load_scenario, with_duration
+    from flexform.scenarios.reference import build_reference
 
     scenario = with_duration(load_scenario(SCENARIO), args.duration)
     N, K = len(scenario.robots), scenario.ticks

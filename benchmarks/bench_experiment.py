@@ -74,8 +74,8 @@ def _case(text: str) -> tuple[int, int, int]:
 
 
 def bench_engine(cases: list[tuple[int, int, int]], duration: float) -> list[dict]:
-    from experiment.run import run_experiment
-    from experiment.spec import load_spec
+    from flexform.experiment.run import run_experiment
+    from flexform.experiment.spec import load_spec
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -93,13 +93,13 @@ def bench_engine(cases: list[tuple[int, int, int]], duration: float) -> list[dic
 
 
 def bench_swarm(duration: float) -> dict | None:
-    from experiment.run import swarm_runner
+    from flexform.experiment.run import swarm_runner
 
     run_swarm, why = swarm_runner()
     if run_swarm is None:
         print(f"swarm: skipped ({why})")
         return None
-    from experiment.spec import load_spec
+    from flexform.experiment.spec import load_spec
 
     with tempfile.TemporaryDirectory() as tmp:
         spec = load_spec(_spec(Path(tmp), 1, 1, duration))
@@ -181,9 +181,9 @@ def _floor(executors: dict, batches: list) -> None:
 
 def bench_executors(points: int, seeds: int, duration: float, rounds: int = 2,
                     floor: bool = False) -> None:
-    from experiment.executor import Executor
-    from experiment.run import plan, run_experiment
-    from experiment.spec import load_spec
+    from flexform.experiment.executor import Executor
+    from flexform.experiment.run import plan, run_experiment
+    from flexform.experiment.spec import load_spec
 
     executors = {"--jobs 2": Executor(jobs=2), "--cluster local:2": Executor(cluster="local:2")}
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,11 +33,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_swarm import SCENARIO1, _run_measured, _state  # noqa: E402
 
-from bus.codec import decode  # noqa: E402
-from bus.node import Node  # noqa: E402
-from bus.session import BusConfig, free_tcp_port  # noqa: E402
-from launcher.secure import init_keys  # noqa: E402
-from model.scenario import load_scenario, with_duration  # noqa: E402
+from flexform.bus.codec import decode  # noqa: E402
+from flexform.bus.node import Node  # noqa: E402
+from flexform.bus.session import BusConfig, free_tcp_port  # noqa: E402
+from flexform.launcher.secure import init_keys  # noqa: E402
+from flexform.scenarios import load_scenario, with_duration  # noqa: E402
 
 SWARM = "benchsec"
 VARIANTS = ("plain", "secure", "tls")
@@ -45,9 +45,9 @@ VARIANTS = ("plain", "secure", "tls")
 ECHO = r"""
 import sys, time
 from msgspec.structs import replace
-from bus.codec import decode
-from bus.node import Node
-from bus.session import BusConfig
+from flexform.bus.codec import decode
+from flexform.bus.node import Node
+from flexform.bus.session import BusConfig
 endpoint, config = sys.argv[1], (sys.argv[2] or None)
 node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=sys.argv[3], config_file=config))
 node.subscribe("ping", node.keys.reference())
@@ -83,7 +83,7 @@ def p1_secure(rounds: int, block: int = 50) -> None:
                 endpoint, router_conf, echo_conf, ping_conf = _setup(variant, Path(tmp))
                 own = ["--config", router_conf] if router_conf else []
                 procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "cli", "router", "--listen", endpoint, "--swarm",
+                    [sys.executable, "-m", "flexform", "router", "--listen", endpoint, "--swarm",
                      SWARM, *own], cwd=ROOT, stdout=subprocess.DEVNULL))
                 time.sleep(0.7)
                 echo = subprocess.Popen([sys.executable, "-c", ECHO, endpoint, echo_conf or "",

@@ -35,17 +35,17 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agent.process import Agent  # noqa: E402
-from bus.codec import OdomMsg, StateMsg, decode, encode  # noqa: E402
-from bus.memory import MemoryBus, MemoryNode  # noqa: E402
-from bus.node import Inbound, Node  # noqa: E402
-from bus.session import BusConfig, free_tcp_port  # noqa: E402
-from launcher.local import run_swarm  # noqa: E402
-from launcher.tuning import cpu_latency  # noqa: E402
-from model.scenario import load_scenario, parse_scenario, with_duration  # noqa: E402
+from flexform.agent.process import Agent  # noqa: E402
+from flexform.bus.codec import OdomMsg, StateMsg, decode, encode  # noqa: E402
+from flexform.bus.memory import MemoryBus, MemoryNode  # noqa: E402
+from flexform.bus.node import Inbound, Node  # noqa: E402
+from flexform.bus.session import BusConfig, free_tcp_port  # noqa: E402
+from flexform.launcher.local import run_swarm  # noqa: E402
+from flexform.launcher.tuning import cpu_latency  # noqa: E402
+from flexform.scenarios import load_scenario, parse_scenario, with_duration  # noqa: E402
 
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
-CLI = [sys.executable, "-m", "cli"]
+CLI = [sys.executable, "-m", "flexform"]
 #: run_swarm's switches for every swarm run here (--mesh); the PM QoS request is
 #: this benchmark's to hold (--low-latency: for everything, floors included)
 SWARM_OPTIONS: dict[str, bool | str] = {"low_latency": "off"}
@@ -54,8 +54,8 @@ FLOOR_MODE = ["client"]
 
 ECHO = r"""
 import sys, zenoh, time
-from bus.session import BusConfig
-from bus.node import Node
+from flexform.bus.session import BusConfig
+from flexform.bus.node import Node
 kind = sys.argv[2]
 cfg = BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench")
 node = Node(cfg)
@@ -69,7 +69,7 @@ elif kind == "inbox":  # raw bytes, but a callback -> queue -> main thread, as a
     sub = node.session.declare_subscriber(
         "bench/inbox/ping", lambda sample: inbox.put(sample.payload.to_bytes()))
 else:
-    from bus.codec import decode
+    from flexform.bus.codec import decode
     node.listen("ping", "bench/bus/ping")  # a channel, as the processes' per-tick keys
 print("ready", flush=True)
 deadline = time.monotonic() + 120
@@ -172,8 +172,8 @@ def p1(rounds: int = 2000, block: int = 50) -> None:
 
 RECEIVER = r"""
 import resource, sys, time
-from bus.session import BusConfig
-from bus.node import Node
+from flexform.bus.session import BusConfig
+from flexform.bus.node import Node
 node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
 channel = sys.argv[2] == "channel"
 if channel:
@@ -241,8 +241,8 @@ def p1_receive_cost(count: int = 4000, rate: float = 2000.0) -> None:
 
 FLOOR = r"""
 import sys, time, zenoh
-from bus.session import BusConfig
-from bus.node import Node
+from flexform.bus.session import BusConfig
+from flexform.bus.node import Node
 node = Node(BusConfig(mode=sys.argv[-1], connect=(sys.argv[1],), swarm="bench"))
 pub = node.session.declare_publisher(f"bench/floor/cmd/{sys.argv[2]}")
 sub = node.session.declare_subscriber(f"bench/floor/odom/{sys.argv[2]}")
@@ -420,8 +420,8 @@ def chain_scenario(n: int, duration: float) -> dict:
 
 FLOOR4 = r"""
 import sys, time, zenoh
-from bus.session import BusConfig
-from bus.node import Node
+from flexform.bus.session import BusConfig
+from flexform.bus.node import Node
 # one robot of P4's pattern with no work: hears its odometry and its upstream's
 # state, answers each odometry with a state and a command of the real sizes
 node = Node(BusConfig(mode=sys.argv[-1], connect=(sys.argv[1],), swarm="bench"))
@@ -599,9 +599,9 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
     runs with warm caches, so the sum is below the tick measured in one piece."""
     import timeit
 
-    from bus.codec import CmdMsg, try_decode
-    from bus.outbound import cmd_msg, state_msg
-    from model.command import command
+    from flexform.bus.codec import CmdMsg, try_decode
+    from flexform.bus.outbound import cmd_msg, state_msg
+    from flexform.control.command import command
 
     agent, node, feed = _offline_agent()
     up, sc = agent.uplink, agent.sc
@@ -618,7 +618,7 @@ def agent_tick_stages(number: int = 3000, repeats: int = 5) -> None:
         up.sent(k - 1, link, agent.src_key, agent.dst_key, True)
         up.due(k)
 
-    from model.controller import control_step
+    from flexform.control.controller import control_step
 
     stages = [
         ("bus", "in-memory inbox: put + next (a Node's hand-off is zenoh's thread + this)",
@@ -696,8 +696,8 @@ def _tick_cost(agent: Agent, node: _OfflineNode, items) -> float:
 def _stub_stage(stage: str, agent: Agent, items) -> Callable[[], None]:
     """Replace one stage of ``agent``'s tick by a stub that returns a result made
     beforehand; returns the undo."""
-    import agent.process as agent_process
-    import model.command as model_command
+    import flexform.agent.process as agent_process
+    import flexform.control.command as model_command
 
     undo: list[tuple[object, str, object]] = []
 

@@ -36,15 +36,15 @@ import psutil
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_swarm as bs
 
-from launcher.tuning import cpu_latency
-from model.errors import UsageError
+from flexform.errors import UsageError
+from flexform.launcher.tuning import cpu_latency
 
 ROOT = bs.ROOT
 SLEEPER = r"""
 import sys, time
 if sys.argv[1] == "zenoh":
-    from bus.session import BusConfig
-    from bus.node import Node
+    from flexform.bus.session import BusConfig
+    from flexform.bus.node import Node
     node = Node(BusConfig(mode="peer", connect=(), listen=("tcp/127.0.0.1:0",), swarm="bench"))
 print("ready", flush=True)
 t = time.monotonic()
@@ -54,8 +54,8 @@ while True:
 """
 SINK = r"""
 import sys
-from bus.session import BusConfig
-from bus.node import Node
+from flexform.bus.session import BusConfig
+from flexform.bus.node import Node
 node = Node(BusConfig(mode="client", connect=(sys.argv[1],), swarm="bench"))
 sub = node.session.declare_subscriber("bench/wake/*")
 print("ready", flush=True)

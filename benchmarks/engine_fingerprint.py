@@ -28,8 +28,8 @@ CASES = (("paper-scenario1-delta", 20.0, 4), ("paper-scenario2-delta-to-rectangl
 def fingerprint(root: Path, extra: dict) -> dict[str, np.ndarray]:
     """{name: array} of every case's fields, counters and events."""
     sys.path.insert(0, str(root))
-    from engine.simulate import simulate
-    from model.scenario import load_scenario, with_duration
+    from flexform.engine.simulate import simulate
+    from flexform.scenarios import load_scenario, with_duration
 
     out: dict[str, np.ndarray] = {}
     for name, duration, seeds in CASES:

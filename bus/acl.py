@@ -20,7 +20,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from bus.keys import REF_ID, Keys
+from flexform.bus.keys import Keys
+from flexform.ids import REF_ID
 
 ROBOT_USER_PREFIX = "robot-"
 """A robot's user name is ``robot-<id>``."""

@@ -29,7 +29,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 import msgspec
 from msgspec import Meta
 
-from bus.messages import (
+from flexform.bus.messages import (
     MAX_ANGLE,
     MAX_COUNT,
     MAX_DEPTH,
@@ -59,7 +59,7 @@ from bus.messages import (
     StatusMsg,
     TruthMsg,
 )
-from bus.outbound import take_checked
+from flexform.bus.outbound import take_checked
 
 __all__ = [
     "MAX_ANGLE", "MAX_COUNT", "MAX_DEPTH", "MAX_HEADING", "MAX_ITEMS", "MAX_LINKS", "MAX_OMEGA",

@@ -17,9 +17,9 @@ from collections.abc import Callable
 
 import zenoh
 
-from bus.codec import Message, encode
-from bus.keys import Keys
-from bus.node import DELETE, PUT, Inbound, Inbox
+from flexform.bus.codec import Message, encode
+from flexform.bus.keys import Keys
+from flexform.bus.node import DELETE, PUT, Inbound, Inbox
 
 
 def _matches(pattern: str, key: str) -> bool:

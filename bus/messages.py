@@ -22,7 +22,8 @@ from typing import Annotated, Any, ClassVar, Literal
 import msgspec
 from msgspec import Meta
 
-from bus.keys import ID_OR_EMPTY_PATTERN, ID_PATTERN, REF_ID, ROBOT_ID_PATTERN, ROLES
+from flexform.control.params import MAX_OMEGA, MAX_SPEED
+from flexform.ids import ID_OR_EMPTY_PATTERN, ID_PATTERN, REF_ID, ROBOT_ID_PATTERN, ROLES
 
 SCHEMA_VERSION = 1
 """Value of the ``"v"`` field of every message."""
@@ -36,12 +37,6 @@ MAX_ROBOTS = 1024
 
 MAX_POSITION = 1e6
 """Largest |coordinate| and |length| (positions, e_l, e_r), m."""
-
-MAX_SPEED = 100.0
-"""Largest |linear velocity|, m/s."""
-
-MAX_OMEGA = 100.0
-"""Largest |angular velocity|, rad/s."""
 
 MAX_ANGLE = 1e3
 """Largest |angle| of an error or other wrapped angle, rad."""
@@ -292,7 +287,7 @@ class TruthMsg(Message, frozen=True):
 
 
 class FaultsMsg(Message, frozen=True):
-    """Control plane: revision ``revision`` of the link fault specs (see model.links)."""
+    """Control plane: revision ``revision`` of the link fault specs (see flexform.faults.links)."""
 
     KIND: ClassVar[str] = "faults"
 

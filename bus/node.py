@@ -31,9 +31,9 @@ from typing import Any, NamedTuple, Protocol
 
 import zenoh
 
-from bus.codec import ENCODING, Message, encode
-from bus.keys import Keys
-from bus.session import BusConfig, open_session
+from flexform.bus.codec import ENCODING, Message, encode
+from flexform.bus.keys import Keys
+from flexform.bus.session import BusConfig, open_session
 
 PUT = "put"
 DELETE = "delete"

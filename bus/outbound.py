@@ -25,7 +25,7 @@ from typing import Any, get_type_hints
 
 import msgspec
 
-from bus.messages import CmdMsg, Message, StateMsg
+from flexform.bus.messages import CmdMsg, Message, StateMsg
 
 #: at most this many checked messages wait for encode (more: the oldest lose the
 #: mark, and encode validates them the usual way; a message never encoded is not kept)

@@ -35,7 +35,7 @@ from typing import Any
 
 import zenoh
 
-from bus.keys import Keys
+from flexform.bus.keys import Keys
 
 ZENOH_MODES = ("peer", "client", "router")
 """Zenoh session modes."""

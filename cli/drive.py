@@ -3,7 +3,7 @@
 A terminal screen (curses): keys ask the supervisor for a faster, slower,
 left, right, stopped or reversed reference; the supervisor owns the
 reference and moves it towards the asked (v, ω) within the scenario's
-``[limits]`` (model/live.py). The screen shows what the supervisor
+``[limits]`` (scenarios/live.py). The screen shows what the supervisor
 publishes: the reference's (v, ω), the operator's target, the formation's
 worst |e_l| and the agents alive.
 """
@@ -15,9 +15,9 @@ import curses
 import time
 from dataclasses import dataclass
 
-from bus.session import BusConfig, BusError, add_bus_arguments, bus_config_from_args
-from cli.operator import Operator
-from model.errors import RunFailedError
+from flexform.bus.session import BusConfig, BusError, add_bus_arguments, bus_config_from_args
+from flexform.cli.operator import Operator
+from flexform.errors import RunFailedError
 
 #: key -> drive action (arrows, WASD, vi keys)
 KEYS: dict[int, str] = {

@@ -7,11 +7,11 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.session import install_signal_handlers
-from cli.args import output_dir, whole
-from experiment.executor import Executor
-from experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
-from experiment.spec import SpecError, load_spec
+from flexform.bus.session import install_signal_handlers
+from flexform.cli.args import output_dir, whole
+from flexform.experiment.executor import Executor
+from flexform.experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
+from flexform.experiment.spec import SpecError, load_spec
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ def main(config: ExperimentConfig) -> int:
     # SIGTERM -> SystemExit, so that a local Dask cluster and a process pool are shut down
     install_signal_handlers()
     if config.regenerate_docs:
-        from experiment.docs import regenerate_docs
+        from flexform.experiment.docs import regenerate_docs
         if config.spec is not None:
             raise SpecError("--regenerate-docs runs every spec under --specs; give no SPEC")
         regenerate_docs(Path(config.specs), Path(config.out or DEFAULT_OUT_ROOT),

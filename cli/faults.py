@@ -13,11 +13,11 @@ import math
 import time
 from dataclasses import dataclass
 
-from bus.codec import FaultsMsg
-from bus.node import Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args
-from model.errors import UsageError
-from model.links import FaultSpecError, LinkFault
+from flexform.bus.codec import FaultsMsg
+from flexform.bus.node import Node
+from flexform.bus.session import BusConfig, add_bus_arguments, bus_config_from_args
+from flexform.errors import UsageError
+from flexform.faults.links import FaultSpecError, LinkFault
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bus.codec import InvalidMessage
-from bus.session import BusConfig, BusError, add_bus_arguments, bus_config_from_args
-from cli.args import positive_float
-from cli.operator import NoSupervisorError, Operator
-from model.errors import RunFailedError, UsageError
-from model.scenario import read_toml
+from flexform.bus.codec import InvalidMessage
+from flexform.bus.session import BusConfig, BusError, add_bus_arguments, bus_config_from_args
+from flexform.cli.args import positive_float
+from flexform.cli.operator import NoSupervisorError, Operator
+from flexform.errors import RunFailedError, UsageError
+from flexform.scenarios import read_toml
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

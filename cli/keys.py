@@ -6,12 +6,12 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.keys import check_id
-from bus.session import DEFAULT_ENDPOINT, validate_endpoint
-from cli.args import whole
-from launcher.secure import CERT_DAYS, identities, init_keys
-from model.errors import UsageError
-from model.scenario import load_scenario
+from flexform.bus.session import DEFAULT_ENDPOINT, validate_endpoint
+from flexform.cli.args import whole
+from flexform.errors import UsageError
+from flexform.ids import check_id
+from flexform.launcher.secure import CERT_DAYS, identities, init_keys
+from flexform.scenarios import load_scenario
 
 
 @dataclass(frozen=True)

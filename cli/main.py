@@ -13,22 +13,22 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from model.errors import RunFailedError, UsageError
+from flexform.errors import RunFailedError, UsageError
 
 #: command -> the module that provides it (``add_parser``), in the order --help lists them
 COMMANDS = {
-    "sim": "cli.sim",
-    "up": "cli.up",
-    "supervisor": "cli.supervisor",
-    "world": "world.process",
-    "agent": "agent.process",
-    "router": "cli.router",
-    "keys": "cli.keys",
-    "faults": "cli.faults",
-    "formation": "cli.formation",
-    "drive": "cli.drive",
-    "experiment": "cli.experiment",
-    "view": "cli.view",
+    "sim": "flexform.cli.sim",
+    "up": "flexform.cli.up",
+    "supervisor": "flexform.cli.supervisor",
+    "world": "flexform.world.process",
+    "agent": "flexform.agent.process",
+    "router": "flexform.cli.router",
+    "keys": "flexform.cli.keys",
+    "faults": "flexform.cli.faults",
+    "formation": "flexform.cli.formation",
+    "drive": "flexform.cli.drive",
+    "experiment": "flexform.cli.experiment",
+    "view": "flexform.cli.view",
 }
 
 

@@ -14,9 +14,9 @@ import random
 import time
 from typing import Any
 
-from bus.codec import Counters, InvalidMessage, OperatorMsg, RequestMsg, try_decode
-from bus.node import Node
-from bus.session import BusConfig
+from flexform.bus.codec import Counters, InvalidMessage, OperatorMsg, RequestMsg, try_decode
+from flexform.bus.node import Node
+from flexform.bus.session import BusConfig
 
 #: how often an unanswered request is sent again [s]
 RESEND_EVERY = 0.5

@@ -8,8 +8,13 @@ import threading
 
 import zenoh
 
-from bus.node import Node
-from bus.session import BusConfig, add_bus_arguments, bus_config_from_args, run_until_signal
+from flexform.bus.node import Node
+from flexform.bus.session import (
+    BusConfig,
+    add_bus_arguments,
+    bus_config_from_args,
+    run_until_signal,
+)
 
 
 def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:

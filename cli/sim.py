@@ -4,12 +4,12 @@
 
 Writes DIR/trajectory.csv, metrics.json, routes.png and errors.png (see
 recording/files.py) and prints, per robot, the largest errors in the
-settled windows (model/metrics.py). ``--trials N`` runs the seeds
+settled windows (analysis/metrics.py). ``--trials N`` runs the seeds
 seed, seed+1, ..., seed+N-1 as one batch: metrics.json then has a
 ``"trials"`` list with each seed's metrics, while the trajectory and the
 figures are those of the first seed.
 
-``--duration S`` replaces the scenario's duration (model.scenario.with_duration).
+``--duration S`` replaces the scenario's duration (flexform.scenarios.with_duration).
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cli.args import output_dir, positive_float, whole
-from cli.summary import summary
-from engine.simulate import simulate
-from model.scenario import Scenario, ScenarioError, load_scenario, with_duration
-from recording.files import write_run
-from recording.rerun_log import VIEWER_MODES, save_run
+from flexform.cli.args import output_dir, positive_float, whole
+from flexform.cli.summary import summary
+from flexform.engine.simulate import simulate
+from flexform.recording.files import write_run
+from flexform.recording.rerun_log import VIEWER_MODES, save_run
+from flexform.scenarios import Scenario, ScenarioError, load_scenario, with_duration
 
 #: seconds between progress lines on stderr
 PROGRESS_EVERY = 5.0

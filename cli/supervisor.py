@@ -12,20 +12,20 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.node import Node
-from bus.session import (
+from flexform.bus.node import Node
+from flexform.bus.session import (
     BusConfig,
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
     run_until_signal,
 )
-from cli.args import output_dir
-from cli.summary import summary
-from model.scenario import load_scenario
-from recording.live import finish_recording, live_recorder
-from recording.rerun_log import VIEWER_MODES
-from supervisor.process import Supervisor
+from flexform.cli.args import output_dir
+from flexform.cli.summary import summary
+from flexform.recording.live import finish_recording, live_recorder
+from flexform.recording.rerun_log import VIEWER_MODES
+from flexform.scenarios import load_scenario
+from flexform.supervisor.process import Supervisor
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.session import add_time_mode_argument, free_tcp_port, install_signal_handlers
-from cli.args import local_endpoint, output_dir, positive_float, whole
-from cli.summary import summary
-from launcher.local import run_swarm
-from launcher.tuning import LOW_LATENCY_MODES, wants_hold
-from model.errors import UsageError
-from model.scenario import load_scenario, with_duration
-from recording.rerun_log import VIEWER_MODES
+from flexform.bus.session import add_time_mode_argument, free_tcp_port, install_signal_handlers
+from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
+from flexform.cli.summary import summary
+from flexform.errors import UsageError
+from flexform.launcher.local import run_swarm
+from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
+from flexform.recording.rerun_log import VIEWER_MODES
+from flexform.scenarios import load_scenario, with_duration
 
 
 @dataclass(frozen=True)

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from model.errors import UsageError
-from recording.rerun_log import (
+from flexform.errors import UsageError
+from flexform.recording.rerun_log import (
     APP_ID,
     RerunToolError,
     default_blueprint,

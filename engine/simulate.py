@@ -2,10 +2,10 @@
 
 It runs exactly what the distributed swarm runs, with the same information
 rule: at tick k a robot uses the newest upstream message due by k (sent at
-k - 1 or earlier, see model/links.py), passes downstream its measured pose and
+k - 1 or earlier, see faults/links.py), passes downstream its measured pose and
 the reference velocity of the point it tracks (EQUATIONS.md, finding 1),
-and tracks its point with the law (model/controller.py). Link faults and
-measurement noise come from model/links.py with counter-based random numbers
+and tracks its point with the law (control/controller.py). Link faults and
+measurement noise come from faults/links.py with counter-based random numbers
 keyed by (seed, link, seq), so a lockstep run of the real processes with the
 same seed draws the same numbers. Arrays are (trials, robots); trials share
 the scenario and differ by seed.
@@ -22,18 +22,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bus.keys import REF_ID
-from model.actuation import applied_command
-from model.command import command, route_slots
-from model.faults import process_schedule
-from model.formation import HopChain, RefState
-from model.hierarchy import hop_arrays, max_depth, roles_without
-from model.kinematics import unicycle_step
-from model.links import LinkModel, link_keys
-from model.reference import build_reference
-from model.result import TRAJECTORY_FIELDS, EngineResult
-from model.scenario import Scenario
-from model.uplink import Uplink
+from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
+from flexform.control.command import command, route_slots
+from flexform.control.formation import HopChain, RefState
+from flexform.control.hierarchy import hop_arrays, max_depth, roles_without
+from flexform.control.uplink import Uplink
+from flexform.faults.links import LinkModel, link_keys
+from flexform.faults.process import process_schedule
+from flexform.ids import REF_ID
+from flexform.plant.actuation import applied_command
+from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios import Scenario
+from flexform.scenarios.reference import build_reference
 
 #: ticks of samples gathered before they are written into the (trials, ticks, robots) result
 RECORD_BLOCK = 32
@@ -92,7 +92,8 @@ class _Engine:
         # (ticks, 5): the reference's message of each tick, x, y, θ, v, ω
         self.ref_msg = np.stack([ref.x[:self.K], ref.y[:self.K], ref.theta[:self.K],
                                  ref.v[:self.K], ref.omega[:self.K]], axis=1).astype(self.dtype)
-        self.procs = process_schedule(scenario)
+        self.procs = process_schedule(scenario.process_faults, scenario.robot_ids, scenario.dt,
+                                      scenario.ticks)
         # per tick, so that a tick without a process fault checks nothing per robot
         self.any_fresh = self.procs.fresh.any(axis=1)
         self.all_running = self.procs.running.all(axis=1)
@@ -130,8 +131,9 @@ class _Engine:
         B, N, H = self.B, self.N, self.horizon
         start = np.array([r.start for r in self.sc.robots], dtype=self.dtype)
         self.x, self.y, self.theta = (np.tile(start[:, i], (B, 1)) for i in range(3))
+        slots = route_slots(self.sc.phases, self.sc.control)
         self.uplink = Uplink((B, N), self.depth, self.model, self.sc.noise, self.seed_col,
-                             self.sc.dt, dtype=self.dtype, route_capacity=route_slots(self.sc))
+                             self.sc.dt, dtype=self.dtype, route_capacity=slots)
         self.counters = self.uplink.counters
         # what each robot published, by tick: slot, (x, y, θ, v, ω), trial, robot (the
         # reference's messages are ref_msg): a slot's field is one contiguous copy

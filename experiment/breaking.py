@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.grid import AXIS_LABELS, ExperimentSpec, GridPoint, axis_text
+from flexform.experiment.grid import AXIS_LABELS, ExperimentSpec, GridPoint, axis_text
 
 #: axes whose values are swept in order (the rest make panels)
 ORDERED = ("noise", "down", "burst_length", "jitter", "latency", "drop")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from experiment.executor import Executor
-from experiment.report import draw_figures, render, results_header, write_report
-from experiment.run import run_experiment
-from experiment.spec import SpecError, load_spec
-from experiment.store import ResultsStore
+from flexform.experiment.executor import Executor
+from flexform.experiment.report import draw_figures, render, results_header, write_report
+from flexform.experiment.run import run_experiment
+from flexform.experiment.spec import SpecError, load_spec
+from flexform.experiment.store import ResultsStore
 
 DOC_INTRO = """\
 # Experiments
@@ -24,8 +24,8 @@ spec's `reading` field, written by whoever ran it.
 
 How the numbers are made: each grid point is the base scenario plus the
 point's faults; its seeds run as one batch of the in-process engine, which
-applies the same link model (model/links.py) and process-fault masks
-(model/faults.py) as the distributed swarm, with the same random draws;
+applies the same link model (faults/links.py) and process-fault masks
+(faults/process.py) as the distributed swarm, with the same random draws;
 a few trials per spec also run as real processes in lockstep and are compared.
 Per trial (experiment/metrics.py), over the time after the settling
 time (the start-up transient left out):

@@ -32,7 +32,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from experiment.grid import SpecError
+from flexform.experiment.grid import SpecError
 
 _LOCAL = re.compile(r"^local:([1-9][0-9]{0,3})$")
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://\S+$")
@@ -92,7 +92,8 @@ def dask_client(executor: Executor) -> Iterator[Any]:
     try:
         from distributed import Client
     except ImportError as err:  # a broken install: say so in one line
-        raise SpecError(f"--cluster/--scheduler need dask.distributed ({err})") from None
+        raise SpecError(f"--cluster/--scheduler need Dask: pip install 'flexform[cluster]' "
+                        f"({err})") from None
     if executor.scheduler is not None:
         try:
             client = Client(executor.scheduler, timeout="10s")
@@ -136,8 +137,11 @@ LOCAL_CONFIG: dict[str, Any] = {
 def local_cluster(n: int) -> Iterator[Any]:
     """A ``LocalCluster`` of ``n`` single-threaded worker processes on 127.0.0.1 with
     :data:`LOCAL_CONFIG`; this process's environment is as before when it closes."""
-    import dask
-    from distributed import LocalCluster
+    try:
+        import dask
+        from distributed import LocalCluster
+    except ImportError as err:
+        raise SpecError(f"--cluster needs Dask: pip install 'flexform[cluster]' ({err})") from None
 
     with _environ_kept(), dask.config.set(LOCAL_CONFIG), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",

@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from model.links import LinkFault, MeasurementNoise
-from model.scenario import (
+from flexform.faults.links import LinkFault
+from flexform.faults.noise import MeasurementNoise
+from flexform.scenarios import (
     ProcessFault,
     Scenario,
     ScenarioError,

@@ -1,11 +1,11 @@
 """One results row per trial: formation error, time within tolerance, recovery.
 
 A robot whose agent is not running (killed, paused: the scenario's process
-schedule, model/faults.py) has no tracking error: its e_l and e_θ
+schedule, faults/process.py) has no tracking error: its e_l and e_θ
 samples are set to NaN before anything is computed, as a distributed run's
 recorder has them (no state messages), so engine and swarm rows of one
 trial agree. Per-robot statistics after the settling time come from
-:func:`model.metrics.batch_metrics` (its ``transient`` is the spec's
+:func:`flexform.analysis.metrics.batch_metrics` (its ``transient`` is the spec's
 ``settle``; NaN samples ignored). For the formation as a whole:
 
 - ``rms_e_l`` = sqrt(mean over robots of each robot's RMS e_l²) (t >= settle);
@@ -38,12 +38,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from experiment.truth import true_errors
-from model.faults import process_schedule
-from model.metrics import batch_metrics
-from model.result import EngineResult
-from model.shape import hop_depths, string_stability, width_in_turns
-from model.uplink import COUNTERS
+from flexform.analysis.metrics import batch_metrics
+from flexform.analysis.result import EngineResult
+from flexform.analysis.shape import hop_depths, string_stability, width_in_turns
+from flexform.control.uplink import COUNTERS
+from flexform.experiment.truth import true_errors
+from flexform.faults.process import process_schedule
 
 _TIME_TOL = 1e-9
 FORMATION_STATS = ("rms_e_l", "max_e_l", "settled_max_e_l", "rms_e_theta", "max_e_theta",
@@ -62,7 +62,8 @@ def metric_columns(robot_ids: Sequence[str]) -> list[str]:
 
 def running_mask(result) -> np.ndarray:
     """(K, robots): the robot's agent runs at that sample."""
-    return process_schedule(result.scenario, ticks=len(result.t)).running
+    return process_schedule(result.scenario.process_faults, result.scenario.robot_ids,
+                            result.scenario.dt, len(result.t)).running
 
 
 def masked(result) -> EngineResult:
@@ -184,7 +185,7 @@ def trial_rows(result, settle: float, tolerance: float,
 
 def _shape_stats(result, trial: int, settle: float, max_e_l: np.ndarray) -> dict:
     """Width in turns (largest over robots) and string stability's error growth
-    with hop depth (model/shape.py) of one trial."""
+    with hop depth (analysis/shape.py) of one trial."""
     widths = width_in_turns(result, trial, transient=settle)
     robots = {rid: {**widths[rid], "max_e_l": None if math.isnan(e) else float(e)}
               for rid, e in zip(result.ids, max_e_l, strict=True)}

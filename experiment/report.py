@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment import breaking
-from experiment.grid import AXIS_LABELS, axis_text, setting_text
-from experiment.spec import AXES, ExperimentSpec, GridPoint
-from experiment.store import ResultsStore, trace_path
+from flexform.experiment import breaking
+from flexform.experiment.grid import AXIS_LABELS, axis_text, setting_text
+from flexform.experiment.spec import AXES, ExperimentSpec, GridPoint
+from flexform.experiment.store import ResultsStore, trace_path
 
 DPI = 100
 #: at most this many panels per figure (the rest is in the tables)
@@ -363,5 +363,5 @@ def write_report(spec: ExperimentSpec, out: Path, store: ResultsStore, summary) 
 
 
 def results_header(spec: ExperimentSpec) -> list[str]:
-    from experiment.store import spec_columns
+    from flexform.experiment.store import spec_columns
     return spec_columns(spec)

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.executor import Executor
-from experiment.metrics import FIELDS, masked, trial_rows
-from experiment.spec import ExperimentSpec, GridPoint, SpecError, Trial
-from experiment.store import ResultsStore, spec_columns, trace_path
+from flexform.experiment.executor import Executor
+from flexform.experiment.metrics import FIELDS, masked, trial_rows
+from flexform.experiment.spec import ExperimentSpec, GridPoint, SpecError, Trial
+from flexform.experiment.store import ResultsStore, spec_columns, trace_path
 
 #: what runs the trials: the in-process engine, or real processes (launcher/local.py)
 RUNNERS = ("engine", "swarm")
@@ -80,7 +80,7 @@ def _row(trial: Trial, spec_name: str, metrics: dict) -> dict:
 
 def run_batch(batch: _Batch) -> tuple[int, list[dict], float]:
     """Run one batch in the engine; returns (point, rows, seconds). Worker entry point."""
-    from engine.simulate import simulate
+    from flexform.engine.simulate import simulate
 
     started = time.perf_counter()
     seeds = [t.seed for t in batch.trials]
@@ -182,7 +182,7 @@ def _clock(seconds: float) -> str:
 def swarm_runner() -> tuple[Callable | None, str]:
     """``launcher.local.run_swarm`` if it exists, else (None, why not)."""
     try:
-        from launcher.local import run_swarm
+        from flexform.launcher.local import run_swarm
     except ImportError as err:
         return None, f"launcher.local.run_swarm is not available ({err})"
     return run_swarm, ""
@@ -203,7 +203,7 @@ def run_swarm_trials(spec: ExperimentSpec, trials: Sequence[Trial], store: Resul
                            quiet=True)
         clean = _clean_scenario(spec, trial.point)
         if clean is not None:
-            from engine.simulate import simulate
+            from flexform.engine.simulate import simulate
             clean = simulate(clean, [trial.seed], fields=CLEAN_FIELDS)
         metrics = trial_rows(result, spec.settle, spec.tolerance,
                              spec.fault_intervals(trial.point), clean)[0]
@@ -260,7 +260,7 @@ def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, runner: st
         swarm_note = f"every trial ({ran} run now)"
     summary = Summary(out, len(trials), ran, skipped, swarm_note, time.monotonic() - started)
     if report:
-        from experiment.report import write_report
+        from flexform.experiment.report import write_report
         summary.report = write_report(spec, out, store, summary)
     return summary
 

@@ -17,8 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from bus.keys import REF_ID
-from experiment.grid import (
+from flexform.experiment.grid import (
     ALL_LINKS,
     AXES,
     DEFAULT_HOLD,
@@ -33,8 +32,9 @@ from experiment.grid import (
     Trial,
     burst_params,
 )
-from model.links import FaultSpecError, LinkFault
-from model.scenario import (
+from flexform.faults.links import FaultSpecError, LinkFault
+from flexform.ids import REF_ID
+from flexform.scenarios import (
     PROCESS_ACTIONS,
     ProcessFault,
     Scenario,
@@ -43,6 +43,7 @@ from model.scenario import (
     parse_scenario,
     read_toml,
 )
+from flexform.scenarios.edit import set_value
 
 __all__ = ["AXES", "ExperimentSpec", "GridPoint", "ProcessAlternative", "SpecError", "Trial",
            "burst_params", "load_spec", "parse_spec"]
@@ -351,10 +352,7 @@ def _set_axis(f: _Fields, table: Any, base_path: Path, duration: float
 
 
 def _set_key(f: _Fields, raw: dict, key: str, value: Any) -> None:
-    *tables, last = key.split(".")
-    node = raw
-    for name in tables:
-        node = node.setdefault(name, {})
-        if not isinstance(node, dict):
-            raise f.fail(f'grid.set."{key}"', f"{name} is not a table in the base scenario")
-    node[last] = value
+    try:
+        set_value(raw, key, value)
+    except KeyError as err:
+        raise f.fail(f'grid.set."{key}"', f"{err.args[0]} in the base scenario") from None

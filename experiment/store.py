@@ -20,8 +20,8 @@ import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from experiment.metrics import metric_columns
-from experiment.spec import ExperimentSpec, GridPoint, SpecError
+from flexform.experiment.metrics import metric_columns
+from flexform.experiment.spec import ExperimentSpec, GridPoint, SpecError
 
 KEY_COLUMNS = ("id", "spec", "point", "seed", "mode")
 PARAM_COLUMNS = ("links", "process", "noise", "down", "burst_length", "jitter", "latency",

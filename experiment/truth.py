@@ -2,14 +2,14 @@
 
 A robot's recorded e_l is its distance to the target it computes from what it
 last heard: its upstream's measured pose and reference velocity, noisy,
-delayed, moved forward over the message's age (model/controller.py). Under
+delayed, moved forward over the message's age (control/controller.py). Under
 latency and loss that target is a belief, and e_l says how well the robot
 tracks the belief, not how well the formation holds. ``e_true`` removes the
 communication: at tick k, robot i's true target is its hops (22)-(24) applied
 to its upstream's true pose at k (the formation reference for the first
 subgroup's leader) with the (v, ω) of the upstream's ideal point, which the
 hops give exactly from the reference's (v, ω). The upstream is the one the
-engine uses at k (robot loss re-attaches, model/hierarchy.py), and
+engine uses at k (robot loss re-attaches, control/hierarchy.py), and
 
     e_true = |p_i(k) - p_target,i(k)|
 
@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from bus.keys import REF_ID
-from model.faults import process_schedule
-from model.formation import RefState, apply_hops
-from model.hierarchy import hop_arrays, max_depth, roles_without
-from model.reference import build_reference
+from flexform.control.formation import RefState, apply_hops
+from flexform.control.hierarchy import hop_arrays, max_depth, roles_without
+from flexform.faults.process import process_schedule
+from flexform.ids import REF_ID
+from flexform.scenarios.reference import build_reference
 
 
 def true_errors(result) -> np.ndarray:
@@ -42,7 +42,7 @@ def true_errors(result) -> np.ndarray:
     B = x.shape[0]
     ref = build_reference(sc)
     depth = max_depth(sc.phases)
-    schedule = process_schedule(sc, ticks=K)
+    schedule = process_schedule(sc.process_faults, sc.robot_ids, sc.dt, K)
     keys = [(sc.phase_at(k * sc.dt), schedule.lost_at(k, ids)) for k in range(K)]
     out = np.empty((B, K, N))
     for key in dict.fromkeys(keys):

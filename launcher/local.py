@@ -18,23 +18,26 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bus.node import Node
-from bus.session import (
+from flexform.analysis.result import EngineResult
+from flexform.bus.node import Node
+from flexform.bus.session import (
     TIME_MODES,
     BusConfig,
     express_from_env,
     free_tcp_port,
 )
-from launcher.secure import KeyDir, prepare_run
-from launcher.tuning import low_latency as low_latency_request
-from model.errors import UsageError
-from model.result import EngineResult
-from model.scenario import Scenario, to_toml
-from recording.live import finish_recording, live_recorder
-from supervisor.process import Supervisor
+from flexform.errors import UsageError
+from flexform.launcher.tuning import low_latency as low_latency_request
+from flexform.recording.live import finish_recording, live_recorder
+from flexform.scenarios import Scenario, to_toml
+from flexform.supervisor.process import Supervisor
+
+if TYPE_CHECKING:
+    from flexform.launcher.secure import KeyDir
 
 
 def _die_with_parent() -> None:
@@ -55,7 +58,7 @@ class LocalProcesses:
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def _argv(self, name: str) -> list[str]:
-        base = [sys.executable, "-m", "cli"]
+        base = [sys.executable, "-P", "-m", "flexform"]
         # a secure run: each child's identity is a config file, never a password on argv
         own = ["--config", str(self.keydir.process_config(name))] if self.keydir else []
         bus = ["--connect", self.endpoint, "--swarm", self.swarm, *own,
@@ -176,7 +179,10 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
     if tls and not secure:
         raise ValueError("tls needs secure")
     endpoint = endpoint or f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_tcp_port()}"
-    keydir = prepare_run(out, scenario, swarm, endpoint, tls) if secure else None
+    keydir = None
+    if secure:  # cryptography and the identities: only for a secure run
+        from flexform.launcher.secure import prepare_run
+        keydir = prepare_run(out, scenario, swarm, endpoint, tls)
     procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir, mesh)
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,

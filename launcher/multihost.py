@@ -4,7 +4,7 @@
 supervisor, an observer) and three robot hosts (robot 1 | robots 2, 3 |
 robot 4), each with its own router connected to the base's router, every
 agent a client of its own host's router; every process is started with the
-plain CLI (``python -m cli router|world|agent|supervisor``) and the zenoh
+plain CLI (``python -m flexform router|world|agent|supervisor``) and the zenoh
 config file of its host, as on real machines (docs/multihost.md). Then it
 runs paper scenario 1 in realtime under real network faults and checks:
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from launcher.multihost_checks import CHECKS, Outcome, loss_table, write_loss_figure
-from launcher.netns import Testbed, available
-from model.scenario import load_scenario, to_toml, with_duration
+from flexform.launcher.multihost_checks import CHECKS, Outcome, loss_table, write_loss_figure
+from flexform.launcher.netns import Testbed, available
+from flexform.scenarios import load_scenario, to_toml, with_duration
 
 HOSTS = {"h1": ("1",), "h2": ("2", "3"), "h3": ("4",)}
 """Robot hosts and their robots (paper scenario 1: 1 <- 2 <- {3, 4})."""
@@ -134,7 +134,7 @@ class Run:
     def execute(self, tb: Testbed, out: Path, swarm: str) -> dict[str, Any]:
         out.mkdir(parents=True, exist_ok=True)
         files = zenoh_files(tb, out, self.proto)
-        py = [sys.executable, "-m", "cli"]
+        py = [sys.executable, "-P", "-m", "flexform"]
         sc, bus = str(self.scenario), ["--swarm", swarm]
         logs = out / "logs"
         routers = {}
@@ -152,8 +152,8 @@ class Run:
         tb.spawn("base", [*py, "world", sc, "--time-mode", "realtime", *client["base"]],
                  logs / "world.log")
         observer = out / "observer.json"
-        tb.spawn("base", [sys.executable, "-m", "launcher.observe", sc, "--out", str(observer),
-                          *client["base"]], logs / "observer.log")
+        tb.spawn("base", [sys.executable, "-P", "-m", "flexform.launcher.observe", sc,
+                          "--out", str(observer), *client["base"]], logs / "observer.log")
         sup = tb.spawn("base", [*py, "supervisor", sc, "--out", str(out / "run"),
                                 *client["base"]], logs / "supervisor.log")
         actions: dict[str, Callable[[Fault], None]] = {

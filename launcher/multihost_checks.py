@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from bus.keys import REF_ID
-from model.links import LinkFault
-from model.metrics import CONVERGENCE_TOLERANCE, compute_metrics
-from model.scenario import Scenario
+from flexform.analysis.metrics import CONVERGENCE_TOLERANCE, compute_metrics
+from flexform.faults.links import LinkFault
+from flexform.ids import REF_ID
+from flexform.scenarios import Scenario
 
 LOSS_ROBOT, LOSS_LINK = "4", "2->4"
 """The robot whose host gets kernel loss, and the one link of the link model
@@ -83,7 +83,7 @@ def _gaps(times: list[float], dt: float) -> list[tuple[float, float]]:
 
 def simulated_loss(sc: Scenario, rate: float) -> dict[str, float]:
     """Robot 4's error in the engine with the link model dropping ``rate`` on 2->4."""
-    from engine.simulate import simulate
+    from flexform.engine.simulate import simulate
 
     faulty = sc.replace(link_faults=(LinkFault(link=LOSS_LINK, drop=rate),) if rate else ())
     result = simulate(faulty, seeds=np.arange(SIM_SEEDS) + sc.seed)

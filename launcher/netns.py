@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from launcher.local import _die_with_parent
+from flexform.launcher.local import _die_with_parent
 
 NFT_TABLE = "flexform_faults"
 """The nftables table (family inet) that carries a host's faults."""

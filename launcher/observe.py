@@ -24,11 +24,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bus.codec import ClockMsg, Counters, StateMsg, StatusMsg, TruthMsg, decode, try_decode
-from bus.keys import parse_robot_key
-from bus.node import DELETE, Inbound, Node
-from bus.session import add_bus_arguments, bus_config_from_args, run_until_signal
-from model.scenario import load_scenario
+from flexform.bus.codec import ClockMsg, Counters, StateMsg, StatusMsg, TruthMsg, decode, try_decode
+from flexform.bus.keys import parse_robot_key
+from flexform.bus.node import DELETE, Inbound, Node
+from flexform.bus.session import add_bus_arguments, bus_config_from_args, run_until_signal
+from flexform.scenarios import load_scenario
 
 
 class Observer:

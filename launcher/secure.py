@@ -33,7 +33,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
-from bus.acl import (
+from flexform.bus.acl import (
     SERVICE_USERS,
     TlsFiles,
     client_config,
@@ -41,9 +41,10 @@ from bus.acl import (
     router_config,
     swarm_grants,
 )
-from bus.keys import REF_ID, Keys
-from model.hierarchy import natural_roles
-from model.scenario import Scenario
+from flexform.bus.keys import Keys
+from flexform.control.hierarchy import natural_roles
+from flexform.ids import REF_ID
+from flexform.scenarios import Scenario
 
 CERT_DAYS = 365
 """Validity of the generated certificates, days (rotate before; docs/security.md)."""
@@ -54,7 +55,7 @@ ROUTER_NAMES = ("localhost",)
 
 def possible_upstreams(scenario: Scenario) -> dict[str, set[str]]:
     """Each robot's possible upstreams: in every phase its natural upstream and
-    every robot above that one (model.hierarchy.roles_without skips lost robots
+    every robot above that one (flexform.control.hierarchy.roles_without skips lost robots
     only upwards). The formation reference is :data:`bus.keys.REF_ID`."""
     out: dict[str, set[str]] = {rid: set() for rid in scenario.robot_ids}
     for phase in scenario.phases:

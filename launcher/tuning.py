@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
 
-from model.errors import UsageError
+from flexform.errors import UsageError
 
 #: the PM QoS CPU latency request's device (Linux)
 CPU_LATENCY = Path("/dev/cpu_dma_latency")

@@ -5,7 +5,7 @@ robot, with the columns :data:`CSV_COLUMNS`. Floats are written with
 ``repr`` (the shortest text that reads back to the same float), because
 runs are compared with each other to 1e-6 and better; a value the run did
 not record is ``nan``. ``metrics.json`` holds
-:func:`model.metrics.compute_metrics` of the chosen trial and, for a
+:func:`flexform.analysis.metrics.compute_metrics` of the chosen trial and, for a
 batch of more than one trial, a ``"trials"`` list with every trial's metrics.
 """
 
@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from model.metrics import compute_metrics
-from model.result import TRAJECTORY_FIELDS
-from recording.plots import plot_errors, plot_routes
+from flexform.analysis.metrics import compute_metrics
+from flexform.analysis.result import TRAJECTORY_FIELDS
+from flexform.recording.plots import plot_errors, plot_routes
 
 CSV_COLUMNS = ("t", "robot", *TRAJECTORY_FIELDS)
 FILES = {"trajectory": "trajectory.csv", "metrics": "metrics.json", "routes": "routes.png",

@@ -7,7 +7,7 @@ section after the paper's two scenarios, or on its own:
 
 prints the section's Markdown and writes its figures to DIR/figures/.
 Every run is the in-process engine with the scenario's seed; metrics are
-model/metrics.py's and model/shape.py's (width in turns, string stability).
+analysis/metrics.py's and analysis/shape.py's (width in turns, string stability).
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.simulate import simulate
-from model.lpsi import LPSI_GAIN, LPSI_OFFSET
-from model.metrics import TRANSIENT, compute_metrics
-from model.route import ROUTE_STEP
-from model.scenario import Control, Scenario, load_scenario
+from flexform.analysis.metrics import TRANSIENT, compute_metrics
+from flexform.control.lpsi import LPSI_GAIN, LPSI_OFFSET
+from flexform.control.route import ROUTE_STEP
+from flexform.engine.simulate import simulate
+from flexform.scenarios import Control, Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("paper-scenario1-delta", "paper-scenario2-delta-to-rectangle",
@@ -36,7 +36,7 @@ LAWS = (("paper column law (24)", Control(column="paper")),
         ("l-ψ (Desai et al.)", Control(law="l-psi")))
 DPI = 120
 STRING_NOTE = ("Route memory's growth factor is a ratio of millimetres (about 5 mm at one hop, "
-               "20 mm at sixteen). Widths are capped by the metric's 2 m gate (model/shape.py "
+               "20 mm at sixteen). Widths are capped by the metric's 2 m gate (analysis/shape.py "
                "ROUTE_GATE): samples farther from the route are left out, so l-ψ's deep-chain "
                "widths near 2 m are lower bounds.")
 
@@ -173,8 +173,8 @@ def chain_section(figures: Path) -> list[str]:
 def steady_turn_lines() -> list[str]:
     """l-ψ's column follower in a steady turn (r = 5 m, l_d = 2 m): measured against
     the rigid geometry and against the pursuit figure r - sqrt(r² - l²)."""
-    from model.links import MeasurementNoise
-    from model.scenario import OmegaProfile, Segment
+    from flexform.faults.noise import MeasurementNoise
+    from flexform.scenarios import OmegaProfile, Segment
 
     base = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml").replace(
         segments=(Segment(60.0, 0.5, OmegaProfile(0.1)),), duration=60.0,
@@ -205,14 +205,14 @@ def comparison_section(figures: Path) -> list[str]:
            "the same outputs (v, ω):", "",
            "- **paper column law** (`[control] column = \"paper\"`): the point of (24), l_d of "
            "arc behind the preceding leader on its *current* circle;",
-           "- **route memory** (`column = \"route\"`, model/route.py): the point l_d of arc "
+           "- **route memory** (`column = \"route\"`, control/route.py): the point l_d of arc "
            "behind on the route the preceding leader actually drove, from a record of the "
            f"poses heard on the one upstream subscription (one pose per {ROUTE_STEP:g} m);",
-           "- **l-ψ** (`law = \"l-psi\"`, model/lpsi.py): Desai, Ostrowski & Kumar's "
+           "- **l-ψ** (`law = \"l-psi\"`, control/lpsi.py): Desai, Ostrowski & Kumar's "
            f"feedback-linearized distance-bearing law (gain a = {LPSI_GAIN:g} 1/s, offset "
            f"d = {LPSI_OFFSET:g} m), keeping the formation's straight-line shape rigid in "
            "the leader's frame.", "",
-           f"Metrics after the first {TRANSIENT:g} s. *Width in turns* (model/shape.py): a "
+           f"Metrics after the first {TRANSIENT:g} s. *Width in turns* (analysis/shape.py): a "
            "column follower's signed lateral distance from the route its preceding leader "
            "drove, a line member's lateral deviation from its offset in its leader's frame, "
            "over the samples in which the upstream turns; positive is towards the inside of "

@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from model.result import EngineResult
-from model.scenario import Scenario
+from flexform.analysis.result import EngineResult
+from flexform.scenarios import Scenario
 
 
 def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
@@ -20,7 +20,7 @@ def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
     ``live``: stream into the file during the run even without a viewer."""
     if viewer == "none" and not (live and out_dir is not None):
         return None
-    from recording.rerun_log import Recorder
+    from flexform.recording.rerun_log import Recorder
     rrd = None if out_dir is None else Path(out_dir) / "run.rrd"
     if rrd is not None:
         rrd.parent.mkdir(parents=True, exist_ok=True)
@@ -54,11 +54,11 @@ def finish_recording(result: EngineResult, out_dir: Path | None, recorder: Any) 
         hold_viewer(recorder)
     if out_dir is None:
         return
-    from recording.files import write_run
+    from flexform.recording.files import write_run
     write_run(result, out_dir)
     write_replay(result, out_dir)
     if recorder is None:
-        from recording.rerun_log import save_run
+        from flexform.recording.rerun_log import save_run
         save_run(result, out_dir)
 
 
@@ -71,7 +71,7 @@ def write_replay(result: EngineResult, out_dir: Path) -> Path | None:
     scenario it flew, every change in it, to out_dir/replay.toml."""
     if not any(kind == "live" for _, kind, _ in result.events):
         return None
-    from model.scenario import to_toml
+    from flexform.scenarios import to_toml
     path = Path(out_dir) / REPLAY_FILE
     path.write_text(to_toml(result.scenario), encoding="utf-8")
     return path

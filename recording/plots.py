@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from model.metrics import TRANSIENT, change_times, run_end, settled_windows
+from flexform.analysis.metrics import TRANSIENT, change_times, run_end, settled_windows
 
 #: how many instants the route figure draws the formation at (at least)
 SHAPE_INSTANTS = 6
@@ -96,7 +96,7 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
     """Routes of all robots and the reference; formation shape at a few instants."""
     from matplotlib.patches import Polygon
 
-    from model.reference import build_reference
+    from flexform.scenarios.reference import build_reference
 
     path = Path(path)
     ids = result.ids

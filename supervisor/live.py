@@ -1,7 +1,7 @@
 """The supervisor's side of operating a running swarm (issue 15).
 
 :class:`LiveControl` holds what an operator changed: the driven reference
-(model/live.py) and the phase switches. It decides the tick a change lands
+(scenarios/live.py) and the phase switches. It decides the tick a change lands
 at, validates a phase before anything changes, and gives the plan entries
 that every agent adopts and the effective scenario the recording keeps (so
 ``flexform sim`` replays the session).
@@ -13,8 +13,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from model.live import LiveReference, check_live_phase, phase_widest, with_live_phase
-from model.scenario import Phase, Scenario, ScenarioError, parse_phase, phase_to_dict
+from flexform.scenarios import Phase, Scenario, ScenarioError, parse_phase, phase_to_dict
+from flexform.scenarios.live import LiveReference, check_live_phase, phase_widest, with_live_phase
 
 #: realtime: a switch lands this long after the request [s], time for the
 #: announcement to reach every agent before the tick

@@ -18,7 +18,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from bus.codec import (
+from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
+from flexform.bus.codec import (
     ClockMsg,
     Counters,
     FaultsMsg,
@@ -31,13 +32,12 @@ from bus.codec import (
     decode,
     try_decode,
 )
-from bus.keys import parse_robot_key
-from bus.node import DELETE, Inbound, Node, update_alive
-from model.faults import PROCESS_WAIT, process_fault_ticks
-from model.result import TRAJECTORY_FIELDS, EngineResult
-from model.scenario import ProcessFault, Scenario, ScenarioError, start_plan_args
-from model.uplink import COUNTERS
-from supervisor.live import LiveControl
+from flexform.bus.keys import parse_robot_key
+from flexform.bus.node import DELETE, Inbound, Node, update_alive
+from flexform.control.uplink import COUNTERS
+from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
+from flexform.scenarios import ProcessFault, Scenario, ScenarioError, start_plan_args
+from flexform.supervisor.live import LiveControl
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
@@ -85,7 +85,7 @@ class Supervisor:
     Driven by the world's clock (``ctl/clock``): at each tick it publishes the
     reference one tick ahead and carries out the process faults due. It
     observes every robot's state and the world's truth into the arrays of an
-    :class:`~model.result.EngineResult`. It owns the reference and the
+    :class:`~flexform.analysis.result.EngineResult`. It owns the reference and the
     formation while the run goes on: operator requests on ``ctl/request``
     (drive keys, phase switches) are applied through a
     :class:`~supervisor.live.LiveControl`, answered on ``ctl/operator``, and
@@ -128,7 +128,7 @@ class Supervisor:
 
     def _process_schedule(self) -> dict[int, list[ProcessFault]]:
         by_tick: dict[int, list[ProcessFault]] = {}
-        for tick, fault in process_fault_ticks(self.sc):
+        for tick, fault in process_fault_ticks(self.sc.process_faults, self.sc.dt):
             by_tick.setdefault(tick, []).append(fault)
         return by_tick
 

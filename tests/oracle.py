@@ -1,7 +1,7 @@
 """Plain scalar transcription of the Kwon & Chwa (2012) law, as a test oracle.
 
 Written from ``shared/paper/EQUATIONS.md`` alone, independently of
-``model/law.py``: one robot, one target, Python floats and ``math`` only
+``control/law.py``: one robot, one target, Python floats and ``math`` only
 (no numpy), every line next to the equation it transcribes. Tests compare
 the vectorized law against it (STYLE.md, "What we take" 6).
 

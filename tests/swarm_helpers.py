@@ -7,12 +7,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bus.codec import StatusMsg, decode
-from bus.node import Node
-from bus.session import BusConfig, free_tcp_port
-from launcher.local import run_swarm
-from model.result import EngineResult
-from model.scenario import Scenario
+from flexform.analysis.result import EngineResult
+from flexform.bus.codec import StatusMsg, decode
+from flexform.bus.node import Node
+from flexform.bus.session import BusConfig, free_tcp_port
+from flexform.launcher.local import run_swarm
+from flexform.scenarios import Scenario
 
 
 class SwarmRun:

@@ -16,10 +16,10 @@ from collections.abc import Iterator
 
 import pytest
 
-from bus.codec import CmdMsg, PlanMsg
-from bus.memory import MemoryBus
-from bus.node import Node, wake_key
-from bus.session import BusConfig, free_tcp_port, session_scope
+from flexform.bus.codec import CmdMsg, PlanMsg
+from flexform.bus.memory import MemoryBus
+from flexform.bus.node import Node, wake_key
+from flexform.bus.session import BusConfig, free_tcp_port, session_scope
 
 
 @pytest.fixture
@@ -160,8 +160,8 @@ def test_memory_node_listens_like_it_subscribes() -> None:
 CHILD = textwrap.dedent(
     """
     import sys
-    from bus.node import Node
-    from bus.session import BusConfig, run_until_signal
+    from flexform.bus.node import Node
+    from flexform.bus.session import BusConfig, run_until_signal
     def work():
         with Node(BusConfig(connect=(sys.argv[1],), swarm="ch4")) as node:
             node.listen("cmd", node.keys.all_cmds())

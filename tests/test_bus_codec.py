@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus import codec
-from bus.codec import (
+from flexform.bus import codec
+from flexform.bus.codec import (
     MAX_PAYLOAD,
     MESSAGE_TYPES,
     ClockMsg,

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from bus.keys import REF_ID, ROBOT_PLANES, ROLES, Keys, is_robot_id, parse_robot_key
+from flexform.bus.keys import ROBOT_PLANES, Keys, parse_robot_key
+from flexform.ids import REF_ID, ROLES, is_robot_id
 
 
 def test_default_swarm() -> None:
@@ -104,7 +105,7 @@ def test_robot_id_predicate() -> None:
 
 
 def test_per_robot_keys_are_built_and_checked_once_then_cached() -> None:
-    from bus.keys import _robot_key
+    from flexform.bus.keys import _robot_key
 
     keys = Keys("cache")
     first = keys.state("7")
@@ -123,7 +124,7 @@ def test_per_robot_keys_are_built_and_checked_once_then_cached() -> None:
     "flexform/s/robot/2/other", "",
 ])  # fmt: skip
 def test_parse_robot_key_gives_the_same_answer_from_its_cache(key: str) -> None:
-    from bus.keys import _parse_robot_key
+    from flexform.bus.keys import _parse_robot_key
 
     first = parse_robot_key(key, "s")
     hits = _parse_robot_key.cache_info().hits

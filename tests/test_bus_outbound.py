@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus import codec, outbound
-from bus.codec import CmdMsg, InvalidMessage, StateMsg, decode, encode
-from bus.memory import MemoryBus
-from bus.outbound import cmd_msg, state_msg
+from flexform.bus import codec, outbound
+from flexform.bus.codec import CmdMsg, InvalidMessage, StateMsg, decode, encode
+from flexform.bus.memory import MemoryBus
+from flexform.bus.outbound import cmd_msg, state_msg
 
 STATE_ARGS = ("2", 17, 1.7, 1.75e9, 1.5, -2.25, 0.5, 0.3, -0.1, 1.6, -2.2, 0.45, 0.11, 0.05,
               -0.02, "1")

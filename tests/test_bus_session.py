@@ -16,10 +16,10 @@ from typing import Any
 import pytest
 import zenoh
 
-from bus.codec import StateMsg, decode, encode
-from bus.keys import Keys
-from bus.node import Node
-from bus.session import (
+from flexform.bus.codec import StateMsg, decode, encode
+from flexform.bus.keys import Keys
+from flexform.bus.node import Node
+from flexform.bus.session import (
     DEFAULT_ENDPOINT,
     PEER_LISTEN,
     BusConfig,
@@ -305,7 +305,7 @@ def test_open_session_waits_for_late_router() -> None:
 CHILD = textwrap.dedent(
     """
     import sys, threading
-    from bus.session import BusConfig, install_signal_handlers, session_scope
+    from flexform.bus.session import BusConfig, install_signal_handlers, session_scope
     install_signal_handlers()
     try:
         with session_scope(BusConfig(mode="peer", connect=())) as s:
@@ -346,7 +346,7 @@ def test_sigterm_runs_cleanup_and_exits() -> None:
 AFTER_WORK = textwrap.dedent(
     """
     import threading
-    from bus.session import run_until_signal
+    from flexform.bus.session import run_until_signal
     def work():
         # a non-daemon thread keeps the interpreter in its shutdown after the
         # work, as zenoh's threads can while a session winds down

@@ -1,7 +1,7 @@
 """Closed loop on the paper's two scenarios with the paper's 2% noise.
 
 The formation must settle after every change (settled windows, see
-model/metrics.py) and a batch of seeds must give, seed for seed, what
+analysis/metrics.py) and a batch of seeds must give, seed for seed, what
 single runs give.
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.metrics import batch_metrics, compute_metrics
-from model.scenario import load_scenario
+from flexform.analysis.metrics import batch_metrics, compute_metrics
+from flexform.engine.simulate import simulate
+from flexform.scenarios import load_scenario
 
 pytestmark = pytest.mark.slow
 

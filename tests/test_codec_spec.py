@@ -21,7 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.codec import MESSAGE_TYPES, InvalidMessage, decode, encode
+from flexform.bus.codec import MESSAGE_TYPES, InvalidMessage, decode, encode
 
 Rule = Callable[[Any], str | set[str] | None]
 """A field's rule: None if the value is accepted, else the rejection reason (or the

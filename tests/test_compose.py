@@ -21,8 +21,8 @@ import pytest
 
 yaml = pytest.importorskip("yaml")
 
-from cli.main import build_parser  # noqa: E402
-from model.scenario import load_scenario  # noqa: E402
+from flexform.cli.main import build_parser  # noqa: E402
+from flexform.scenarios import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "docker-compose.yml"
@@ -124,7 +124,7 @@ def test_secure_override_gives_every_process_its_own_identity_over_tls():
         endpoints = args.listen if name == "router" else args.connect
         assert all(e.startswith("tls/127.0.0.1:") for e in endpoints), (name, endpoints)
     # `flexform keys init keys ...` writes exactly the files the services name
-    from launcher.secure import identities
+    from flexform.launcher.secure import identities
     scenario = load_scenario(ROOT / "scenarios" / "compose-demo.toml")
     named = {Path(parse(s).config).stem for s in services.values()}
     assert named == {"router", *identities(scenario)} - {"observer", "operator"}
@@ -235,7 +235,7 @@ def test_startup_order_and_restart_policies(config):
 
 
 def test_viewer_service():
-    from recording.rerun_log import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
+    from flexform.recording.rerun_log import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
     cfg = merged(BASE)
     viewer = cfg["services"]["viewer"]

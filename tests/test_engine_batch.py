@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.formation import HopChain
-from model.links import LinkModel, MeasurementNoise, link_keys
-from model.rng import signed_unit, to_unit
-from model.scenario import load_scenario
-from model.uplink import Uplink
+from flexform.control.formation import HopChain
+from flexform.control.uplink import Uplink
+from flexform.engine.simulate import simulate
+from flexform.faults.links import LinkModel, link_keys
+from flexform.faults.noise import MeasurementNoise
+from flexform.faults.rng import signed_unit, to_unit
+from flexform.scenarios import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli import main as cli_main
-from experiment.metrics import metric_columns, recovery_times
-from experiment.run import run_experiment, swarm_runner
-from experiment.spec import burst_params, load_spec
-from experiment.store import PARAM_COLUMNS, columns
+from flexform.cli import main as cli_main
+from flexform.experiment.metrics import metric_columns, recovery_times
+from flexform.experiment.run import run_experiment, swarm_runner
+from flexform.experiment.spec import burst_params, load_spec
+from flexform.experiment.store import PARAM_COLUMNS, columns
 
 REPO = Path(__file__).resolve().parents[1]
 BASE = REPO / "scenarios" / "paper-scenario1-delta.toml"
@@ -87,7 +87,7 @@ def test_resume_after_sigkill_gives_the_same_rows(small_sweep, tmp_path):
     out = tmp_path / "out"
     results = out / "results.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "experiment", str(spec_path), "--out",
+        [sys.executable, "-m", "flexform", "experiment", str(spec_path), "--out",
          str(out), "--jobs", "1", "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
@@ -292,7 +292,7 @@ def _synthetic_rows(spec, within) -> dict[int, list[dict]]:
 
 
 def test_breaking_point_of_a_latency_x_loss_grid(tmp_path):
-    from experiment import breaking
+    from flexform.experiment import breaking
 
     spec = load_spec(write_spec(tmp_path, BREAK_SPEC))
 
@@ -317,7 +317,7 @@ def test_breaking_point_of_a_latency_x_loss_grid(tmp_path):
 
 
 def test_breaking_point_along_one_axis_and_none(tmp_path):
-    from experiment import breaking
+    from flexform.experiment import breaking
 
     text = BREAK_SPEC.replace("latency = [0.0, 0.5, 1.0]\n", "")
     spec = load_spec(write_spec(tmp_path, text))
@@ -333,7 +333,7 @@ def test_breaking_point_along_one_axis_and_none(tmp_path):
 
 
 def test_a_point_at_the_hold_fraction_holds(tmp_path):
-    from experiment import breaking
+    from flexform.experiment import breaking
 
     spec = load_spec(write_spec(tmp_path, BREAK_SPEC))
     assert breaking.holds(spec, [{"within_true": 0.8}]) is True
@@ -370,7 +370,7 @@ def tiny_reference(tmp_path_factory) -> tuple[Path, list[list[str]]]:
 
 @pytest.mark.slow
 def test_local_cluster_gives_the_rows_of_jobs_1(tiny_reference, tmp_path, capsys):
-    from experiment.executor import Executor, dask_client
+    from flexform.experiment.executor import Executor, dask_client
 
     spec, reference = tiny_reference
     with dask_client(Executor(cluster="local:2")) as client:
@@ -391,7 +391,7 @@ def test_a_worker_killed_mid_sweep_loses_no_trial_and_writes_none_twice(tiny_ref
 
     from distributed import Client
 
-    from experiment.executor import Executor, local_cluster
+    from flexform.experiment.executor import Executor, local_cluster
 
     spec, reference = tiny_reference
     with local_cluster(2) as cluster, Client(cluster) as client:
@@ -433,7 +433,7 @@ def test_a_local_cluster_leaves_glibc_malloc_alone_and_this_process_env_as_it_wa
     per batch, docs/performance.md) and write its variables into our environment."""
     import dask
 
-    from experiment.executor import Executor, dask_client
+    from flexform.experiment.executor import Executor, dask_client
 
     for name in ("MALLOC_TRIM_THRESHOLD_", "PYTHONHASHSEED"):
         monkeypatch.delenv(name, raising=False)
@@ -467,7 +467,7 @@ def _session_members(sid: int) -> list[int]:
 def test_a_local_cluster_stops_with_the_command(tmp_path, sig):
     spec = write_spec(tmp_path, TINY.replace("seeds = 2", "seeds = 4"))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "experiment", str(spec), "--out", str(tmp_path / "o"),
+        [sys.executable, "-m", "flexform", "experiment", str(spec), "--out", str(tmp_path / "o"),
          "--cluster", "local:2", "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, start_new_session=True)
     results = tmp_path / "o" / "results.csv"
@@ -488,7 +488,7 @@ def test_a_local_cluster_stops_with_the_command(tmp_path, sig):
 
 
 def test_a_fault_free_point_that_breaks_is_called_out(tmp_path):
-    from experiment import breaking
+    from flexform.experiment import breaking
 
     text = BREAK_SPEC.replace("[window]", "").replace("latency = [0.0, 0.5, 1.0]\n", "")
     spec = load_spec(write_spec(tmp_path, text))

@@ -8,7 +8,7 @@ import numpy as np
 import oracle
 import pytest
 
-from model.formation import (
+from flexform.control.formation import (
     COLUMN,
     LINE,
     RefState,
@@ -18,8 +18,8 @@ from model.formation import (
     line_target,
     predict,
 )
-from model.kinematics import unicycle_step
-from model.law import centre_of_rotation, wrap
+from flexform.control.law import centre_of_rotation, wrap
+from flexform.plant.kinematics import unicycle_step
 
 
 def fields_close(a: RefState, b: RefState, tol: float) -> list[str]:

@@ -7,11 +7,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bus.keys import REF_ID
-from model.formation import COLUMN, LINE, RefState, apply_hops, as_ref, column_target, line_target
-from model.hierarchy import Role, hop_arrays, max_depth, natural_roles, roles_without
-from model.law import wrap
-from model.scenario import load_scenario
+from flexform.control.formation import (
+    COLUMN,
+    LINE,
+    RefState,
+    apply_hops,
+    as_ref,
+    column_target,
+    line_target,
+)
+from flexform.control.hierarchy import Role, hop_arrays, max_depth, natural_roles, roles_without
+from flexform.control.law import wrap
+from flexform.ids import REF_ID
+from flexform.scenarios import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -2,7 +2,7 @@
 into a fresh virtual environment, runs the CLI.
 
 The editable install of ``make`` sees every file of the checkout, so a module
-left out of the wheel (as ``model.scenario`` and ``recording.rerun_log`` once
+left out of the wheel (as ``flexform.scenarios`` and ``recording.rerun_log`` once
 were, which broke the Docker image) passes every other test. This one starts
 from the wheel alone, in a folder outside the checkout.
 """
@@ -72,3 +72,43 @@ def test_the_installed_cli_simulates(installed: Path, tmp_path: Path) -> None:
           "--out", str(tmp_path / "run")], cwd=tmp_path)
     assert {p.name for p in (tmp_path / "run").iterdir()} >= {"metrics.json",
                                                              "trajectory.csv", "run.rrd"}
+
+
+def _python(installed: Path, code: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(installed / "bin" / "python"), "-c", code], cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_one_import_name_and_nothing_else(installed: Path, tmp_path: Path) -> None:
+    """``pip install`` adds exactly one top-level package, flexform: the generic names
+    of the folders (model, supervisor, cli, bus, ...) stay free for the user's own."""
+    assert _python(installed, "import flexform", tmp_path).returncode == 0
+    for name in ("model", "supervisor", "cli", "bus", "agent", "world", "engine", "control",
+                 "scenarios"):
+        assert _python(installed, f"import {name}", tmp_path).returncode != 0, name
+    shown = _run([str(installed / "bin" / "python"), "-m", "pip", "show", "-f", "flexform"],
+                 cwd=tmp_path).stdout
+    files = [line.strip() for line in shown.split("Files:", 1)[1].splitlines() if line.strip()]
+    tops = {f.split("/")[0] for f in files if not f.startswith("..")}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"flexform"}, tops
+
+
+def test_the_shipped_scenarios_install_with_the_package(installed: Path, tmp_path: Path) -> None:
+    code = ("import flexform; names = flexform.shipped_names(); "
+            "assert 'paper-scenario2-delta-to-rectangle' in names, names; "
+            "flexform.load_scenario('column-chain-16')")
+    done = _python(installed, code, tmp_path)
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_readme_library_example_runs_as_written(installed: Path, tmp_path: Path) -> None:
+    """The "Use as a library" block of the README, verbatim, in a folder outside the
+    checkout: it must run, print a converged verdict and a lockstep swarm equal to
+    the engine (0.0)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## Use as a library", 1)[1].split("```python\n", 1)[1].split("```")[0]
+    done = _python(installed, block, tmp_path)
+    assert done.returncode == 0, f"{done.stdout}\n{done.stderr[-3000:]}"
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("formation converged"), lines
+    assert lines[2] == "0.0", lines

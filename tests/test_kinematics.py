@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.kinematics import clip_command, unicycle_step
+from flexform.plant.kinematics import clip_command, unicycle_step
 
 finite = st.floats(-10, 10, allow_nan=False)
 

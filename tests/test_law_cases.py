@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from model.kinematics import unicycle_step
-from model.law import (
+from flexform.control.law import (
     at_rest_control,
     centre_of_rotation,
     field_heading,
@@ -18,7 +17,8 @@ from model.law import (
     track,
     wrap,
 )
-from model.params import OMEGA_MIN, REST_HOLD_RADIUS, Gains
+from flexform.control.params import OMEGA_MIN, REST_HOLD_RADIUS, Gains
+from flexform.plant.kinematics import unicycle_step
 
 GAINS = Gains()
 PI = math.pi

@@ -1,4 +1,4 @@
-"""model.law.track against the scalar oracle (tests/oracle.py) on 500 seeded states.
+"""flexform.control.law.track against the scalar oracle (tests/oracle.py) on 500 seeded states.
 
 The oracle is a plain transcription of EQUATIONS.md with ``math`` only; the
 vectorized law must agree with it to 1e-12 (angles compared after wrapping).
@@ -13,8 +13,8 @@ import numpy as np
 import oracle
 import pytest
 
-from model.law import lyapunov_rate_bound, track
-from model.params import Gains
+from flexform.control.law import lyapunov_rate_bound, track
+from flexform.control.params import Gains
 
 N_STATES = 500
 SEED = 20120601

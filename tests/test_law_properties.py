@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from model.kinematics import unicycle_step
-from model.law import line_of_sight, lyapunov, lyapunov_rate_bound, track, wrap
-from model.params import Gains
+from flexform.control.law import line_of_sight, lyapunov, lyapunov_rate_bound, track, wrap
+from flexform.control.params import Gains
+from flexform.plant.kinematics import unicycle_step
 
 GAINS = Gains()
 PROFILE = settings(derandomize=True, max_examples=200, deadline=None)

@@ -2,48 +2,91 @@
 
 Every import of a first-party module, at module level or inside a function,
 must point to the same layer or a lower one; processes never import each
-other; and no two modules import each other, directly or round a cycle.
+other; no two modules import each other, directly or round a cycle; and every
+package folder is one of the ``flexform`` subpackages that pyproject.toml maps
+and installs.
 """
 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "flexform"
 
-#: package -> layer; a module may import only from its own layer or lower ones
+#: package (or module of flexform/) -> layer; a module may import only from its
+#: own layer or lower ones
 LAYERS = {
-    "bus": 1,          # the wire and the transport
-    "model": 2,        # what every process shares: scenario, kinematics, law, formation, faults
-    "agent": 3,        # the processes
-    "world": 3,
-    "supervisor": 3,
-    "engine": 4,       # the tools on top
-    "recording": 5,
-    "launcher": 6,
-    "experiment": 7,
-    "cli": 8,
+    "flexform.errors": 0,  # the foundations: the errors a user can act on,
+    "flexform.xp": 0,      # the array namespace,
+    "flexform.ids": 0,     # what an id is
+    "plant": 1,            # the robot's body: kinematics (1), actuation
+    "faults": 1,           # the fault model: links, noise, process faults, their RNG
+    "control": 2,          # the law (2)-(15), formation (22)-(24), hierarchy, the command
+    "scenarios": 3,        # the scenario format, built from the types it configures
+    "analysis": 4,         # the record of a run and its metrics
+    "bus": 5,              # the wire and the transport
+    "agent": 6,            # the processes
+    "world": 6,
+    "supervisor": 6,
+    "engine": 7,           # the tools on top
+    "recording": 8,
+    "launcher": 9,
+    "experiment": 10,
+    "cli": 11,
+    "flexform": 12,        # the public API (flexform/__init__.py) and ``python -m flexform``
+    "benchmarks": 13,      # programs on top of everything; nothing imports them
 }
-#: the processes of layer 3 share only what lies below them
+#: the processes share only what lies below them
 PROCESSES = {"agent", "world", "supervisor"}
+#: the pure model: no I/O, no wire, no process
+MODEL = {"plant", "faults", "control", "scenarios", "analysis"}
 #: about 400 lines: past this a module holds more than one job
 MAX_LINES = 420
 
 
+def _name(path: Path) -> str:
+    """The import name of a source file: ``flexform.<folder>.<module>``, or
+    ``benchmarks.<module>`` for the benchmark programs."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    if parts[0] in (PACKAGE, "benchmarks"):
+        return ".".join(parts)
+    return ".".join([PACKAGE, *parts])
+
+
+def _folders() -> list[Path]:
+    return sorted(p for p in ROOT.iterdir() if (p / "__init__.py").exists())
+
+
 def _modules() -> dict[str, Path]:
     found = {}
-    for package in LAYERS:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
-            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-            found[name] = path
+    for folder in _folders():
+        for path in sorted(folder.rglob("*.py")):
+            found[_name(path)] = path
     return found
 
 
 MODULES = _modules()
+
+
+def _layer_key(module: str) -> str:
+    """The LAYERS entry of a module: its folder, or itself for flexform/'s own."""
+    parts = module.split(".")
+    if parts[0] == "benchmarks":
+        return "benchmarks"
+    if module in LAYERS:
+        return module
+    if len(parts) >= 2 and parts[1] in LAYERS and parts[1] != PACKAGE:
+        return parts[1]
+    return PACKAGE
 
 
 def _imports(path: Path) -> set[str]:
@@ -56,30 +99,34 @@ def _imports(path: Path) -> set[str]:
             candidates = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
         else:
             continue
-        names.update(c for c in candidates if c in MODULES)
+        names.update(c for c in candidates if c in MODULES and c != PACKAGE)
     return names
 
 
 GRAPH = {name: _imports(path) for name, path in MODULES.items()}
 
 
-def _package(module: str) -> str:
-    return module.split(".")[0]
-
-
-def test_every_package_is_known() -> None:
-    packages = {p.name for p in ROOT.iterdir() if (p / "__init__.py").exists()}
-    assert packages <= set(LAYERS), f"give {packages - set(LAYERS)} a layer in LAYERS"
+def test_every_package_folder_is_mapped_and_installed() -> None:
+    """pyproject.toml maps each folder into flexform and lists each package,
+    subpackages included, so the wheel holds all of them."""
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {_name(p / "__init__.py"): p for p in _folders()}
+    packages = {_name(p.parent) if p.name == "__init__.py" else None
+                for f in folders.values() for p in f.rglob("__init__.py")} - {None}
+    assert set(tool["packages"]) == packages
+    assert tool["package-dir"] == {name: p.name for name, p in folders.items()}
+    for name in folders:
+        assert _layer_key(name) in LAYERS, f"give {name} a layer in LAYERS"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_point_down(module: str) -> None:
-    here = _package(module)
+    here = _layer_key(module)
     for target in GRAPH[module]:
-        there = _package(target)
+        there = _layer_key(target)
         assert LAYERS[there] <= LAYERS[here], (
-            f"{module} (layer {LAYERS[here]}, {here}/) imports {target} "
-            f"(layer {LAYERS[there]}, {there}/): move the shared piece down")
+            f"{module} (layer {LAYERS[here]}, {here}) imports {target} "
+            f"(layer {LAYERS[there]}, {there}): move the shared piece down")
         if here in PROCESSES and there in PROCESSES:
             assert here == there, f"process {module} imports another process's {target}"
 
@@ -112,23 +159,34 @@ def test_modules_stay_small(module: str) -> None:
 
 
 def test_the_rule_catches_an_upward_import(tmp_path: Path) -> None:
-    """The checker itself: an upward import in a model module is found."""
+    """The checker itself: an upward import in a control module is found, and
+    ranks below the engine's."""
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from engine.simulate import simulate\n")
-    assert _imports(bad) == {"engine.simulate"}
+    bad.write_text("def f():\n    from flexform.engine.simulate import simulate\n")
+    assert _imports(bad) == {"flexform.engine.simulate"}
+    assert LAYERS[_layer_key("flexform.engine.simulate")] > LAYERS[_layer_key(
+        "flexform.control.law")]
 
 
-@pytest.mark.parametrize("command", ["agent", "world"])
-def test_a_robot_process_imports_only_what_lies_below_it(command: str) -> None:
-    """``flexform agent`` / ``world`` load bus/, model/ and their own process only:
-    no engine, recording, matplotlib or Rerun (64 robots start 64 of them)."""
-    import subprocess
-    import sys
+def test_the_model_imports_nothing_of_the_wire() -> None:
+    """The law and the rest of the model are pure: the wire (bus/) takes its limits
+    from control/params.py, never the other way."""
+    for module, targets in GRAPH.items():
+        if _layer_key(module) in MODEL:
+            wire = {t for t in targets if _layer_key(t) == "bus"}
+            assert not wire, f"{module} imports {sorted(wire)}"
 
-    code = ("import sys; from cli.main import build_parser; build_parser(sys.argv[1]); "
-            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+
+@pytest.mark.parametrize(("command", "model"), [("agent", "control"), ("world", "plant")])
+def test_a_robot_process_imports_only_what_lies_below_it(command: str, model: str) -> None:
+    """``flexform agent`` / ``world`` load the bus, the model and their own process
+    only: no engine, recording, matplotlib or Rerun (64 robots start 64 of them)."""
+    code = ("import sys; from flexform.cli.main import build_parser; "
+            "build_parser(sys.argv[1]); "
+            "print(' '.join(sorted({'.'.join(m.split('.')[:2]) for m in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code, command], capture_output=True, text=True,
                          cwd=ROOT, check=True, timeout=60).stdout.split()
-    heavy = {"engine", "recording", "launcher", "experiment", "matplotlib", "rerun"}
+    heavy = {"flexform.engine", "flexform.recording", "flexform.launcher",
+             "flexform.experiment", "matplotlib", "rerun"}
     assert heavy.isdisjoint(out), sorted(heavy & set(out))
-    assert {"bus", "model", command}.issubset(out)
+    assert {"flexform.bus", f"flexform.{model}", f"flexform.{command}"}.issubset(out)

@@ -1,5 +1,5 @@
 """Link fault model: counter-based randomness, fault combination, per-message fate,
-the lockstep delivery rule and measurement noise (model/rng.py, model/links.py)."""
+the lockstep delivery rule and measurement noise (faults/rng.py, faults/links.py)."""
 
 from __future__ import annotations
 
@@ -9,23 +9,15 @@ import zlib
 import numpy as np
 import pytest
 
-from model.links import (
-    DeliveryBuffer,
-    Fate,
-    FaultSpecError,
-    LinkFault,
-    LinkModel,
-    MeasurementNoise,
-    decide,
-    delay_ticks,
-    link_keys,
-)
-from model.rng import stable_id, uniform
+from flexform.faults.delivery import DeliveryBuffer, delay_ticks
+from flexform.faults.links import Fate, FaultSpecError, LinkFault, LinkModel, decide, link_keys
+from flexform.faults.noise import MeasurementNoise
+from flexform.faults.rng import stable_id, uniform
 
 SEED = 1234
 
 
-# ------------------------------------------------------------ model.rng
+# ------------------------------------------------------------ flexform.faults.rng
 
 def test_uniform_is_a_pure_function_of_its_inputs():
     a = uniform(SEED, 7, 9, np.arange(1000), 3)

@@ -9,21 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.process import Agent
-from bus.keys import Keys
-from engine.simulate import simulate
-from model.formation import LINE
-from model.live import (
-    REMARK2_MARGIN,
-    DriveLimits,
-    LiveReference,
-    drive_target,
-    limit_step,
-    phase_widest,
-    with_live_phase,
-)
-from model.reference import build_reference
-from model.scenario import (
+from flexform.agent.process import Agent
+from flexform.bus.keys import Keys
+from flexform.control.formation import LINE
+from flexform.engine.simulate import simulate
+from flexform.scenarios import (
     ScenarioError,
     load_scenario,
     parse_phase,
@@ -32,7 +22,17 @@ from model.scenario import (
     to_toml,
     with_duration,
 )
-from supervisor.live import LiveControl
+from flexform.scenarios.live import (
+    REMARK2_MARGIN,
+    DriveLimits,
+    LiveReference,
+    drive_target,
+    limit_step,
+    phase_widest,
+    with_live_phase,
+)
+from flexform.scenarios.reference import build_reference
+from flexform.supervisor.live import LiveControl
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
@@ -208,8 +208,8 @@ def test_an_agent_adopts_the_live_phases_of_the_plan(sc2) -> None:
 # ---------------------------------------------------------------- the supervisor, no Zenoh
 
 def _supervisor(sc):
-    from bus.memory import MemoryBus
-    from supervisor.process import Supervisor
+    from flexform.bus.memory import MemoryBus
+    from flexform.supervisor.process import Supervisor
 
     bus = MemoryBus("live")
     sup = Supervisor(sc, bus.node(), time_mode="lockstep")
@@ -220,7 +220,7 @@ def _supervisor(sc):
 
 
 def _ask(sup, operator, request_id: int, command: str, args: dict):
-    from bus.codec import OperatorMsg, RequestMsg, decode
+    from flexform.bus.codec import OperatorMsg, RequestMsg, decode
 
     operator.publish(operator.keys.request(), RequestMsg(id=request_id, command=command,
                                                          args=args))
@@ -250,6 +250,6 @@ def test_the_supervisor_refuses_applies_and_answers_once(sc2) -> None:
         sup.handle(item)
     assert sup.counters.rejected == 1
     # the plan every process hears carries the live switch
-    from bus.codec import PlanMsg, decode
+    from flexform.bus.codec import PlanMsg, decode
     plans = [decode(p, "plan") for k, p in bus.published if k == bus.keys.plan()]
     assert isinstance(plans[-1], PlanMsg) and plans[-1].args["live"][0]["tick"] == 302

@@ -1,4 +1,4 @@
-"""The l-ψ baseline (model/lpsi.py): Desai, Ostrowski & Kumar's leader-follower law."""
+"""The l-ψ baseline (control/lpsi.py): Desai, Ostrowski & Kumar's leader-follower law."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.formation import COLUMN, LINE, RefState
-from model.kinematics import unicycle_step
-from model.lpsi import LPSI_OFFSET, lpsi_control, rigid_offset
-from model.scenario import Control, load_scenario, with_duration
+from flexform.control.formation import COLUMN, LINE, RefState
+from flexform.control.lpsi import LPSI_OFFSET, lpsi_control, rigid_offset
+from flexform.engine.simulate import simulate
+from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios import Control, load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 0.01
@@ -77,9 +77,9 @@ def test_width_metric_shows_the_rigid_follower_outside_and_the_vector_field_on_t
     """r = 5 m, l = 2 m: l-ψ's column follower drives sqrt(r² + l² - 2ld) - r = 0.35 m
     outside its leader's route (not r - sqrt(r² - l²) = 0.42 m inside, which is a
     pursuit follower's: one that heads at its leader); the paper's law stays on it."""
-    from model.links import MeasurementNoise
-    from model.metrics import compute_metrics
-    from model.scenario import OmegaProfile, Segment
+    from flexform.analysis.metrics import compute_metrics
+    from flexform.faults.noise import MeasurementNoise
+    from flexform.scenarios import OmegaProfile, Segment
 
     scenario = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml").replace(
         segments=(Segment(60.0, 0.5, OmegaProfile(0.1)),), duration=60.0,

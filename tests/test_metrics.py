@@ -1,4 +1,4 @@
-"""Metrics of a run (model/metrics.py): definitions on made-up errors,
+"""Metrics of a run (analysis/metrics.py): definitions on made-up errors,
 the batched version against the per-trial one, NaN samples, real runs."""
 
 from __future__ import annotations
@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.metrics import (
+from flexform.analysis.metrics import (
     ROBOT_STATS,
     SETTLE_THRESHOLD,
     TRANSIENT,
@@ -19,9 +18,10 @@ from model.metrics import (
     compute_metrics,
     settled_windows,
 )
-from model.result import EngineResult
-from model.scenario import load_scenario, with_duration
-from model.uplink import COUNTERS
+from flexform.analysis.result import EngineResult
+from flexform.control.uplink import COUNTERS
+from flexform.engine.simulate import simulate
+from flexform.scenarios import load_scenario, with_duration
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 S1 = SCENARIOS / "paper-scenario1-delta.toml"

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pytest
 
-from launcher import netns
-from launcher.multihost import TCP_RETRIES2, host_sysctls
+from flexform.launcher import netns
+from flexform.launcher.multihost import TCP_RETRIES2, host_sysctls
 
 ROOT = Path(__file__).resolve().parent.parent
 WHY = netns.available()
@@ -110,7 +110,7 @@ def test_lingering_close_of_a_cut_tcp_link_returns_with_the_hosts_tcp_retries2(
 def _smoke(out: Path, checks: str, timeout: float) -> tuple[subprocess.CompletedProcess, dict]:
     """A 30 s multihost-smoke of ``checks``: the finished process and its results.json."""
     done = subprocess.run(
-        [sys.executable, "-m", "launcher.multihost", "--checks", checks,
+        [sys.executable, "-m", "flexform.launcher.multihost", "--checks", checks,
          "--duration", "30", "--out", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     print(done.stdout, done.stderr)
@@ -143,7 +143,8 @@ def test_multihost_partition_robot_2_reattaches_during_the_cut(tmp_path: Path) -
 @pytest.mark.slow
 def test_multihost_interrupted_leaves_nothing_behind(tmp_path: Path) -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "launcher.multihost", "--checks", "converge", "--duration", "30",
+        [sys.executable, "-m", "flexform.launcher.multihost", "--checks", "converge",
+         "--duration", "30",
          "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     deadline = time.monotonic() + 60

@@ -5,10 +5,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from launcher import netns
-from launcher.multihost import HOSTS, TCP_RETRIES2, host_sysctls, plan_runs, zenoh_files
-from launcher.multihost_checks import check_partition, check_router
-from model.scenario import load_scenario
+from flexform.launcher import netns
+from flexform.launcher.multihost import HOSTS, TCP_RETRIES2, host_sysctls, plan_runs, zenoh_files
+from flexform.launcher.multihost_checks import check_partition, check_router
+from flexform.scenarios import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SC = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml")

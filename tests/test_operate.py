@@ -21,14 +21,14 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, wait_until
 
-from bus.codec import Counters, StateMsg, StatusMsg, try_decode
-from bus.session import BusConfig
-from cli.operator import Operator
-from engine.simulate import simulate
-from model.live import DriveLimits
-from model.scenario import Phase, load_scenario, with_duration
-from recording.files import read_trajectory
-from recording.live import REPLAY_FILE
+from flexform.bus.codec import Counters, StateMsg, StatusMsg, try_decode
+from flexform.bus.session import BusConfig
+from flexform.cli.operator import Operator
+from flexform.engine.simulate import simulate
+from flexform.recording.files import read_trajectory
+from flexform.recording.live import REPLAY_FILE
+from flexform.scenarios import Phase, load_scenario, with_duration
+from flexform.scenarios.live import DriveLimits
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,7 +62,7 @@ def _agent_status(node, rid: str) -> tuple[int, int] | None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "flexform", *args], capture_output=True, text=True,
                           timeout=60, cwd=ROOT)
 
 
@@ -143,7 +143,7 @@ def test_drive_under_tmux_steers_the_reference_within_the_limits(tmp_path):
 
     try:
         observer.subscribe("ref", observer.keys.reference())
-        command = (f"cd {ROOT} && {sys.executable} -m cli drive --connect {run.endpoint} "
+        command = (f"cd {ROOT} && {sys.executable} -m flexform drive --connect {run.endpoint} "
                    f"--swarm {run.swarm}")
         subprocess.run([*tmux, "new-session", "-d", "-s", "drive", "-x", "120", "-y", "12",
                         command], check=True)

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from agent.process import Agent
-from bus.codec import CmdMsg, OdomMsg, StateMsg, StatusMsg, TruthMsg, decode
-from bus.memory import MemoryBus, MemoryNode
-from model.controller import control_step
-from model.formation import RefState
-from model.scenario import load_scenario
-from world.process import World
+from flexform.agent.process import Agent
+from flexform.bus.codec import CmdMsg, OdomMsg, StateMsg, StatusMsg, TruthMsg, decode
+from flexform.bus.memory import MemoryBus, MemoryNode
+from flexform.control.controller import control_step
+from flexform.control.formation import RefState
+from flexform.scenarios import load_scenario
+from flexform.world.process import World
 
 SCENARIO1 = Path(__file__).resolve().parents[1] / "scenarios" / "paper-scenario1-delta.toml"
 

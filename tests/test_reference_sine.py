@@ -1,5 +1,5 @@
 """The sine ω reference segment kind: parsed, validated (Remark 2), written back,
-and sampled by model/reference.py, the one source of the engine and the supervisor."""
+and sampled by scenarios/reference.py, the one source of the engine and the supervisor."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.omega import OmegaProfile
-from model.reference import build_reference
-from model.scenario import ScenarioError, load_scenario, parse_scenario, read_toml, to_toml
+from flexform.scenarios import ScenarioError, load_scenario, parse_scenario, read_toml, to_toml
+from flexform.scenarios.omega import OmegaProfile
+from flexform.scenarios.reference import build_reference
 
 ROOT = Path(__file__).resolve().parents[1]
 SINE = ROOT / "scenarios" / "paper-scenario1-sine.toml"

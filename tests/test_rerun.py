@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.links import LinkFault
-from model.scenario import ProcessFault, load_scenario
-from recording import rerun_log as rl
+from flexform.engine.simulate import simulate
+from flexform.faults.links import LinkFault
+from flexform.recording import rerun_log as rl
+from flexform.scenarios import ProcessFault, load_scenario
 
 pytest.importorskip("rerun")
 
@@ -44,7 +44,7 @@ def sim_rrd(tmp_path_factory, short_result):
 
 def stream_result(rec_world: rl.Recorder, rec_sup: rl.Recorder, result, k_end=None) -> None:
     """Replay an engine result through Recorders as the world and supervisor would."""
-    from model.reference import build_reference
+    from flexform.scenarios.reference import build_reference
 
     ref = build_reference(result.scenario)
     d = {k: v[0] for k, v in result.data.items()}
@@ -142,7 +142,7 @@ def test_a_killed_process_does_not_spoil_the_merge(tmp_path, short_result):
     world_part = tmp_path / "run.world.rrd"
     code = textwrap.dedent(f"""
         import os, signal
-        from recording.rerun_log import Recorder
+        from flexform.recording.rerun_log import Recorder
         rec = Recorder(recording_id="test-crash", rrd_path={str(world_part)!r},
                        robot_ids=["1", "2"])
         for k in range(200):
@@ -236,7 +236,7 @@ def test_web_viewer_listens_on_loopback_only(tmp_path, capsys):
 # ---------------------------------------------------------------- flexform view
 
 def test_view_merges_parts_when_run_rrd_is_missing(tmp_path, short_result):
-    from cli.view import find_recording
+    from flexform.cli.view import find_recording
 
     with rl.Recorder(recording_id="test-view", rrd_path=tmp_path / "run.world.rrd") as rec:
         rec.log_truth(0.0, "1", 0.0, 0.0, 0.0)
@@ -245,7 +245,7 @@ def test_view_merges_parts_when_run_rrd_is_missing(tmp_path, short_result):
 
 
 def test_view_cli_reports_a_missing_run(tmp_path, capsys):
-    from cli.main import main
+    from flexform.cli.main import main
 
     assert main(["view", str(tmp_path / "nope")]) == 2
     assert "no such run directory" in capsys.readouterr().err
@@ -254,7 +254,7 @@ def test_view_cli_reports_a_missing_run(tmp_path, capsys):
 def test_view_size_flag():
     import argparse
 
-    from cli.view import parse_size
+    from flexform.cli.view import parse_size
 
     assert parse_size("1280x720") == (1280, 720)
     for bad in ("1280", "0x10", "ax720", "1280x720x3"):
@@ -267,7 +267,7 @@ def test_headless_screenshot_shows_every_robot(sim_rrd, short_result, tmp_path):
     """Needs a Vulkan adapter: on a machine without GPU, Debian's mesa-vulkan-drivers."""
     import matplotlib.image as mpimg
 
-    from cli.view import NoRenderAdapterError, render_screenshot
+    from flexform.cli.view import NoRenderAdapterError, render_screenshot
 
     png = tmp_path / "shot.png"
     try:

@@ -1,4 +1,4 @@
-"""Route memory (model/route.py): the column point on the route the leader drove."""
+"""Route memory (control/route.py): the column point on the route the leader drove."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.simulate import simulate
-from model.formation import COLUMN, LINE, RefState, column_target
-from model.kinematics import unicycle_step
-from model.links import MeasurementNoise
-from model.metrics import batch_metrics
-from model.route import ROUTE_STEP, RouteMemory, leading_columns, route_capacity
-from model.scenario import Control, load_scenario, with_duration
+from flexform.analysis.metrics import batch_metrics
+from flexform.control.formation import COLUMN, LINE, RefState, column_target
+from flexform.control.route import ROUTE_STEP, RouteMemory, leading_columns, route_capacity
+from flexform.engine.simulate import simulate
+from flexform.faults.noise import MeasurementNoise
+from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios import Control, load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
@@ -182,7 +182,7 @@ def test_route_mode_holds_turn_reversals_where_the_paper_law_does_not(predict):
 
 @pytest.mark.parametrize("control", [Control(column="route"), Control(law="l-psi", predict=False)])
 def test_control_keys_round_trip(tmp_path, control):
-    from model.scenario import to_toml
+    from flexform.scenarios import to_toml
 
     scenario = load_scenario(SCENARIO1).replace(control=control)
     path = tmp_path / "s.toml"
@@ -196,7 +196,7 @@ def test_control_keys_round_trip(tmp_path, control):
     ('law = "l-psi"\ncolumn = "route"', 'column = "route" needs law = "vector-field"'),
 ])
 def test_bad_control_keys_say_what_is_allowed(tmp_path, table, reason):
-    from model.scenario import ScenarioError
+    from flexform.scenarios import ScenarioError
 
     text = SCENARIO1.read_text(encoding="utf-8") + f"\n[control]\n{table}\n"
     path = tmp_path / "bad.toml"

@@ -1,4 +1,4 @@
-"""Every validation rule of model/scenario.py, one case each.
+"""Every validation rule of scenarios/, one case each.
 
 Each case breaks a valid scenario in one way, writes it as TOML and loads
 it: the error must be a single line that names the file and the field.
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from cli.main import main
-from model.scenario import ScenarioError, load_scenario
+from flexform.cli.main import main
+from flexform.scenarios import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -365,7 +365,7 @@ def test_cli_subprocess_exit_2_without_traceback(tmp_path, kind):
         path.write_text("duration = [\n", encoding="utf-8")
     elif kind == "invalid":
         path.write_text(to_toml(setter("robots[2].id", "a")()), encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "cli", "sim", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "flexform", "sim", str(path), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
@@ -381,8 +381,8 @@ def test_start_plan_round_trips_and_tells_scenarios_apart():
     differs for any change."""
     import tomllib
 
-    from bus.codec import PlanMsg, decode, encode
-    from model.scenario import (
+    from flexform.bus.codec import PlanMsg, decode, encode
+    from flexform.scenarios import (
         ScenarioMismatchError,
         check_start_plan,
         parse_scenario,
@@ -408,8 +408,9 @@ def test_start_plan_round_trips_and_tells_scenarios_apart():
 def test_robot_id_limit_is_the_key_schema_limit():
     """A scenario robot id of MAX_ID_LEN characters is accepted and is a valid key id;
     one longer is refused by both (one definition of the limit, bus/keys.py)."""
-    from bus.keys import MAX_ID_LEN, Keys, is_robot_id
-    from model.scenario import parse_scenario
+    from flexform.bus.keys import Keys
+    from flexform.ids import MAX_ID_LEN, is_robot_id
+    from flexform.scenarios import parse_scenario
 
     def renamed(rid: str) -> dict:
         raw = copy.deepcopy(base())
@@ -427,7 +428,7 @@ def test_robot_id_limit_is_the_key_schema_limit():
 
 @pytest.mark.parametrize("reserved", ["ref", "world", "supervisor", "router", "agent"])
 def test_reserved_ids_are_refused(reserved: str):
-    from model.scenario import parse_scenario
+    from flexform.scenarios import parse_scenario
 
     raw = copy.deepcopy(base())
     raw["robots"][0]["id"] = reserved

@@ -17,15 +17,16 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, statuses, wait_until
 
-from bus.acl import observer_grant, operator_grant, robot_grant, supervisor_grant
-from bus.codec import StateMsg, decode, encode
-from bus.keys import REF_ID, Keys
-from bus.session import BusConfig, BusError, free_tcp_port, open_session
-from cli.main import main
-from engine.simulate import simulate
-from launcher.secure import init_keys, possible_upstreams
-from model.hierarchy import roles_without
-from model.scenario import ProcessFault, load_scenario, with_duration
+from flexform.bus.acl import observer_grant, operator_grant, robot_grant, supervisor_grant
+from flexform.bus.codec import StateMsg, decode, encode
+from flexform.bus.keys import Keys
+from flexform.bus.session import BusConfig, BusError, free_tcp_port, open_session
+from flexform.cli.main import main
+from flexform.control.hierarchy import roles_without
+from flexform.engine.simulate import simulate
+from flexform.ids import REF_ID
+from flexform.launcher.secure import init_keys, possible_upstreams
+from flexform.scenarios import ProcessFault, load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.main import main
-from engine.simulate import simulate
-from model.result import TRAJECTORY_FIELDS
-from model.scenario import load_scenario, with_duration
-from recording.files import CSV_COLUMNS, read_trajectory, write_run
+from flexform.analysis.result import TRAJECTORY_FIELDS
+from flexform.cli.main import main
+from flexform.engine.simulate import simulate
+from flexform.recording.files import CSV_COLUMNS, read_trajectory, write_run
+from flexform.scenarios import load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 S1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
@@ -134,7 +134,7 @@ def test_duration_below_dt_is_one_line(tmp_path, capsys):
 
 
 def test_entry_point_runs_as_a_module(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "cli", "sim", str(S1), "--out",
+    proc = subprocess.run([sys.executable, "-m", "flexform", "sim", str(S1), "--out",
                            str(tmp_path), "--duration", "0.3", "--quiet"],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -161,8 +161,8 @@ def test_figures_of_a_large_swarm_draw_without_warnings(tmp_path):
     """32 robots: no legend of 32 columns collapsing the axes (it warned before)."""
     import warnings
 
-    from model.scenario import parse_scenario
-    from recording.plots import plot_errors, plot_routes
+    from flexform.recording.plots import plot_errors, plot_routes
+    from flexform.scenarios import parse_scenario
 
     n = 32
     robots = [{"id": str(i + 1), "start": [-2.0 * (i // 4), float(i % 4), 0.0]} for i in range(n)]

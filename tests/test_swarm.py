@@ -5,7 +5,7 @@ Each test launches router + world + 4 agents + supervisor (pinned to
 in-process engine sample by sample (same information rule, same seeded
 noise and link faults), bit for bit: the agents run the law on Python
 floats, the engine on arrays, one transcription with the same
-transcendentals (model/xp.py, tests/test_xp.py).
+transcendentals (flexform/xp.py, tests/test_xp.py).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, statuses, wait_until
 
-from engine.simulate import simulate
-from model.links import LinkFault
-from model.metrics import compute_metrics
-from model.scenario import Control, ProcessFault, load_scenario, with_duration
+from flexform.analysis.metrics import compute_metrics
+from flexform.engine.simulate import simulate
+from flexform.faults.links import LinkFault
+from flexform.scenarios import Control, ProcessFault, load_scenario, with_duration
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +64,7 @@ def test_lockstep_converges_and_equals_engine(tmp_path):
     _assert_same(result, simulate(scenario))
     assert (tmp_path / "run" / "trajectory.csv").exists()
     # the swarm's recording has the same entity tree as flexform sim's
-    from recording.rerun_log import expected_entities, recording_entities, verify_rrd
+    from flexform.recording.rerun_log import expected_entities, recording_entities, verify_rrd
     rrd = tmp_path / "run" / "run.rrd"
     verify_rrd(rrd)
     missing = expected_entities(scenario.robot_ids) - set(recording_entities(rrd))
@@ -203,7 +203,7 @@ def _children_of_swarm(tag: str) -> list[int]:
             cmd = Path(f"/proc/{entry}/cmdline").read_bytes().decode(errors="replace")
         except OSError:
             continue
-        if tag in cmd and "-m\x00cli\x00" in cmd and int(entry) != os.getpid():
+        if tag in cmd and "-m\x00flexform\x00" in cmd and int(entry) != os.getpid():
             pids.append(int(entry))
     return pids
 
@@ -212,7 +212,7 @@ def _children_of_swarm(tag: str) -> list[int]:
 def test_up_leaves_no_child_behind(tmp_path, interrupt):
     tag = f"orphans{os.getpid()}{int(interrupt)}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "up", str(SCENARIO1), "--duration", "4",
+        [sys.executable, "-m", "flexform", "up", str(SCENARIO1), "--duration", "4",
          "--out", str(tmp_path / "run"), "--swarm", tag, *([] if interrupt else ["--quiet"])],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     early = b""
@@ -325,15 +325,15 @@ def test_a_process_started_from_another_scenario_stops_with_one_line(tmp_path, r
     """The supervisor announces its scenario's digest on ctl/plan; an agent or a
     world loaded from a different file says so and exits 2 (in compose, a stale
     mount is an easy mistake), while the right digest changes nothing."""
-    from bus.codec import PlanMsg
-    from bus.node import Node
-    from bus.session import BusConfig, free_tcp_port, session_scope
-    from model.scenario import start_plan_args
+    from flexform.bus.codec import PlanMsg
+    from flexform.bus.node import Node
+    from flexform.bus.session import BusConfig, free_tcp_port, session_scope
+    from flexform.scenarios import start_plan_args
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     scenario = load_scenario(SCENARIO1)
     swarm = f"mismatch{role}"
-    argv = [sys.executable, "-m", "cli", role, str(SCENARIO1),
+    argv = [sys.executable, "-m", "flexform", role, str(SCENARIO1),
             "--connect", endpoint, "--swarm", swarm]
     if role == "agent":
         argv += ["--robot", "2"]

@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, statuses, wait_until
 
-from engine.simulate import simulate
-from launcher.local import LocalProcesses, run_swarm
-from launcher.tuning import can_hold, cpu_latency, held_cpu_latency, low_latency
-from model.errors import UsageError
-from model.links import LinkFault
-from model.scenario import load_scenario, with_duration
+from flexform.engine.simulate import simulate
+from flexform.errors import UsageError
+from flexform.faults.links import LinkFault
+from flexform.launcher.local import LocalProcesses, run_swarm
+from flexform.launcher.tuning import can_hold, cpu_latency, held_cpu_latency, low_latency
+from flexform.scenarios import load_scenario, with_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
@@ -68,7 +68,7 @@ def test_low_latency_modes(tmp_path):
         pass
     with pytest.raises(ValueError, match="one of"):
         low_latency("sometimes", device)
-    cli = subprocess.run([sys.executable, "-m", "cli", "up", str(SCENARIO1), "--low-latency",
+    cli = subprocess.run([sys.executable, "-m", "flexform", "up", str(SCENARIO1), "--low-latency",
                           "sometimes"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert cli.returncode == 2 and "invalid choice" in cli.stderr
 
@@ -77,7 +77,7 @@ def test_mesh_and_secure_do_not_mix(tmp_path):
     scenario = with_duration(load_scenario(SCENARIO1), 1.0)
     with pytest.raises(UsageError, match="access control"):
         run_swarm(scenario, out_dir=tmp_path / "run", mesh=True, secure=True)
-    cli = subprocess.run([sys.executable, "-m", "cli", "up", str(SCENARIO1), "--mesh",
+    cli = subprocess.run([sys.executable, "-m", "flexform", "up", str(SCENARIO1), "--mesh",
                           "--secure", "--out", str(tmp_path / "up")], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert cli.returncode == 2

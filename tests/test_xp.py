@@ -4,7 +4,7 @@ Every law, hop, prediction and random-number function is evaluated on the
 seeded random states of tests/test_law_oracle.py (plus edge cases: targets at
 rest, on the target, ω = 0) once per state on Python floats and once on
 float64 arrays of all states; the results must be the same bits. So must the
-receive side (model/uplink.py) of one agent and of an engine batch under link
+receive side (control/uplink.py) of one agent and of an engine batch under link
 faults and noise.
 """
 
@@ -16,13 +16,22 @@ import numpy as np
 import pytest
 from test_law_oracle import GAIN_SETS, N_STATES, SEED, random_states
 
-from model import law
-from model.formation import COLUMN, LINE, HopChain, RefState, column_target, line_target, predict
-from model.kinematics import clip_command, sinc, unicycle_step
-from model.links import LinkFault, LinkModel, MeasurementNoise, link_keys
-from model.rng import extend, extend_int, mix_keys, to_unit, uniform, uniform_int
-from model.uplink import Uplink
-from model.xp import FLOAT, namespace
+from flexform.control import law
+from flexform.control.formation import (
+    COLUMN,
+    LINE,
+    HopChain,
+    RefState,
+    column_target,
+    line_target,
+    predict,
+)
+from flexform.control.uplink import Uplink
+from flexform.faults.links import LinkFault, LinkModel, link_keys
+from flexform.faults.noise import MeasurementNoise
+from flexform.faults.rng import extend, extend_int, mix_keys, to_unit, uniform, uniform_int
+from flexform.plant.kinematics import clip_command, sinc, unicycle_step
+from flexform.xp import FLOAT, namespace
 
 
 def _states(omega_min: float) -> np.ndarray:
@@ -57,7 +66,7 @@ def _per_state(fn, columns: np.ndarray):
 
 @pytest.mark.parametrize("ufunc", [np.sin, np.cos, np.exp, np.tanh, np.arctan])
 def test_numpy_scalar_path_has_the_bits_of_its_array_path(ufunc):
-    # what model/xp.FLOAT rests on: numpy on one float = numpy on an array
+    # what flexform.xp.FLOAT rests on: numpy on one float = numpy on an array
     x = np.random.default_rng(1).uniform(-20, 20, 5000)
     scalar = np.array([float(ufunc(float(v))) for v in x])
     np.testing.assert_array_equal(scalar, ufunc(x))
@@ -66,7 +75,7 @@ def test_numpy_scalar_path_has_the_bits_of_its_array_path(ufunc):
 
 @pytest.mark.parametrize("name", ["sin", "cos"])
 def test_libm_sin_cos_have_numpy_float64_bits(name):
-    # model/xp.FLOAT takes sin and cos from math: that is bit for bit with the
+    # flexform.xp.FLOAT takes sin and cos from math: that is bit for bit with the
     # engine only while numpy's float64 sin/cos are libm's. 10^6 inputs: angles
     # the law sees, wide magnitudes, and random bit patterns (all of float64)
     rng = np.random.default_rng(3)

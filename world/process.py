@@ -2,7 +2,7 @@
 
 Integrates every robot's unicycle kinematics (1), publishes each robot's
 odometry on that robot's own key and the clock, and applies the commands
-it hears, with the safe stop of model/actuation.py for silent agents.
+it hears, with the safe stop of plant/actuation.py for silent agents.
 Once a tick, before it steps, it takes the ground truth for observers
 (every pose and the commands heard for the tick, one message), and sends it
 after the next tick's odometry.
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.codec import (
+from flexform.bus.codec import (
     ClockMsg,
     CmdMsg,
     Counters,
@@ -37,20 +37,21 @@ from bus.codec import (
     TruthMsg,
     try_decode,
 )
-from bus.keys import REF_ID, parse_robot_key
-from bus.node import DELETE, BusNode, Inbound, Node, update_alive
-from bus.session import (
+from flexform.bus.keys import parse_robot_key
+from flexform.bus.node import DELETE, BusNode, Inbound, Node, update_alive
+from flexform.bus.session import (
     BusConfig,
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
     run_until_signal,
 )
-from model.actuation import applied_command
-from model.errors import RunFailedError
-from model.faults import PROCESS_WAIT, process_fault_ticks
-from model.kinematics import unicycle_step
-from model.scenario import Scenario, check_start_plan, load_scenario
+from flexform.errors import RunFailedError
+from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
+from flexform.ids import REF_ID
+from flexform.plant.actuation import applied_command
+from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios import Scenario, check_start_plan, load_scenario
 
 #: lockstep: how long to wait for a live agent's command before giving up on it [s]
 COMMAND_WAIT = 2.0
@@ -63,7 +64,7 @@ START_WAIT = 60.0
 class World:
     """The sim-world process: integrates every robot's unicycle (1) on the commands it
     hears, publishes each robot's odometry, the clock and one truth message per tick,
-    and safe-stops a robot whose agent has gone silent (model/actuation.py).
+    and safe-stops a robot whose agent has gone silent (plant/actuation.py).
 
     Lockstep: a tick advances once every live agent's command for it has arrived (and
     the reference for the next one); realtime: ticks follow the wall clock and a
@@ -85,7 +86,8 @@ class World:
         self.alive_agents: set[str] = set()
         self.supervisor_alive = False
         self.ref_tick = -1
-        self.fault_ticks = {tick for tick, _ in process_fault_ticks(scenario)}
+        self.fault_ticks = {tick for tick, _ in process_fault_ticks(scenario.process_faults,
+                                                                    scenario.dt)}
         self.counters = Counters()
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick

@@ -15,7 +15,7 @@ Entity tree (``sim_time`` is a duration timeline, seconds of simulated time)::
 Each robot keeps one colour everywhere (tab10 by its index in the scenario,
 as in recording/plots.py). Two writers:
 
-- :func:`log_result` logs a whole :class:`~model.result.EngineResult`
+- :func:`log_result` logs a whole :class:`~flexform.analysis.result.EngineResult`
   with ``send_columns`` (one call per entity, not per sample): ``flexform sim``.
 - :class:`Recorder` streams a live run; it buffers samples and sends them
   every ``flush_every`` seconds of simulated time. Only the supervisor logs:
@@ -34,17 +34,17 @@ senders, scenario events), tools (viewer servers, .rrd files), recorder
 functions here, never at import time: robot processes never pay it.
 """
 
-from recording.rerun_log.recorder import (  # noqa: F401
+from flexform.recording.rerun_log.recorder import (  # noqa: F401
     Recorder,
 )
-from recording.rerun_log.results import log_result, result_events, save_run  # noqa: F401
-from recording.rerun_log.send import (  # noqa: F401
+from flexform.recording.rerun_log.results import log_result, result_events, save_run  # noqa: F401
+from flexform.recording.rerun_log.send import (  # noqa: F401
     Route,
     event_text,
     route_updates,
     scenario_events,
 )
-from recording.rerun_log.tools import (  # noqa: F401
+from flexform.recording.rerun_log.tools import (  # noqa: F401
     grpc_url,
     listening,
     merge_rrd,
@@ -55,7 +55,7 @@ from recording.rerun_log.tools import (  # noqa: F401
     tool_env,
     verify_rrd,
 )
-from recording.rerun_log.tree import (  # noqa: F401
+from flexform.recording.rerun_log.tree import (  # noqa: F401
     APP_ID,
     ARROW_RADIUS,
     CLOSE_FLUSH_TIMEOUT,

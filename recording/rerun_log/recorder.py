@@ -16,7 +16,7 @@ from urllib.parse import quote
 
 import numpy as np
 
-from recording.rerun_log.send import (
+from flexform.recording.rerun_log.send import (
     Route,
     route_updates,
     send_events,
@@ -25,8 +25,8 @@ from recording.rerun_log.send import (
     send_scalars,
     send_strips,
 )
-from recording.rerun_log.tools import grpc_url, listening, rerun_executable, start_server
-from recording.rerun_log.tree import (
+from flexform.recording.rerun_log.tools import grpc_url, listening, rerun_executable, start_server
+from flexform.recording.rerun_log.tree import (
     APP_ID,
     CLOSE_FLUSH_TIMEOUT,
     DEFAULT_GRPC_PORT,

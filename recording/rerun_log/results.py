@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from recording.rerun_log.recorder import Recorder
-from recording.rerun_log.send import (
+from flexform.recording.rerun_log.recorder import Recorder
+from flexform.recording.rerun_log.send import (
     route_updates,
     scenario_events,
     send_events,
@@ -18,7 +18,7 @@ from recording.rerun_log.send import (
     send_scalars,
     send_strips,
 )
-from recording.rerun_log.tree import (
+from flexform.recording.rerun_log.tree import (
     ERROR_FIELDS,
     REFERENCE_PATH,
     error_path,
@@ -33,7 +33,7 @@ from recording.rerun_log.tree import (
 if TYPE_CHECKING:
     import rerun as rr
 
-    from model.result import EngineResult
+    from flexform.analysis.result import EngineResult
 
 # ---------------------------------------------------------------- whole results
 
@@ -88,7 +88,7 @@ def result_events(result: EngineResult) -> list[tuple[float, str, str]]:
 
 
 def _log_reference(rec: rr.RecordingStream, result: EngineResult) -> None:
-    from model.reference import build_reference
+    from flexform.scenarios.reference import build_reference
 
     ref = build_reference(result.scenario)
     k = len(result.t)

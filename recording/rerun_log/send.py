@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from recording.rerun_log.tree import (
+from flexform.recording.rerun_log.tree import (
     EVENT_LEVELS,
     EVENTS_PATH,
     HEADING_LENGTH,
@@ -23,7 +23,7 @@ from recording.rerun_log.tree import (
 if TYPE_CHECKING:
     import rerun as rr
 
-    from model.scenario import Scenario
+    from flexform.scenarios import Scenario
 
 # ---------------------------------------------------------------- routes
 

@@ -13,7 +13,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from recording.rerun_log.tree import (
+from flexform.recording.rerun_log.tree import (
     DEFAULT_GRPC_PORT,
     SERVER_SETTLE,
     SERVER_START_TIMEOUT,

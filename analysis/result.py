@@ -1,0 +1,39 @@
+"""The record of a run: samples of every robot at every tick, and its counters.
+
+The engine (engine/simulate.py) and the supervisor process (supervisor/process.py)
+both produce it; metrics, files, figures and Rerun read it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexform.scenarios import Scenario
+
+#: what a run records per robot and tick (the keys of EngineResult.data)
+TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
+                     "e_l", "e_theta", "e_r")
+
+
+@dataclass
+class EngineResult:
+    """Samples at ticks 0..K-1: ``data[field]`` has shape (trials, K, robots)."""
+
+    scenario: Scenario
+    seeds: np.ndarray
+    t: np.ndarray
+    data: dict[str, np.ndarray]
+    counters: dict[str, np.ndarray]  #: (trials, robots)
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return self.scenario.robot_ids
+
+    def trial(self, b: int) -> EngineResult:
+        """One trial as a batch of one."""
+        return EngineResult(self.scenario, self.seeds[b:b + 1], self.t,
+                            {k: v[b:b + 1] for k, v in self.data.items()},
+                            {k: v[b:b + 1] for k, v in self.counters.items()}, self.events)

@@ -1,0 +1,117 @@
+"""Who follows whom: each robot's upstream and the hops to its target point.
+
+Section IV / Fig. 4 of the paper: the first subgroup's leader tracks the
+formation reference; a following subgroup's leader tracks the column point
+(24) behind the preceding subgroup's leader; a member tracks its line slot
+(22)/(23) beside its subgroup leader. So every robot listens to exactly one
+upstream. When upstream robots are lost, a robot composes their hops with
+its own and listens to the next live robot up the hierarchy, so a missing
+robot does not take its subtree down.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexform.control.formation import COLUMN, LINE
+from flexform.ids import REF_ID
+
+Hop = tuple[int, float]  #: (LINE, lateral offset s) or (COLUMN, spacing l_d)
+
+
+# The formation's structure in one phase, as a scenario's [[phases]] declares it.
+@dataclass(frozen=True)
+class Member:
+    robot: str
+    offset: float  #: signed lateral offset s [m]: > 0 left of the leader
+
+
+@dataclass(frozen=True)
+class Subgroup:
+    leader: str
+    follows: str | None  #: leader of the preceding subgroup; None: tracks the reference
+    spacing: float  #: column spacing l_d behind the preceding subgroup [m]
+    members: tuple[Member, ...]
+
+
+@dataclass(frozen=True)
+class Phase:
+    start: float
+    name: str
+    subgroups: tuple[Subgroup, ...]
+
+
+@dataclass(frozen=True)
+class Role:
+    """A robot's place in one phase: whom it listens to and how it gets its point."""
+
+    robot: str
+    upstream: str  #: a robot id, or REF_ID for the first subgroup's leader
+    hops: tuple[Hop, ...]  #: applied in order to the upstream's reference state
+    leader: str  #: its subgroup's leader (itself if it leads)
+
+    @property
+    def kind(self) -> str:
+        if self.upstream == REF_ID and not self.hops:
+            return "formation-leader"
+        return "subgroup-leader" if self.leader == self.robot else "member"
+
+
+def natural_roles(phase: Phase) -> dict[str, Role]:
+    """Each robot's role with every robot present."""
+    roles: dict[str, Role] = {}
+    for group in phase.subgroups:
+        if group.follows is None:
+            roles[group.leader] = Role(group.leader, REF_ID, (), group.leader)
+        else:
+            roles[group.leader] = Role(group.leader, group.follows, ((COLUMN, group.spacing),),
+                                       group.leader)
+        for m in group.members:
+            roles[m.robot] = Role(m.robot, group.leader, ((LINE, m.offset),), group.leader)
+    return roles
+
+
+def roles_without(phase: Phase, lost: Iterable[str] = ()) -> dict[str, Role]:
+    """Roles when the robots in ``lost`` are gone: skip over them, composing hops."""
+    natural = natural_roles(phase)
+    lost = set(lost)
+    roles = {}
+    for rid, role in natural.items():
+        upstream, hops = role.upstream, role.hops
+        while upstream in lost:
+            above = natural[upstream]
+            upstream, hops = above.upstream, above.hops + hops
+        roles[rid] = Role(rid, upstream, hops, role.leader)
+    return roles
+
+
+def hop_arrays(roles: dict[str, Role], order: Sequence[str], depth: int) -> tuple[np.ndarray,
+                                                                                  np.ndarray]:
+    """Hops of the robots in ``order`` as (kinds, params) arrays of shape (N, depth),
+    padded with identity LINE hops of offset 0 (see flexform.control.formation.apply_hops)."""
+    kinds = np.full((len(order), depth), LINE, dtype=np.int8)
+    params = np.zeros((len(order), depth))
+    for i, rid in enumerate(order):
+        hops = roles[rid].hops
+        if len(hops) > depth:
+            raise ValueError(f"robot {rid} needs {len(hops)} hops, more than depth {depth}")
+        for h, (kind, param) in enumerate(hops):
+            kinds[i, h], params[i, h] = kind, param
+    return kinds, params
+
+
+def max_depth(phases: Sequence[Phase]) -> int:
+    """Longest hop chain any robot can need (all its ancestors lost)."""
+    longest = 1
+    for phase in phases:
+        natural = natural_roles(phase)
+        for role in natural.values():
+            chain, up = len(role.hops), role.upstream
+            while up != REF_ID:
+                chain += len(natural[up].hops)
+                up = natural[up].upstream
+            longest = max(longest, chain)
+    return longest

@@ -1,0 +1,51 @@
+"""The formation reference: the virtual leader the first subgroup leader tracks.
+
+Precomputed once per run, one sample per tick, by integrating the
+scenario's piecewise (v, ω) with the same exact unicycle step as the world.
+The in-process engine and the supervisor process (which publishes it on
+``formation/reference``) read the same arrays, so they agree to the bit.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios.types import Scenario
+
+
+class Reference(NamedTuple):
+    """Reference state at ticks 0..K (K = scenario.ticks), arrays of shape (K+1,)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+def velocity_profile(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(v, ω) of the reference at times t: the segment with t < until applies."""
+    v = np.empty_like(t)
+    omega = np.empty_like(t)
+    starts = [0.0, *(s.until for s in scenario.segments[:-1])]
+    for start, seg in zip(starts, scenario.segments, strict=True):
+        sel = (t >= start - 1e-9) & ((t < seg.until - 1e-9) | (seg is scenario.segments[-1]))
+        v[sel] = seg.v
+        omega[sel] = [seg.omega(float(ti)) for ti in t[sel]]
+    return v, omega
+
+
+def build_reference(scenario: Scenario) -> Reference:
+    ticks = scenario.ticks
+    t = np.arange(ticks + 1) * scenario.dt
+    v, omega = velocity_profile(scenario, t)
+    x, y, theta = (np.empty(ticks + 1) for _ in range(3))
+    x[0], y[0], theta[0] = scenario.reference_start
+    for k in range(ticks):
+        x[k + 1], y[k + 1], theta[k + 1] = unicycle_step(
+            x[k], y[k], theta[k], v[k], omega[k], scenario.dt)
+    return Reference(t, x, y, theta, v, omega)
