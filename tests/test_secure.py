@@ -149,20 +149,41 @@ def _collect(session, key: str) -> list[bytes]:
     return got
 
 
+def _seqs(heard: list[bytes], robot: str) -> list[int]:
+    return [m.seq for m in (decode(p, "state") for p in heard) if m.robot == robot]
+
+
+def _refused_between_controls(control, heard: list[bytes], refused) -> None:
+    """A positive control on each side of ``refused()``: ``control(seq)`` publishes a
+    message the listener must hear, and does. The first proves the subscription
+    reached the router; the second, sent after the refused puts went out, is
+    awaited before the caller asserts that nothing refused came through."""
+    control(1)
+    assert wait_until(lambda: 1 in _seqs(heard, "2"), timeout=5), "control 1 never arrived"
+    refused()
+    time.sleep(0.3)  # the refused puts reach the router before the second control
+    control(2)
+    assert wait_until(lambda: 2 in _seqs(heard, "2"), timeout=5), "control 2 never arrived"
+
+
 def test_forged_state_and_observer_puts_are_refused_at_the_router(router):
-    robot3, robot4 = router.identity("robot-3"), router.identity("robot-4")
+    robot2, robot3, robot4 = (router.identity(f"robot-{i}") for i in (2, 3, 4))
     observer, watcher = router.identity("observer"), router.identity("observer")
     heard_by_4 = _collect(robot4, K.state("2"))
     heard_by_sup = _collect(watcher, f"{K.root}/**")  # another session: only what is routed
-    time.sleep(0.5)  # subscriptions reach the router and the publishers
-    robot3.put(K.state("2"), encode(_forged("2")))
-    robot3.put(K.state("3"), encode(_forged("3")))  # its own key: allowed
-    for key in (K.state("2"), K.plan(), K.faults(), K.reference(), K.odom("4"), K.cmd("4")):
-        observer.put(key, b"from the observer")
-    assert wait_until(lambda: len(heard_by_sup) >= 1, timeout=5)
-    time.sleep(0.5)
-    assert heard_by_4 == []
-    assert [decode(p, "state").robot for p in heard_by_sup] == ["3"]
+
+    def refused() -> None:
+        robot3.put(K.state("2"), encode(_forged("2", seq=99)))
+        robot3.put(K.state("3"), encode(_forged("3")))  # its own key: allowed
+        for key in (K.state("2"), K.plan(), K.faults(), K.reference(), K.odom("4"), K.cmd("4")):
+            observer.put(key, b"from the observer")
+
+    _refused_between_controls(lambda seq: robot2.put(K.state("2"), encode(_forged("2", seq))),
+                              heard_by_4, refused)
+    assert _seqs(heard_by_4, "2") == [1, 2]  # the forged seq 99 never came
+    assert wait_until(lambda: "3" in {decode(p, "state").robot for p in heard_by_sup}, timeout=5)
+    assert sorted({decode(p, "state").robot for p in heard_by_sup}) == ["2", "3"]
+    assert 99 not in _seqs(heard_by_sup, "2")
 
 
 def test_the_observer_cannot_pose_as_an_agent(router):
@@ -206,12 +227,17 @@ def test_tls_needs_a_certificate_and_the_matching_one(tmp_path):
         conf["transport"]["link"]["tls"] = tls4
         (tmp_path / "mixed.json5").write_text(json.dumps(conf))
         mixed, sup = r.client(tmp_path / "mixed.json5"), r.identity("supervisor")
+        robot2 = r.identity("robot-2")
         heard = _collect(sup, K.all_states())
-        time.sleep(0.5)
-        mixed.put(K.state("3"), encode(_forged("3")))
-        mixed.put(K.state("4"), encode(_forged("4")))
-        time.sleep(1.0)
-        assert heard == []
+
+        def refused() -> None:
+            mixed.put(K.state("3"), encode(_forged("3")))
+            mixed.put(K.state("4"), encode(_forged("4")))
+
+        _refused_between_controls(lambda seq: robot2.put(K.state("2"),
+                                                         encode(_forged("2", seq))),
+                                  heard, refused)
+        assert {decode(p, "state").robot for p in heard} == {"2"}
     finally:
         r.close()
 
