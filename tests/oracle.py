@@ -17,6 +17,15 @@ from typing import NamedTuple
 TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 
+# The edge rules the paper leaves to the implementer, written out here on their own
+# (EQUATIONS.md, Remark 1 and finding 2; docs/architecture.md): a target slower than
+# REST_V does not travel; within REST_HOLD_RADIUS of it a robot holds its heading; a
+# robot closer than LOS_MIN to its target has no line of sight and takes λ = θ_c.
+REST_V = 1e-4  # m/s
+REST_HOLD_RADIUS = 0.02  # m
+LOS_MIN = 1e-9  # m
+COS_MIN = 1e-12  # |cos q_c| below this: the target is abeam, v_c := 0 (13)
+
 
 def wrap(a: float) -> float:
     """Angle mapped to (-π, π]."""
@@ -83,11 +92,10 @@ class Sight(NamedTuple):
 
 def line_of_sight(x_c: float, y_c: float, theta_c: float,
                   x_t: float, y_t: float, theta_t: float) -> Sight:
-    """Eq. (10)-(11): distance and line-of-sight angles (undefined at e_l = 0)."""
+    """Eq. (10)-(11): distance and line-of-sight angles; on the target (e_l < LOS_MIN)
+    the line of sight is undefined and λ := θ_c (so q_c = 0)."""
     e_l = math.hypot(x_t - x_c, y_t - y_c)  # e_l = |p_t - p_c|
-    if e_l == 0.0:
-        raise ValueError("line of sight undefined: robot exactly on its target")
-    lam = math.atan2(y_t - y_c, x_t - x_c)  # λ
+    lam = theta_c if e_l < LOS_MIN else math.atan2(y_t - y_c, x_t - x_c)  # λ
     return Sight(e_l, lam, wrap(theta_t - lam), wrap(theta_c - lam))
 
 
@@ -99,7 +107,7 @@ def rho(q_c: float, sigma: float) -> float:
 def linear_velocity(s: Sight, v_t: float, k_l: float, sigma: float) -> float:
     """Eq. (13), with v_c := 0 where cos q_c = 0."""
     cos_qc = math.cos(s.q_c)
-    if abs(cos_qc) < 1e-12:
+    if abs(cos_qc) < COS_MIN:  # abeam: ρ = 0 and cos q_c = 0
         return 0.0
     return rho(s.q_c, sigma) * (v_t * math.cos(s.q_t) + k_l * s.e_l) / cos_qc
 
@@ -124,11 +132,31 @@ class Command(NamedTuple):
     q_c: float
 
 
+def at_rest(x_c: float, y_c: float, theta_c: float, x_t: float, y_t: float, theta_t: float,
+            omega_t: float, k_l: float, k_theta: float) -> Command:
+    """A target that does not travel (finding 2: no route, so no vector field): drive to
+    the point, forwards or backwards whichever faces it (cos(θ_c - λ) >= 0: forwards),
+    then, within REST_HOLD_RADIUS, hold the target's heading and turn with it."""
+    s = line_of_sight(x_c, y_c, theta_c, x_t, y_t, theta_t)
+    facing = math.cos(theta_c - s.lam)
+    if s.e_l <= REST_HOLD_RADIUS:
+        theta_d, feed_forward = wrap(theta_t), omega_t
+    else:
+        theta_d, feed_forward = wrap(s.lam if facing >= 0.0 else s.lam + math.pi), 0.0
+    e_theta = wrap(theta_c - theta_d)
+    v_c = k_l * s.e_l * facing
+    omega_c = feed_forward - k_theta * e_theta
+    return Command(v_c, omega_c, s.e_l, e_theta, s.e_l, theta_d, s.q_t, s.q_c)
+
+
 def track(x_c: float, y_c: float, theta_c: float,
           x_t: float, y_t: float, theta_t: float, v_t: float, omega_t: float, *,
           k_d: float, k_l: float, k_theta: float, sigma: float, eps: float,
           omega_min: float) -> Command:
-    """Eqs. (2), (4)-(6), (10), (13)-(15) for one robot and a moving target."""
+    """Eqs. (2), (4)-(6), (10), (13)-(15) for one robot and a moving target; a target
+    slower than REST_V by :func:`at_rest`."""
+    if abs(v_t) < REST_V:
+        return at_rest(x_c, y_c, theta_c, x_t, y_t, theta_t, omega_t, k_l, k_theta)
     cor = centre_of_rotation(x_t, y_t, theta_t, v_t, omega_t, omega_min)  # (2)
     f = field_heading(x_c, y_c, cor, v_t, k_d)  # (4)-(6)
     e_theta = wrap(theta_c - f.theta_d)  # (10)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import random
+import zlib
 
 import numpy as np
 import oracle
@@ -63,14 +64,16 @@ def test_state_mix_covers_the_sign_cases():
     assert min(abs(s[7]) for s in states) > 1e-3
 
 
-@pytest.mark.parametrize("gains_name", sorted(GAIN_SETS))
-def test_track_matches_scalar_oracle(gains_name):
-    gains = GAIN_SETS[gains_name]
-    states = random_states(SEED + len(gains_name), N_STATES, gains.omega_min)
+def seed_of(name: str) -> int:
+    """A seed from a name's content (two names of one length get different states)."""
+    return SEED + zlib.crc32(name.encode())
+
+
+def _disagreements(states: list[tuple[float, ...]], gains: Gains) -> tuple[int, list[str]]:
+    """(states compared, descriptions of those where the law and the oracle differ)."""
     columns = [np.array(c) for c in zip(*states, strict=True)]
     law = track(*columns, gains=gains)
-    assert all(np.shape(field) == (N_STATES,) for field in law)
-
+    assert all(np.shape(field) == (len(states),) for field in law)
     failures = []
     checked = 0
     for i, state in enumerate(states):
@@ -86,8 +89,76 @@ def test_track_matches_scalar_oracle(gains_name):
         if bad:
             failures.append(f"state {i} {state}: " + ", ".join(
                 f"{n}: law {got[n]!r} oracle {getattr(want, n)!r}" for n in bad))
+    return checked, failures
+
+
+def test_gain_sets_get_different_states():
+    seeds = {seed_of(name) for name in GAIN_SETS}
+    assert len(seeds) == len(GAIN_SETS)
+
+
+@pytest.mark.parametrize("gains_name", sorted(GAIN_SETS))
+def test_track_matches_scalar_oracle(gains_name):
+    gains = GAIN_SETS[gains_name]
+    states = random_states(seed_of(gains_name), N_STATES, gains.omega_min)
+    checked, failures = _disagreements(states, gains)
     assert checked >= N_STATES - 2
     assert not failures, f"{len(failures)} of {N_STATES} disagree:\n" + "\n".join(failures[:10])
+
+
+def edge_states(seed: int, omega_min: float) -> dict[str, list[tuple[float, ...]]]:
+    """States on the law's edges, by kind: Remark 1's clamp (|ω_t| below omega_min,
+    zero of both signs included), a target at rest or turning on the spot (|v_t|
+    below REST_V, inside and outside the hold radius), the robot on its target
+    (e_l = 0 and below LOS_MIN), and the target abeam (q_c = ±π/2, cos q_c = 0)."""
+    rnd = random.Random(seed)
+    cases: dict[str, list[tuple[float, ...]]] = {k: [] for k in
+                                                 ("remark1", "at_rest", "on_target", "abeam")}
+    for _ in range(60):
+        x_t, y_t = rnd.uniform(-5, 5), rnd.uniform(-5, 5)
+        theta_t, theta_c = rnd.uniform(-4, 4), rnd.uniform(-4, 4)
+        far = 10 ** rnd.uniform(-1, 1)
+        bearing = rnd.uniform(-math.pi, math.pi)
+        x_c, y_c = x_t + far * math.cos(bearing), y_t + far * math.sin(bearing)
+        v_t = rnd.choice((-1.0, 1.0)) * rnd.uniform(0.05, 1.5)
+        omega_small = rnd.choice((0.0, -0.0, 1e-12, -1e-9, 0.5 * omega_min, -0.999 * omega_min))
+        cases["remark1"].append((x_c, y_c, theta_c, x_t, y_t, theta_t, v_t, omega_small))
+        near = rnd.choice((far, 0.5 * oracle.REST_HOLD_RADIUS, 1.5 * oracle.REST_HOLD_RADIUS))
+        rest_v = rnd.choice((0.0, -0.0, 5e-5, -9e-5))
+        rest_omega = rnd.choice((0.0, 0.3, -0.7))
+        cases["at_rest"].append((x_t + near * math.cos(bearing), y_t + near * math.sin(bearing),
+                                 theta_c, x_t, y_t, theta_t, rest_v, rest_omega))
+        offset = rnd.choice((0.0, 1e-10))
+        cases["on_target"].append((x_t + offset, y_t, theta_c, x_t, y_t, theta_t, v_t,
+                                   rnd.choice((0.4, -0.2))))
+        lam = math.atan2(y_t - y_c, x_t - x_c)
+        cases["abeam"].append((x_c, y_c, lam + rnd.choice((0.5, -0.5)) * math.pi, x_t, y_t,
+                               theta_t, v_t, rnd.choice((0.4, -0.2))))
+    return cases
+
+
+@pytest.mark.parametrize("kind", ["remark1", "at_rest", "on_target", "abeam"])
+@pytest.mark.parametrize("gains_name", sorted(GAIN_SETS))
+def test_track_matches_the_oracle_on_its_edges(gains_name, kind):
+    gains = GAIN_SETS[gains_name]
+    states = edge_states(seed_of(gains_name + kind), gains.omega_min)[kind]
+    checked, failures = _disagreements(states, gains)
+    assert checked >= len(states) - 2
+    assert not failures, f"{len(failures)} of {len(states)} disagree:\n" + "\n".join(failures[:5])
+
+
+def test_the_edge_states_are_on_the_edges():
+    """Each kind reaches its branch: otherwise the comparison above proves nothing."""
+    gains = Gains()
+    cases = edge_states(seed_of("check"), gains.omega_min)
+    want = {k: [oracle.track(*s, **gains.as_dict()) for s in v] for k, v in cases.items()}
+    assert all(abs(s[7]) < gains.omega_min for s in cases["remark1"])
+    assert {math.copysign(1.0, s[7]) for s in cases["remark1"]} == {1.0, -1.0}
+    assert all(abs(s[6]) < oracle.REST_V for s in cases["at_rest"])
+    holding = [c.e_l <= oracle.REST_HOLD_RADIUS for c in want["at_rest"]]
+    assert any(holding) and not all(holding)
+    assert all(c.e_l < oracle.LOS_MIN and c.q_c == 0.0 for c in want["on_target"])
+    assert all(c.v == 0.0 for c in want["abeam"])
 
 
 def test_track_scalar_call_matches_oracle():
