@@ -179,20 +179,18 @@ def _clock(seconds: float) -> str:
 
 # ---------------------------------------------------------------- swarm
 
-def swarm_runner() -> tuple[Callable | None, str]:
-    """``launcher.local.run_swarm`` if it exists, else (None, why not)."""
-    try:
-        from flexform.launcher.local import run_swarm
-    except ImportError as err:
-        return None, f"launcher.local.run_swarm is not available ({err})"
+def swarm_runner() -> tuple[Callable, str]:
+    """``launcher.local.run_swarm``, imported on first use (it brings Zenoh), and "".
+
+    A broken import raises: the swarm runner is part of the package, so its
+    absence is a bug to see, never a reason to skip the swarm trials."""
+    from flexform.launcher.local import run_swarm
     return run_swarm, ""
 
 
 def run_swarm_trials(spec: ExperimentSpec, trials: Sequence[Trial], store: ResultsStore,
                      out: Path, progress: Progress) -> int:
-    run_swarm, why = swarm_runner()
-    if run_swarm is None:
-        raise SpecError(f"--runner swarm: {why}")
+    run_swarm, _ = swarm_runner()
     ran = 0
     for trial in trials:
         if trial.id in store.done():
@@ -245,14 +243,10 @@ def run_experiment(spec: ExperimentSpec, out: Path, *, jobs: int = 1, runner: st
         if swarm_subset is not None:
             swarm_trials = _first_points_swarm(spec, swarm_subset)
         if swarm_trials:
-            runner, why = swarm_runner()
-            if runner is None:
-                swarm_note = f"skipped: {why}"
-            else:
-                n = run_swarm_trials(spec, swarm_trials, store, out,
-                                     Progress(len(swarm_trials), f"{spec.name} (swarm)", quiet))
-                swarm_note = (f"{len(swarm_trials)} trial(s) as real processes in lockstep, "
-                              f"{n} run now")
+            n = run_swarm_trials(spec, swarm_trials, store, out,
+                                 Progress(len(swarm_trials), f"{spec.name} (swarm)", quiet))
+            swarm_note = (f"{len(swarm_trials)} trial(s) as real processes in lockstep, "
+                          f"{n} run now")
     else:
         trials = spec.trials("swarm")
         ran = run_swarm_trials(spec, trials, store, out, Progress(len(trials), spec.name, quiet))

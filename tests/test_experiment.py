@@ -16,7 +16,7 @@ import pytest
 
 from flexform.cli import main as cli_main
 from flexform.experiment.metrics import metric_columns, recovery_times
-from flexform.experiment.run import run_experiment, swarm_runner
+from flexform.experiment.run import run_experiment
 from flexform.experiment.spec import burst_params, load_spec
 from flexform.experiment.store import PARAM_COLUMNS, columns
 
@@ -128,8 +128,6 @@ latency = [0.1]
 
 @pytest.mark.slow
 def test_engine_and_swarm_give_the_same_metrics(tmp_path):
-    if swarm_runner()[0] is None:
-        pytest.skip(f"no distributed swarm: {swarm_runner()[1]}")
     out = tmp_path / "out"
     run_experiment(load_spec(_agreement_spec(tmp_path)), out, jobs=1, quiet=True, report=False)
     header, rows = read_rows(out / "results.csv")
