@@ -115,10 +115,13 @@ class Fault:
     #: (a 5 s cut is 5 s of the network's time, however late the sim clock runs)
     after: float | None = None
 
-    def due(self, t: float, previous_wall: float | None) -> bool:
+    def due(self, t: float, previous_wall: float | None, now: float | None = None) -> bool:
+        """Due at sim time ``t``; a fault that follows another by ``after`` seconds is due
+        by wall time (``now``, default the clock) since ``previous_wall``."""
         if self.after is None:
             return t >= self.at
-        return previous_wall is not None and time.time() - previous_wall >= self.after
+        wall = time.time() if now is None else now
+        return previous_wall is not None and wall - previous_wall >= self.after
 
 
 @dataclass

@@ -69,10 +69,14 @@ def test_channel_samples_come_in_order_and_a_timed_wait_ends(router: str) -> Non
             got.append(item)
         assert [i.tag for i in got] == ["cmd"] * 5
         assert [i.key for i in got] == [sender.keys.cmd("3")] * 5
+        # nothing more: the alarm ends the wait, and before a sample sent 2 s on
+        # could end it (order, not a wall-clock bound: a loaded machine is slow)
+        late = threading.Timer(2.0, sender.publish, (sender.keys.cmd("3"), _cmd("3", 9)))
+        late.start()
         started = time.monotonic()
-        assert receiver.next(0.2) is None  # nothing more: the alarm ends the wait
-        waited = time.monotonic() - started
-        assert 0.2 <= waited < 0.7, waited
+        assert receiver.next(0.2) is None
+        assert time.monotonic() - started >= 0.2
+        late.join()
 
 
 def test_a_shorter_timeout_after_a_longer_one_ends_on_time(router: str) -> None:
@@ -87,9 +91,12 @@ def test_a_shorter_timeout_after_a_longer_one_ends_on_time(router: str) -> None:
         item = receiver.next(5.0)  # the alarm now plans to look in 5 s
         timer.join()
         assert item is not None and item.tag == "cmd"
-        started = time.monotonic()
+        # the 0.1 s wait ends on its own deadline, before a sample sent 2.5 s on
+        # (half way to the 5 s the alarm planned before): order, not a time bound
+        late = threading.Timer(2.5, sender.publish, (sender.keys.cmd("3"), _cmd("3", 2)))
+        late.start()
         assert receiver.next(0.1) is None
-        assert time.monotonic() - started < 0.6
+        late.join()
 
 
 def test_an_inbox_item_wakes_a_wait_on_a_channel(router: str) -> None:

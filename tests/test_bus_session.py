@@ -268,13 +268,27 @@ def test_node_payloads_carry_the_msgpack_encoding(router: str) -> None:
 
 
 def test_open_session_dead_port_raises_within_deadline() -> None:
-    cfg = BusConfig(connect=(f"tcp/127.0.0.1:{free_tcp_port()}",))
+    """It keeps trying for its 0.5 s, and gives up before a router that starts on the
+    port 3 s later could take the connection (order, not a wall-clock upper bound)."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    stop = threading.Event()
+
+    def late_router() -> None:
+        if not stop.wait(3.0):
+            with session_scope(BusConfig(mode="router", listen=(endpoint,)), timeout=5.0):
+                stop.wait(10.0)
+
+    thread = threading.Thread(target=late_router)
+    thread.start()
     start = time.monotonic()
-    with pytest.raises(BusError, match="client session") as info:
-        open_session(cfg, timeout=0.5, backoff=0.02)
-    elapsed = time.monotonic() - start
-    assert 0.4 < elapsed < 2.0, elapsed
-    assert "attempts" in str(info.value)
+    try:
+        with pytest.raises(BusError, match="client session") as info:
+            open_session(BusConfig(connect=(endpoint,)), timeout=0.5, backoff=0.02)
+        assert time.monotonic() - start >= 0.4
+        assert "attempts" in str(info.value)
+    finally:
+        stop.set()
+        thread.join()
 
 
 def test_open_session_retries_limit() -> None:

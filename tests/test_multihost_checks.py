@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from flexform.launcher import netns
@@ -73,7 +72,7 @@ def test_every_host_carries_its_kernel_settings(tmp_path: Path) -> None:
 def test_a_heal_is_due_by_wall_time_after_the_cut_however_the_sim_clock_runs() -> None:
     cut, heal = plan_runs(["partition"], ROOT / "x.toml", [], cut=5.0)[0][1].faults
     assert cut.due(12.0, None) and not cut.due(11.9, None)
-    now = time.time()
-    assert not heal.due(99.0, now - 4.9)  # the sim clock ran ahead: still cut
-    assert heal.due(13.0, now - 5.1)  # the sim clock lags: healed on time
-    assert not heal.due(99.0, None)  # never before the cut itself
+    cut_at = 1000.0  # wall time of the cut; the clock is given, never read
+    assert not heal.due(99.0, cut_at, now=cut_at + 4.9)  # the sim clock ran ahead: still cut
+    assert heal.due(13.0, cut_at, now=cut_at + 5.1)  # the sim clock lags: healed on time
+    assert not heal.due(99.0, None, now=cut_at + 60)  # never before the cut itself
