@@ -90,7 +90,7 @@ def test_a_run_gives_its_metrics_verdict_and_dataframe():
     assert robot4["settled_max_e_l"] == pytest.approx(run.verdict.worst_e_l["4"], abs=0.2)
     assert run.converged is True and run.verdict.text.startswith("formation converged")
     assert flexform.simulate(flexform.with_duration(sc, 5.0)).converged is None  # too short
-    pd = pytest.importorskip("pandas")
+    import pandas as pd  # the dev extra has it: make installs it
     df = run.to_pandas()
     assert isinstance(df, pd.DataFrame) and len(df) == 2 * 3000 * 4
     row = df[(df.trial == 1) & (df.robot == "3")].iloc[100]

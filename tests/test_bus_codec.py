@@ -145,7 +145,8 @@ def test_reference_state_is_zero_target() -> None:
 
 
 def test_zbytes_payload_accepted() -> None:
-    zenoh = pytest.importorskip("zenoh")
+    import zenoh
+
     assert decode(zenoh.ZBytes(encode(STATE))) == STATE
 
 

@@ -18,11 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml  # the dev extra has it: make installs it
 
-yaml = pytest.importorskip("yaml")
-
-from flexform.cli.main import build_parser  # noqa: E402
-from flexform.scenarios import load_scenario  # noqa: E402
+from flexform.cli.main import build_parser
+from flexform.scenarios import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "docker-compose.yml"

@@ -18,8 +18,6 @@ from flexform.faults.links import LinkFault
 from flexform.recording import rerun_log as rl
 from flexform.scenarios import ProcessFault, load_scenario
 
-pytest.importorskip("rerun")
-
 ROOT = Path(__file__).resolve().parents[1]
 S1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 DURATION = 5.0
