@@ -23,9 +23,35 @@ def test_uniform_is_a_pure_function_of_its_inputs():
     a = uniform(SEED, 7, 9, np.arange(1000), 3)
     b = uniform(SEED, 7, 9, np.arange(1000), 3)
     assert np.array_equal(a, b)
-    # pinned values: every process (agents, engine, replays) must draw the same numbers
-    assert float(uniform(1, 2, 3, 4, 5)) == 0.39818556949202677
-    assert float(uniform(0)) == 0.8833108082136426
+
+
+def _splitmix_chain(seed: int, *keys: int) -> float:
+    """U(seed, keys) as faults/rng.py's docstring defines it, written out on its own
+    with SplitMix64's published constants: the state starts as mix(seed + golden),
+    each key is mixed in as mix(state ^ (key + golden)), and the top 53 bits of the
+    last state are the number."""
+    mask, golden = 2**64 - 1, 0x9E3779B97F4A7C15
+
+    def mix(z: int) -> int:  # SplitMix64's finaliser (Steele, Lea & Flood 2014)
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        return z ^ (z >> 31)
+
+    state = mix((seed + golden) & mask)
+    for key in keys:
+        state = mix(state ^ ((key + golden) & mask))
+    return (state >> 11) / 2**53
+
+
+def test_uniform_is_splitmix64():
+    """The numbers every process (agents, engine, replays) must draw: SplitMix64's
+    published first output for seed 0 is 0xE220A8397B1DCDAF (the reference
+    implementation's test vector), and a chain of keys is the definition above."""
+    assert float(uniform(0)) == (0xE220A8397B1DCDAF >> 11) / 2**53
+    for seed, *keys in [(1, 2, 3, 4, 5), (2**32 - 1, 0), (7, 2**63, 1)]:
+        assert float(uniform(seed, *keys)) == _splitmix_chain(seed, *keys)
+        arrays = uniform(np.array([seed]), *(np.array([k], dtype=np.uint64) for k in keys))
+        assert float(arrays[0]) == _splitmix_chain(seed, *keys)
 
 
 def test_uniform_depends_on_every_input():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import oracle
 import pytest
 
 from flexform.agent.process import Agent
@@ -66,9 +67,16 @@ def test_agent_tracks_its_upstream_and_answers_its_status() -> None:
     assert state.ref_v == 0.5 and math.isclose(state.target_x, 0.5 * scenario.dt, abs_tol=1e-12)
     target = RefState(state.target_x, state.target_y, state.target_theta, state.ref_v,
                       state.ref_omega)
+    # the plumbing: the command on the wire is what the agent's own control step gives
+    # for the target it reports (the same function, so this checks the wiring only)
     expected = control_step(x, y, theta, target, True, scenario.gains)
     assert math.isclose(cmd.v, float(expected.v), abs_tol=1e-12)
     assert math.isclose(cmd.omega, float(expected.omega), abs_tol=1e-12)
+    # the law: the same command from the scalar oracle, written from EQUATIONS.md alone
+    want = oracle.track(x, y, theta, *target, **scenario.gains.as_dict())
+    assert math.isclose(cmd.v, want.v, rel_tol=1e-12, abs_tol=1e-12), (cmd.v, want.v)
+    assert math.isclose(cmd.omega, want.omega, rel_tol=1e-12, abs_tol=1e-12), (cmd.omega,
+                                                                                 want.omega)
     (status_bytes,) = driver.query(bus.keys.status("1"))
     status = decode(status_bytes, "status", "1")
     assert isinstance(status, StatusMsg) and status.data_keys == (bus.keys.reference(),)

@@ -229,8 +229,11 @@ def test_up_leaves_no_child_behind(tmp_path, interrupt):
     out = early + out
     assert wait_until(lambda: not _children_of_swarm(tag), timeout=10), \
         (_children_of_swarm(tag), out.decode())
-    if not interrupt:
-        assert proc.returncode in (0, 1), out.decode()
+    if interrupt:
+        assert proc.returncode == 130, out.decode()  # what a user's Ctrl-C gets
+    else:  # 4 s is too short to judge convergence: not judged is exit 0
+        assert proc.returncode == 0, out.decode()
+        assert b"convergence not judged" in out, out.decode()
         assert (tmp_path / "run" / "metrics.json").exists()
 
 
