@@ -36,6 +36,7 @@ from typing import Any
 import zenoh
 
 from flexform.bus.keys import Keys
+from flexform.errors import RunFailedError, UsageError
 
 ZENOH_MODES = ("peer", "client", "router")
 """Zenoh session modes."""
@@ -61,8 +62,21 @@ _ENDPOINT_RE = re.compile(
 )
 
 
-class BusError(RuntimeError):
-    """The bus could not be reached or configured."""
+class BusError(RunFailedError):
+    """The bus could not be reached or configured (the CLI prints it in one line, exit 1)."""
+
+
+class BadConfigError(UsageError, ValueError):
+    """A zenoh config file that zenoh cannot read (the CLI prints it in one line, exit 2)."""
+
+
+#: where zenoh's Rust code raised, as its error texts append it: " at /path/x.rs:12."
+_RUST_PLACE = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+
+
+def zenoh_reason(err: BaseException) -> str:
+    """A zenoh error as a user reads it: the message without the Rust source paths."""
+    return _RUST_PLACE.sub("", str(err)).strip()
 
 
 def validate_endpoint(endpoint: str, *, listen: bool = False) -> str:
@@ -275,7 +289,8 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         try:
             conf = zenoh.Config.from_file(cfg.config_file)
         except zenoh.ZError as exc:
-            raise ValueError(f"bad zenoh config file {cfg.config_file!r}: {exc}") from exc
+            raise BadConfigError(f"bad zenoh config file {cfg.config_file}: "
+                                 f"{zenoh_reason(exc)}") from None
     else:
         conf = zenoh.Config()
     listen = cfg.listen or ((PEER_LISTEN,) if cfg.mode == "peer" else ())
@@ -325,7 +340,8 @@ def open_session(
         time.sleep(min(delay, remaining))
     raise BusError(
         f"could not open a zenoh {cfg.mode} session (connect={list(cfg.connect or ())}, "
-        f"listen={list(cfg.listen or ())}) after {attempt} attempts in {timeout:g} s: {last_error}"
+        f"listen={list(cfg.listen or ())}) after {attempt} attempts in {timeout:g} s: "
+        f"{zenoh_reason(last_error) if last_error else 'no attempt'}"
     )
 
 

@@ -13,7 +13,7 @@ from flexform.bus.session import add_time_mode_argument, free_tcp_port, install_
 from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
 from flexform.cli.summary import summary
 from flexform.errors import UsageError
-from flexform.launcher.local import run_swarm
+from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario, with_duration
@@ -96,6 +96,7 @@ def main(config: UpConfig) -> int:
         scenario = scenario.replace(seed=config.seed)
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
+    check_port_free(endpoint)  # before anything is printed or started
     held = wants_hold(config.low_latency)
     print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
           f"or flexform formation set --connect {endpoint} --swarm {config.swarm}); low "

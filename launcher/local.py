@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -30,7 +32,7 @@ from flexform.bus.session import (
     express_from_env,
     free_tcp_port,
 )
-from flexform.errors import UsageError
+from flexform.errors import RunFailedError, UsageError
 from flexform.launcher.tuning import low_latency as low_latency_request
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.scenarios import Scenario, to_toml
@@ -55,6 +57,7 @@ class LocalProcesses:
         self.scenario_file, self.endpoint, self.time_mode = scenario_file, endpoint, time_mode
         self.log_dir, self.swarm, self.keydir, self.mesh = log_dir, swarm, keydir, mesh
         self.children: dict[str, subprocess.Popen] = {}
+        self.killed: set[str] = set()  #: children stopped on purpose (faults, the end)
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def _argv(self, name: str) -> list[str]:
@@ -70,17 +73,47 @@ class LocalProcesses:
             return [*base, "world", *common]
         return [*base, "agent", "--robot", name, *common]
 
+    def log_path(self, name: str) -> Path:
+        return self.log_dir / f"{'agent-' + name if name not in ('router', 'world') else name}.log"
+
     def spawn(self, name: str) -> None:
-        log = (self.log_dir / f"{'agent-' + name if name not in ('router', 'world') else name}"
-               f".log").open("ab")
+        log = self.log_path(name).open("ab")
         self.children[name] = subprocess.Popen(
             self._argv(name), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             preexec_fn=_die_with_parent)
+        self.killed.discard(name)
         log.close()
+
+    def failure(self) -> str | None:
+        """One line naming a child that exited on its own (not by a fault or at the
+        end), with the error line of its log; None while every child runs."""
+        for name, child in self.children.items():
+            code = child.poll()
+            if code is not None and name not in self.killed:
+                who = f"the {name}" if name in ("router", "world") else f"agent {name}"
+                return (f"{who} exited (status {code}): {error_line(self.log_path(name))} "
+                        f"(log: {self.log_path(name)})")
+        return None
+
+    def wait_for_router(self, timeout: float = 20.0) -> None:
+        """Until the router accepts connections; a router that exits first (a bad
+        config) is a one-line RunFailedError within about 0.1 s of its exit."""
+        host, _, port = self.endpoint.split("/", 1)[1].rpartition(":")
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if (why := self.failure()) is not None:
+                raise RunFailedError(why)
+            with contextlib.suppress(OSError), socket.create_connection(
+                    (host.strip("[]"), int(port)), timeout=0.2):
+                return
+            time.sleep(0.05)
+        raise RunFailedError(f"the router did not listen on {self.endpoint} within "
+                             f"{timeout:g} s (log: {self.log_path('router')})")
 
     # ProcessControl
     def kill(self, target: str) -> None:
         child = self.children.get(target)
+        self.killed.add(target)
         if child is not None and child.poll() is None:
             child.kill()
             child.wait()
@@ -101,6 +134,7 @@ class LocalProcesses:
 
     def stop_all(self, grace: float = 5.0) -> None:
         """SIGCONT + SIGTERM everyone, wait, then SIGKILL what is left."""
+        self.killed.update(self.children)
         for child in self.children.values():
             if child.poll() is None:
                 child.send_signal(signal.SIGCONT)
@@ -112,6 +146,35 @@ class LocalProcesses:
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait()
+
+
+#: the last line of a traceback, or a CLI's one-line error
+_ERROR_LINE = re.compile(r"^(flexform \w+: error: .*|[A-Za-z_.]*(Error|Exception|Exit)\b.*)$")
+
+
+def error_line(log: Path) -> str:
+    """The line of a child's log that says why it stopped: its one-line error or the
+    last line of its traceback; else its last line ("no output" if empty)."""
+    try:
+        lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    for line in reversed(lines):
+        if _ERROR_LINE.match(line):
+            return line
+    return lines[-1] if lines else "no output"
+
+
+def check_port_free(endpoint: str) -> None:
+    """A one-line UsageError if ``endpoint``'s port is taken on its loopback address."""
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((host, int(port)))
+        except OSError as err:
+            raise UsageError(f"--router {endpoint}: {host}:{port} is in use ({err.strerror}): "
+                             f"another router or program listens there; choose another port, "
+                             f"or leave --router out for a free one") from None
 
 
 class Progress:
@@ -188,8 +251,10 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)
     result = None
+    check_port_free(endpoint)
     try:
         procs.spawn("router")
+        procs.wait_for_router()
         own = str(keydir.process_config("supervisor")) if keydir else None
         node = Node(BusConfig(mode="peer" if mesh else "client", connect=(endpoint,), swarm=swarm,
                               express=express_from_env(), config_file=own), open_timeout=20)

@@ -35,6 +35,7 @@ from flexform.bus.codec import (
 from flexform.bus.keys import parse_robot_key
 from flexform.bus.node import DELETE, Inbound, Node, update_alive
 from flexform.control.uplink import COUNTERS
+from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.scenarios import ProcessFault, Scenario, ScenarioError, start_plan_args
 from flexform.supervisor.live import LiveControl
@@ -54,6 +55,8 @@ class ProcessControl(Protocol):
     def restart(self, target: str) -> None: ...
     def pause(self, target: str, duration: float) -> None: ...
     def resume(self, target: str) -> None: ...
+    def failure(self) -> str | None:
+        """One line naming a process that exited on its own, or None (unknown: None)."""
 
 
 class BusProcessControl:
@@ -65,6 +68,9 @@ class BusProcessControl:
 
     def _plan(self, command: str, **args: object) -> None:
         self.node.publish(self.node.keys.plan(), PlanMsg(command=command, args=dict(args)))
+
+    def failure(self) -> str | None:
+        return None  # containers: their orchestrator reports and restarts them
 
     def kill(self, target: str) -> None:
         self._plan("kill", robot=target)
@@ -377,6 +383,10 @@ class Supervisor:
             item = self.node.next(0.5)
             if item is not None:
                 self.handle(item)
+            if self.tick < 0 and (why := self.procs.failure()) is not None:
+                # before tick 0 the world waits for every agent: a process that died
+                # at start-up would keep everyone waiting, so name it and stop
+                raise RunFailedError(f"the swarm did not start: {why}")
         # each subscription has its own zenoh thread, so the last tick's states
         # and truth may come after the clock's end
         deadline = time.monotonic() + stop_after
