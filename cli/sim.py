@@ -50,12 +50,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sim", help="run a scenario in process (batched over seeds) and write its results",
         description="Run SCENARIO with the in-process engine and write trajectory.csv, "
-                    "metrics.json, routes.png and errors.png into DIR. Prints, per robot, the "
-                    "largest distance and orientation errors in the settled windows (the last "
-                    "2 s before each change, from 20 s on).")
+                    "metrics.json, routes.png, errors.png and run.rrd into DIR. Prints, per "
+                    "robot, the largest distance and orientation errors in the settled windows "
+                    "(the last 2 s before each change, from 20 s on), and the verdict: exit 0 "
+                    "when the formation converged (every robot within 0.15 m and 0.1 rad, the "
+                    "lockstep tolerance: the engine is lockstep) or the run is too short to "
+                    "judge, 1 when it did not converge.")
     p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (TOML)")
-    p.add_argument("--out", type=output_dir, required=True, metavar="DIR",
-                   help="output directory (created if needed)")
+    p.add_argument("--out", type=output_dir, default="runs/sim", metavar="DIR",
+                   help="output directory, created if needed (default runs/sim)")
     p.add_argument("--seed", type=whole(0), metavar="N",
                    help="seed of the first trial (default: the scenario's)")
     p.add_argument("--duration", type=positive_float, metavar="S",
@@ -121,8 +124,9 @@ def main(config: SimConfig) -> int:
     elapsed = time.monotonic() - started
     paths = write_run(result, config.out)
     paths["recording"] = save_run(result, config.out, config.viewer)
+    text, ok = summary(result, "lockstep")  # the engine's time is lockstep's
     if not config.quiet:
-        print(summary(result)[0])
+        print(text)
         print(f"simulated in {elapsed:.1f} s; wrote {', '.join(str(p) for p in paths.values())}",
               file=sys.stderr)
-    return 0
+    return 0 if ok else 1

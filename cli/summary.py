@@ -13,25 +13,26 @@ def _fmt(value: float | None) -> str:
     return "n/a" if value is None or math.isnan(value) else f"{value:.3f}"
 
 
-def summary(result: EngineResult, time_mode: str | None = None) -> tuple[str, bool]:
+def summary(result: EngineResult, time_mode: str) -> tuple[str, bool]:
     """Per robot: settled max e_l and e_θ (worst over the trials of a batch) and the
-    receive counters (summed over trials); with ``time_mode``, a verdict line judged by
-    CONVERGENCE_TOLERANCE[time_mode]. Returns the text and whether it converged."""
+    receive counters (summed over trials), and the verdict line judged by
+    CONVERGENCE_TOLERANCE[time_mode] (analysis/verdict.py). Returns the text and
+    False only when the formation did not converge (a run too short to judge: True),
+    so ``flexform sim``, ``up`` and ``supervisor`` exit alike."""
     trials = [compute_metrics(result, b) for b in range(len(result.seeds))]
     seeds = f"{trials[0]['seed']}" + (f"..{trials[-1]['seed']}" if len(trials) > 1 else "")
     windows = trials[0]["settled_windows"] or "none (run too short)"
-    worst = f" (worst of {len(trials)} trials)" if len(trials) > 1 else ""
+    worst = (f"  (errors: worst of {len(trials)} trials; recv, drop, stale: their sum)"
+             if len(trials) > 1 else "")
     lines = [f"scenario {trials[0]['scenario']}, seed(s) {seeds}, settled windows {windows}",
              f"{'robot':>6} {'settled max e_l [m]':>20} {'settled max e_θ [rad]':>22} "
              f"{'recv':>7} {'drop':>6} {'stale':>6}{worst}"]
-    verdict = judge(trials, result.ids, time_mode or "lockstep")
+    verdict = judge(trials, result.ids, time_mode)
     for i, rid in enumerate(result.ids):
         count = {k: int(result.counters[k][:, i].sum()) if k in result.counters else 0
                  for k in ("received", "dropped", "stale")}
         lines.append(f"{rid:>6} {_fmt(verdict.worst_e_l[rid]):>20} "
                      f"{_fmt(verdict.worst_e_theta[rid]):>22} {count['received']:>7} "
                      f"{count['dropped']:>6} {count['stale']:>6}")
-    if time_mode is None:
-        return "\n".join(lines), bool(verdict.converged)
     lines.append(verdict.text)
     return "\n".join(lines), verdict.converged is not False

@@ -61,7 +61,7 @@ def main(config: SupervisorConfig) -> int:
             recorder.close(stop_viewer=True)
     if out_dir is not None:
         print(f"flexform supervisor: wrote {out_dir}", file=sys.stderr)
-    text, ok = summary(result, "realtime")
+    text, ok = summary(result, config.time_mode)
     print(text, flush=True)
     return 0 if ok else 1
 

@@ -121,10 +121,11 @@ def test_wrong_flags_exit_2(tmp_path, capsys, args):
     assert "error" in capsys.readouterr().err
 
 
-def test_missing_out_exits_2(capsys):
+def test_a_missing_scenario_exits_2(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["sim", str(S1)])
+        main(["sim"])
     assert exc.value.code == 2
+    assert "SCENARIO" in capsys.readouterr().err
 
 
 def test_duration_below_dt_is_one_line(tmp_path, capsys):
@@ -202,3 +203,22 @@ def test_duration_too_long_says_at_most(tmp_path: Path, capsys) -> None:
     assert main(["sim", str(S1), "--out", str(tmp_path), "--duration", "1e12"]) == 2
     err = capsys.readouterr().err.strip()
     assert "duration: must be at most 100000 s" in err and len(err.splitlines()) == 1
+
+
+def test_sim_judges_convergence_like_up(tmp_path, capsys):
+    """The same verdict line and exit codes as ``flexform up``: 0 converged (or too short
+    to judge), 1 not converged; the engine is judged by the lockstep tolerance."""
+    assert run_cli(S1, "--out", tmp_path / "a") == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "formation converged (tolerance e_l <= 0.15 m, e_θ <= 0.1 rad)")
+    reversal = ROOT / "scenarios" / "turn-reversal-column.toml"  # column = "paper"
+    assert run_cli(reversal, "--out", tmp_path / "b") == 1
+    assert "formation did NOT converge" in capsys.readouterr().out
+    assert run_cli(S1, "--out", tmp_path / "c", "--duration", "5") == 0
+    assert "convergence not judged" in capsys.readouterr().out
+
+
+def test_sim_writes_to_runs_sim_by_default(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run_cli(S1, "--duration", "0.5", "--quiet") == 0
+    assert (tmp_path / "runs" / "sim" / "metrics.json").exists()
