@@ -32,6 +32,7 @@ from flexform.bus.codec import (
     StatusMsg,
     try_decode,
 )
+from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import DELETE, BusNode, Inbound, Node, update_alive
 from flexform.bus.outbound import cmd_msg, state_msg
 from flexform.bus.session import (
@@ -39,7 +40,6 @@ from flexform.bus.session import (
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
-    run_until_signal,
 )
 from flexform.control.command import command, route_slots
 from flexform.control.formation import HopChain
@@ -394,9 +394,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="One robot's agent: hears only its upstream over Zenoh, "
                                    "tracks its formation point with the vector-field law.")
     p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
-    p.add_argument("--robot", required=True, help="robot id (from the scenario)")
+    p.add_argument("--robot", required=True, metavar="ID", help="robot id (from the scenario)")
     add_time_mode_argument(p)
-    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="override the scenario's seed")
     add_bus_arguments(p)
     p.set_defaults(func=from_args)
 

@@ -7,7 +7,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from flexform.bus.session import install_signal_handlers
+from flexform.bus.lifecycle import install_signal_handlers
 from flexform.cli.args import output_dir, whole
 from flexform.experiment.executor import Executor
 from flexform.experiment.run import DEFAULT_OUT_ROOT, RUNNERS, run_experiment
@@ -70,10 +70,10 @@ def add_parser(subparsers) -> None:
                     "and process faults x seeds, in the batched engine, with resume; write "
                     "results.csv, figures and report.md.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the experiment spec")
-    p.add_argument("--out", type=output_dir,
+    p.add_argument("--out", type=output_dir, metavar="DIR",
                    help="output directory (default runs/experiments/<name>; with "
                         "--regenerate-docs the root of the runs)")
-    p.add_argument("--jobs", type=whole(0), default=1,
+    p.add_argument("--jobs", type=whole(0), default=1, metavar="N",
                    help="worker processes for engine batches (default 1)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--cluster", metavar="local:N",
@@ -90,7 +90,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--regenerate-docs", action="store_true",
                    help="run every spec under --specs and rewrite docs/experiments.md")
-    p.add_argument("--specs", default="scenarios/experiments",
+    p.add_argument("--specs", default="scenarios/experiments", metavar="DIR",
                    help="folder of specs for --regenerate-docs")
-    p.add_argument("--docs", default="docs", help="docs folder for --regenerate-docs")
+    p.add_argument("--docs", default="docs", metavar="DIR",
+                   help="docs folder for --regenerate-docs")
     p.set_defaults(func=from_args)

@@ -25,21 +25,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Set or clear link faults on a running swarm (applied by "
                                    "the receiving agents from the moment they hear it).")
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    s = actions.add_parser("set", help="add a link fault")
+    s = actions.add_parser(
+        "set", help="add a link fault",
+        description="Add a fault to directed links of a running swarm: every agent on the "
+                    "receiving end applies it to what it hears from the moment the fault "
+                    "reaches it, until --for runs out or `flexform faults clear`. Several "
+                    "faults on one link combine (drops independently, latencies add).")
     s.add_argument("--link", default="*->*", help="directed link 'src->dst', * for any "
                                                    "(default *->*)")
-    s.add_argument("--drop", type=float, default=0.0, help="drop probability 0..1")
-    s.add_argument("--latency", type=float, default=0.0, help="added delay [s]")
-    s.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter [s]")
-    s.add_argument("--duplicate", type=float, default=0.0, help="duplication probability")
-    s.add_argument("--reorder", type=float, default=0.0, help="reordering probability")
+    s.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop probability 0..1")
+    s.add_argument("--latency", type=float, default=0.0, metavar="S", help="added delay [s]")
+    s.add_argument("--jitter", type=float, default=0.0, metavar="S", help="± uniform jitter [s]")
+    s.add_argument("--duplicate", type=float, default=0.0, metavar="P",
+                   help="duplication probability 0..1")
+    s.add_argument("--reorder", type=float, default=0.0, metavar="P",
+                   help="reordering probability 0..1")
     s.add_argument("--down", action="store_true", help="link down (drop everything)")
-    s.add_argument("--for", dest="duration", type=float, default=None,
+    s.add_argument("--for", dest="duration", type=float, default=None, metavar="S",
                    help="seconds until the fault ends by itself (default: until cleared)")
     s.add_argument("--revision", type=int, default=None, help=argparse.SUPPRESS)
     add_bus_arguments(s)
     s.set_defaults(func=from_args)
-    c = actions.add_parser("clear", help="remove every runtime link fault")
+    c = actions.add_parser(
+        "clear", help="remove every runtime link fault",
+        description="Remove every link fault set with `flexform faults set` (the scenario's "
+                    "own scheduled faults stay).")
     add_bus_arguments(c)
     c.set_defaults(func=from_args)
 

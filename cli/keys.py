@@ -40,19 +40,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "the configs are DIR as given: run the processes from the same directory.")
     init.add_argument("dir", type=Path, metavar="DIR",
                       help="folder to write (made 0700, files 0600)")
-    init.add_argument("--scenario", type=Path, required=True,
+    init.add_argument("--scenario", type=Path, required=True, metavar="SCENARIO",
                       help="scenario TOML file (robots, hierarchy)")
-    init.add_argument("--swarm", default="default", help="swarm name, the key prefix")
+    init.add_argument("--swarm", default="default", metavar="NAME",
+                      help="swarm name, the key prefix (default 'default')")
     init.add_argument("--tls", action="store_true",
                       help="configs use mutual TLS (connect with tls/HOST:PORT endpoints); "
                            "the access control then also checks each certificate's name")
     init.add_argument("--host", action="append", default=None, metavar="HOST",
                       help="IP or DNS name clients use to reach the router, for its "
                            "certificate (repeatable; default 127.0.0.1)")
-    init.add_argument("--endpoint", default=None,
+    init.add_argument("--endpoint", default=None, metavar="ENDPOINT",
                       help=f"router endpoint written into observer.json5 (default "
                            f"{DEFAULT_ENDPOINT}, tls/ with --tls)")
-    init.add_argument("--days", type=whole(1), default=CERT_DAYS,
+    init.add_argument("--days", type=whole(1), default=CERT_DAYS, metavar="N",
                       help=f"certificate validity, days (default {CERT_DAYS})")
     init.add_argument("--force", action="store_true",
                       help="replace credentials already in DIR (rotation)")

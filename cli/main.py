@@ -13,6 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from flexform import __version__
 from flexform.errors import RunFailedError, UsageError
 
 #: command -> the module that provides it (``add_parser``), in the order --help lists them
@@ -39,6 +40,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="flexform",
         description="Hierarchical vector-field formation control (Kwon & Chwa 2012) for "
                     "wheeled mobile robots: in-process simulation and a real swarm over Zenoh.")
+    parser.add_argument("--version", action="version", version=f"flexform {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module in COMMANDS.items():
         if command in COMMANDS and name != command:

@@ -11,26 +11,58 @@ until the reply arrives without being applied twice.
 from __future__ import annotations
 
 import random
+import socket
 import time
 from typing import Any
 
 from flexform.bus.codec import Counters, InvalidMessage, OperatorMsg, RequestMsg, try_decode
 from flexform.bus.node import Node
-from flexform.bus.session import BusConfig
+from flexform.bus.session import BusConfig, BusError
 
 #: how often an unanswered request is sent again [s]
 RESEND_EVERY = 0.5
+
+
+#: what a secure swarm's operator needs (flexform up --secure writes it)
+SECURE_HINT = ("a secure swarm takes requests only from the operator identity: "
+               "--config OUT/keys/operator.json5 (docs/security.md)")
 
 
 class NoSupervisorError(RuntimeError):
     """No supervisor answered (wrong endpoint or swarm name, or the run is over)."""
 
 
+def _listening(endpoint: str) -> bool:
+    """Whether something accepts TCP connections at a tcp/ or tls/ endpoint."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return False
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=1.0).close()
+    except OSError:
+        return False
+    return True
+
+
+def open_operator_node(cfg: BusConfig, open_timeout: float) -> Node:
+    """The operator's session. A router that is up but refuses the session (a secure
+    swarm's authentication) is said at once, not after ``open_timeout`` of retries."""
+    try:
+        return Node(cfg, open_timeout=0.0)
+    except BusError:
+        if any(_listening(e) for e in cfg.connect or ()):
+            raise BusError(f"the router at {', '.join(cfg.connect or ())} is up but refused "
+                           f"this session (wrong or missing credentials?): "
+                           f"{SECURE_HINT}") from None
+    return Node(cfg, open_timeout=open_timeout)  # not up yet: wait for it
+
+
 class Operator:
     """A bus session that talks to the supervisor of one swarm. Close it (or ``with``)."""
 
     def __init__(self, cfg: BusConfig, open_timeout: float = 5.0) -> None:
-        self.node = Node(cfg, open_timeout=open_timeout)
+        self.node = open_operator_node(cfg, open_timeout)
         self.node.subscribe("operator", self.node.keys.operator())
         self.counters = Counters()
         self.status: OperatorMsg | None = None  #: the newest message heard
@@ -72,9 +104,15 @@ class Operator:
                 for msg in self.poll(left):
                     if msg.id == request.id:
                         return msg
-        raise NoSupervisorError(f"no supervisor of swarm {self.node.keys.swarm!r} answered within "
-                           f"{timeout:g} s (is the run still going, and --connect/--swarm "
-                           f"right?)")
+        swarm = self.node.keys.swarm
+        if self.status is not None:  # its status arrives: our requests do not reach it
+            raise NoSupervisorError(
+                f"the supervisor of swarm {swarm!r} is running (its status arrives) but did not "
+                f"answer within {timeout:g} s: the router drops this identity's requests; "
+                f"{SECURE_HINT}")
+        raise NoSupervisorError(f"no supervisor of swarm {swarm!r} answered within {timeout:g} s "
+                                f"(is the run still going, and --connect/--swarm right? "
+                                f"{SECURE_HINT})")
 
     def close(self) -> None:
         self.node.close()

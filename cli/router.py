@@ -8,13 +8,9 @@ import threading
 
 import zenoh
 
+from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import Node
-from flexform.bus.session import (
-    BusConfig,
-    add_bus_arguments,
-    bus_config_from_args,
-    run_until_signal,
-)
+from flexform.bus.session import BusConfig, add_bus_arguments, bus_config_from_args
 
 
 def main(cfg: BusConfig, stop: threading.Event | None = None) -> int:

@@ -56,7 +56,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "when the formation converged (every robot within 0.15 m and 0.1 rad, the "
                     "lockstep tolerance: the engine is lockstep) or the run is too short to "
                     "judge, 1 when it did not converge.")
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (TOML)")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO",
+                   help="scenario file (TOML), or a shipped scenario's name")
     p.add_argument("--out", type=output_dir, default="runs/sim", metavar="DIR",
                    help="output directory, created if needed (default runs/sim)")
     p.add_argument("--seed", type=whole(0), metavar="N",

@@ -12,13 +12,13 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import Node
 from flexform.bus.session import (
     BusConfig,
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
-    run_until_signal,
 )
 from flexform.cli.args import output_dir
 from flexform.cli.summary import summary
@@ -70,8 +70,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("supervisor", help="run the supervisor process",
                        description="Publishes the formation reference, carries out the fault "
                                    "schedule, observes and records the run.")
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
-    p.add_argument("--out", type=output_dir, default=None, help="output folder for the recording")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO",
+                   help="scenario file (TOML), or a shipped scenario's name")
+    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
+                   help="output folder for the recording (default: none written)")
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")

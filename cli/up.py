@@ -9,7 +9,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from flexform.bus.session import add_time_mode_argument, free_tcp_port, install_signal_handlers
+from flexform.bus.lifecycle import install_signal_handlers
+from flexform.bus.session import add_time_mode_argument, free_tcp_port
 from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
 from flexform.cli.summary import summary
 from flexform.errors import UsageError
@@ -43,14 +44,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Launch the whole swarm on this machine, each part its own "
                                    "OS process on an embedded Zenoh router (127.0.0.1, a free "
                                    "port); record the run into --out.")
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO",
+                   help="scenario file (TOML), or a shipped scenario's name")
     add_time_mode_argument(p)
-    p.add_argument("--out", type=output_dir, default="runs/up", help="output folder "
-                   "(default runs/up)")
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="override the duration [s]")
-    p.add_argument("--seed", type=whole(0), default=None, help="override the scenario's seed")
-    p.add_argument("--swarm", default=f"up{os.getpid()}", help="swarm name (key prefix)")
+    p.add_argument("--out", type=output_dir, default="runs/up", metavar="DIR",
+                   help="output folder, created if needed (default runs/up)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="run for S seconds instead of the scenario's duration")
+    p.add_argument("--seed", type=whole(0), default=None, metavar="N",
+                   help="override the scenario's seed")
+    p.add_argument("--swarm", default=f"up{os.getpid()}", metavar="NAME",
+                   help="swarm name, the key prefix flexform/<swarm>/ (default up<PID>, new "
+                        "each run; printed at start)")
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer: spawn a native one, connect to "
                         "a running one, or serve a web viewer on 127.0.0.1 (default: none; "
@@ -98,9 +103,11 @@ def main(config: UpConfig) -> int:
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     check_port_free(endpoint)  # before anything is printed or started
     held = wants_hold(config.low_latency)
-    print(f"flexform up: swarm {config.swarm} on {endpoint} (operate it with flexform drive "
-          f"or flexform formation set --connect {endpoint} --swarm {config.swarm}); low "
-          f"CPU latency {'held' if held else 'not held'}", file=sys.stderr, flush=True)
+    identity = f" --config {config.out / 'keys' / 'operator.json5'}" if config.secure else ""
+    print(f"flexform up: swarm {config.swarm} on {endpoint}; low CPU latency "
+          f"{'held' if held else 'not held'}; operate it with: flexform drive --connect "
+          f"{endpoint} --swarm {config.swarm}{identity} (or flexform formation set NAME with "
+          f"the same flags)", file=sys.stderr, flush=True)
     started = time.monotonic()
     interrupted = False
     try:

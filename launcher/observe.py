@@ -26,8 +26,9 @@ from typing import Any
 
 from flexform.bus.codec import ClockMsg, Counters, StateMsg, StatusMsg, TruthMsg, decode, try_decode
 from flexform.bus.keys import parse_robot_key
+from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import DELETE, Inbound, Node
-from flexform.bus.session import add_bus_arguments, bus_config_from_args, run_until_signal
+from flexform.bus.session import add_bus_arguments, bus_config_from_args
 from flexform.scenarios import load_scenario
 
 

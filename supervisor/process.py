@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from flexform.control.uplink import COUNTERS
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.scenarios import ProcessFault, Scenario, ScenarioError, start_plan_args
+from flexform.supervisor.faults import BusProcessControl, ProcessControl
 from flexform.supervisor.live import LiveControl
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
@@ -46,43 +47,6 @@ RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta",
 STATUS_EVERY = 0.1
 #: answers kept to repeat to a request sent again
 ANSWERS_KEPT = 256
-
-
-class ProcessControl(Protocol):
-    """Carries out process faults on agents (and the world)."""
-
-    def kill(self, target: str) -> None: ...
-    def restart(self, target: str) -> None: ...
-    def pause(self, target: str, duration: float) -> None: ...
-    def resume(self, target: str) -> None: ...
-    def failure(self) -> str | None:
-        """One line naming a process that exited on its own, or None (unknown: None)."""
-
-
-class BusProcessControl:
-    """For processes the supervisor does not own (containers): plan messages.
-    A killed agent exits; its container's restart policy brings it back."""
-
-    def __init__(self, node: Node) -> None:
-        self.node = node
-
-    def _plan(self, command: str, **args: object) -> None:
-        self.node.publish(self.node.keys.plan(), PlanMsg(command=command, args=dict(args)))
-
-    def failure(self) -> str | None:
-        return None  # containers: their orchestrator reports and restarts them
-
-    def kill(self, target: str) -> None:
-        self._plan("kill", robot=target)
-
-    def restart(self, target: str) -> None:
-        pass  # the container restarts by policy
-
-    def pause(self, target: str, duration: float) -> None:
-        self._plan("pause", robot=target, duration=duration)
-
-    def resume(self, target: str) -> None:
-        pass  # a bus pause carries its own duration
 
 
 class Supervisor:

@@ -168,7 +168,8 @@ CHILD = textwrap.dedent(
     """
     import sys
     from flexform.bus.node import Node
-    from flexform.bus.session import BusConfig, run_until_signal
+    from flexform.bus.session import BusConfig
+    from flexform.bus.lifecycle import run_until_signal
     def work():
         with Node(BusConfig(connect=(sys.argv[1],), swarm="ch4")) as node:
             node.listen("cmd", node.keys.all_cmds())

@@ -319,7 +319,8 @@ def test_open_session_waits_for_late_router() -> None:
 CHILD = textwrap.dedent(
     """
     import sys, threading
-    from flexform.bus.session import BusConfig, install_signal_handlers, session_scope
+    from flexform.bus.session import BusConfig, session_scope
+    from flexform.bus.lifecycle import install_signal_handlers
     install_signal_handlers()
     try:
         with session_scope(BusConfig(mode="peer", connect=())) as s:
@@ -360,7 +361,7 @@ def test_sigterm_runs_cleanup_and_exits() -> None:
 AFTER_WORK = textwrap.dedent(
     """
     import threading
-    from flexform.bus.session import run_until_signal
+    from flexform.bus.lifecycle import run_until_signal
     def work():
         # a non-daemon thread keeps the interpreter in its shutdown after the
         # work, as zenoh's threads can while a session winds down

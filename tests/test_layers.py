@@ -111,9 +111,10 @@ def test_every_package_folder_is_mapped_and_installed() -> None:
     subpackages included, so the wheel holds all of them."""
     tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     folders = {_name(p / "__init__.py"): p for p in _folders()}
-    packages = {_name(p.parent) if p.name == "__init__.py" else None
-                for f in folders.values() for p in f.rglob("__init__.py")} - {None}
-    assert set(tool["packages"]) == packages
+    packages = {_name(p.parent) for f in folders.values() for p in f.rglob("__init__.py")}
+    data = {_name(p) for f in folders.values() for p in f.rglob("*") if p.is_dir()
+            and not (p / "__init__.py").exists() and any(p.glob("*.toml"))}
+    assert set(tool["packages"]) == packages | data  # data folders: listed, so no warning
     assert tool["package-dir"] == {name: p.name for name, p in folders.items()}
     for name in folders:
         assert _layer_key(name) in LAYERS, f"give {name} a layer in LAYERS"

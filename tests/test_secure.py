@@ -369,3 +369,42 @@ def test_the_operator_reaches_the_supervisor_and_nothing_else(router):
     assert wait_until(lambda: len(asked) >= 1, timeout=5)
     time.sleep(0.5)
     assert asked == [b"faster, please"] and seen == [b"faster, please"]
+
+
+@pytest.mark.slow
+def test_operating_a_secure_swarm_says_what_identity_it_needs(tmp_path):
+    """Without credentials the router refuses at once, with the operator's --config in
+    the message; with the observer's identity the supervisor's status arrives but its
+    requests are dropped, and the message says so; the operator's identity works."""
+    from flexform.cli.operator import NoSupervisorError, Operator
+
+    scenario = with_duration(load_scenario(SCENARIO2), 30.0)
+    run = SwarmRun(scenario, tmp_path / "run", mode="realtime", swarm=SWARM, secure=True)
+    try:
+        assert wait_until((run.out / "observer.json5").exists, timeout=30)
+        bare = BusConfig(mode="client", connect=(run.endpoint,), swarm=SWARM)
+        assert wait_until(lambda: _listening(run.endpoint), timeout=30)
+        started = time.monotonic()
+        with pytest.raises(BusError, match=r"is up but refused this session.*--config "
+                                           r"OUT/keys/operator\.json5"):
+            Operator(bare)
+        refused_in = time.monotonic() - started
+        as_observer = BusConfig(mode="client", connect=(run.endpoint,), swarm=SWARM,
+                                config_file=str(run.out / "keys" / "observer.json5"))
+        with Operator(as_observer) as op, pytest.raises(
+                NoSupervisorError, match=r"is running \(its status arrives\) but did not answer"
+                                         r".*drops this identity's requests"):
+            op.request("formation", {"name": "rectangle"}, timeout=3.0)
+        as_operator = BusConfig(mode="client", connect=(run.endpoint,), swarm=SWARM,
+                                config_file=str(run.out / "keys" / "operator.json5"))
+        with Operator(as_operator) as op:
+            reply = op.request("formation", {"name": "rectangle"}, timeout=10.0)
+        assert reply.ok, reply.text
+    finally:
+        run.join()
+    print(f"refused in {refused_in:.2f} s")
+
+
+def _listening(endpoint: str) -> bool:
+    from flexform.cli.operator import _listening as listening
+    return listening(endpoint)

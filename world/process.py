@@ -38,13 +38,13 @@ from flexform.bus.codec import (
     try_decode,
 )
 from flexform.bus.keys import parse_robot_key
+from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import DELETE, BusNode, Inbound, Node, update_alive
 from flexform.bus.session import (
     BusConfig,
     add_bus_arguments,
     add_time_mode_argument,
     bus_config_from_args,
-    run_until_signal,
 )
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
@@ -337,7 +337,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("world", help="run the sim-world process",
                        description="The sim-world: integrates the robots' unicycle kinematics, "
                                    "publishes odometry and the clock, applies commands.")
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", type=Path, metavar="SCENARIO",
+                   help="scenario file (TOML), or a shipped scenario's name")
     add_time_mode_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=from_args)
