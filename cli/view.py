@@ -19,6 +19,7 @@ automatic range settles).
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import subprocess
 import tempfile
@@ -69,6 +70,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="render headless to this PNG instead of opening a window")
     p.add_argument("--size", type=parse_size, default=DEFAULT_SIZE, metavar="WxH",
                    help="size of the screenshot in pixels; default 1280x720")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="where the viewer's gRPC server listens (default 127.0.0.1: this "
+                        "machine only; :: for every interface)")
     p.set_defaults(func=from_args)
 
 
@@ -87,10 +91,11 @@ class ViewConfig:
     run: Path
     screenshot: Path | None = None
     size: tuple[int, int] = DEFAULT_SIZE
+    bind: str = "127.0.0.1"  #: the viewer's gRPC server address
 
 
 def from_args(args: argparse.Namespace) -> int:
-    return main(ViewConfig(args.run, args.screenshot, args.size))
+    return main(ViewConfig(args.run, args.screenshot, args.size, args.bind))
 
 
 def main(config: ViewConfig) -> int:
@@ -98,7 +103,7 @@ def main(config: ViewConfig) -> int:
     try:
         rrd = find_recording(config.run)
         if screenshot is None:
-            return open_viewer(rrd)
+            return open_viewer(rrd, config.bind)
         render_screenshot(rrd, screenshot, size)
     except RerunToolError as err:
         raise UsageError(str(err)) from None
@@ -121,9 +126,22 @@ def find_recording(target: Path) -> Path:
     return merge_rrd(parts, rrd)
 
 
-def open_viewer(rrd: Path) -> int:
-    """Run the viewer on the file until its window is closed."""
-    return subprocess.run([str(rerun_executable()), str(rrd)], check=False).returncode
+def has_display(env: dict[str, str] | None = None) -> bool:
+    """Whether a window can open here (an X or Wayland display is set)."""
+    env = os.environ if env is None else env
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY") or env.get("WAYLAND_SOCKET"))
+
+
+def open_viewer(rrd: Path, bind: str = "127.0.0.1") -> int:
+    """Run the viewer on the file until its window is closed. Its gRPC server (which
+    the viewer always starts) listens on ``bind`` only: loopback unless told."""
+    if not has_display():
+        raise RerunToolError(
+            f"no display here (DISPLAY and WAYLAND_DISPLAY are unset): render the recording "
+            f"with flexform view {rrd.parent if rrd.name == 'run.rrd' else rrd} --screenshot "
+            f"PNG, or open {rrd} with flexform view or rerun on a machine with a display")
+    return subprocess.run([str(rerun_executable()), "--bind", bind, str(rrd)],
+                          env=tool_env(), check=False).returncode
 
 
 # ---------------------------------------------------------------- screenshots

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -247,6 +249,61 @@ def test_view_cli_reports_a_missing_run(tmp_path, capsys):
 
     assert main(["view", str(tmp_path / "nope")]) == 2
     assert "no such run directory" in capsys.readouterr().err
+
+
+def test_view_without_a_display_says_what_to_use_instead(sim_rrd, tmp_path):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")}
+    done = subprocess.run([sys.executable, "-m", "flexform", "view", str(sim_rrd)], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("flexform view: error: no display here"), lines
+    assert "--screenshot PNG" in lines[0]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed "
+                    "(scripts/system-deps installs it as root)")
+def test_the_viewer_listens_on_loopback_only_and_quietly(sim_rrd, tmp_path):
+    display = f":{100 + os.getpid() % 400}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    viewer = None
+    try:
+        env = {**os.environ, "DISPLAY": display}
+        viewer = subprocess.Popen([sys.executable, "-m", "flexform", "view", str(sim_rrd)],
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True)
+        assert wait_for(lambda: _listeners(9876), timeout=60), "the viewer never listened"
+        assert _listeners(9876) == {"127.0.0.1"}
+    finally:
+        if viewer is not None:
+            viewer.terminate()
+            out, _ = viewer.communicate(timeout=30)
+        xvfb.terminate()
+        xvfb.wait(timeout=30)
+    assert " INFO " not in out and " WARN " not in out, out[-2000:]
+
+
+def _listeners(port: int) -> set[str]:
+    """Local addresses with a TCP socket listening on ``port`` (from /proc/net/tcp)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hexport = local.split(":")
+        if state == "0A" and int(hexport, 16) == port:  # 0A: LISTEN
+            found.add(".".join(str(int(address[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return found
+
+
+def wait_for(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.2)
+    return False
 
 
 def test_view_size_flag():
