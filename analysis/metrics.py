@@ -61,13 +61,17 @@ ROBOT_STATS = ("max_e_l", "rms_e_l", "max_e_theta", "rms_e_theta", "settled_max_
 
 
 def run_end(result: Any) -> float:
-    """End of the run [s]: the scenario's duration (samples are at t < end)."""
-    return float(result.scenario.duration)
+    """End of the run [s] (samples are at t < end): the scenario's duration, or the
+    time a run cut short reached."""
+    reached = getattr(result, "reached", None)
+    return float(result.scenario.duration if reached is None else reached)
 
 
 def change_times(result: Any) -> list[float]:
-    """Times of the reference's motion or formation changes (0 and the end excluded)."""
-    return [float(c) for c in result.scenario.change_times()]
+    """Times of the reference's motion or formation changes before the run's end
+    (0 and the end excluded)."""
+    end = run_end(result)
+    return [float(c) for c in result.scenario.change_times() if c < end]
 
 
 def settled_windows(changes: list[float], end: float,
@@ -160,6 +164,9 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
     return {
         "scenario": result.scenario.name,
         "seed": int(result.seeds[trial]),
+        # a run cut short (Ctrl-C) is not complete: everything here covers [0, reached)
+        "complete": getattr(result, "reached", None) is None,
+        "reached": end,
         "transient": float(transient),
         "settle_threshold": SETTLE_THRESHOLD,
         "changes": changes,

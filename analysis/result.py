@@ -27,6 +27,13 @@ class EngineResult:
     data: dict[str, np.ndarray]
     counters: dict[str, np.ndarray]  #: (trials, robots)
     events: list[tuple[float, str, str]] = field(default_factory=list)
+    #: the simulated time a run cut short reached (Ctrl-C): its samples stop there and
+    #: its metrics cover [0, reached); None: the run reached its scenario's end
+    reached: float | None = None
+
+    @property
+    def complete(self) -> bool:
+        return self.reached is None
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -36,4 +43,5 @@ class EngineResult:
         """One trial as a batch of one."""
         return EngineResult(self.scenario, self.seeds[b:b + 1], self.t,
                             {k: v[b:b + 1] for k, v in self.data.items()},
-                            {k: v[b:b + 1] for k, v in self.counters.items()}, self.events)
+                            {k: v[b:b + 1] for k, v in self.counters.items()}, self.events,
+                            self.reached)

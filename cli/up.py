@@ -9,11 +9,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from flexform.analysis.result import EngineResult
 from flexform.bus.lifecycle import install_signal_handlers
 from flexform.bus.session import add_time_mode_argument, free_tcp_port
 from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
 from flexform.cli.summary import summary
-from flexform.errors import UsageError
+from flexform.errors import RunInterrupted, UsageError
 from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
@@ -94,6 +95,16 @@ def from_args(args: argparse.Namespace) -> int:
 
 def main(config: UpConfig) -> int:
     install_signal_handlers()
+    started = time.monotonic()
+    try:
+        return _up(config, started)
+    except RunInterrupted as stop:  # what was recorded is written: say how far it got
+        return _interrupted(stop.result, config, time.monotonic() - started)
+    except (KeyboardInterrupt, SystemExit):  # before the swarm was up
+        return _interrupted(None, config, time.monotonic() - started)
+
+
+def _up(config: UpConfig, started: float) -> int:
     scenario = load_scenario(config.scenario)
     if config.duration is not None:
         scenario = with_duration(scenario, config.duration)
@@ -108,21 +119,11 @@ def main(config: UpConfig) -> int:
           f"{'held' if held else 'not held'}; operate it with: flexform drive --connect "
           f"{endpoint} --swarm {config.swarm}{identity} (or flexform formation set NAME with "
           f"the same flags)", file=sys.stderr, flush=True)
-    started = time.monotonic()
-    interrupted = False
-    try:
-        result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
-                           swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
-                           secure=config.secure, tls=config.tls, mesh=config.mesh,
-                           low_latency=config.low_latency)
-    except (KeyboardInterrupt, SystemExit):
-        interrupted = True
-        result = None
+    result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
+                       swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
+                       secure=config.secure, tls=config.tls, mesh=config.mesh,
+                       low_latency=config.low_latency)
     wall = time.monotonic() - started
-    if result is None:
-        print(f"flexform up: interrupted after {wall:.1f} s; outputs in {config.out}",
-              file=sys.stderr)
-        return 130 if interrupted else 1
     text, ok = summary(result, config.time_mode)
     print(text)
     print(f"{scenario.duration:.1f} s simulated in {wall:.1f} s wall "
@@ -131,3 +132,19 @@ def main(config: UpConfig) -> int:
         print(f"watch a secure run read-only with {config.out / 'observer.json5'} "
               f"(docs/security.md)")
     return 0 if ok else 1
+
+
+def _interrupted(result: EngineResult | None, config: UpConfig, wall: float) -> int:
+    """What an interrupted run left, said plainly; exit status 130 (Ctrl-C)."""
+    if result is None:
+        print(f"flexform up: interrupted during start-up after {wall:.1f} s, before the run "
+              f"began: nothing was recorded (the processes' logs are in {config.out / 'logs'})",
+              file=sys.stderr)
+        return 130
+    text, _ = summary(result, config.time_mode)
+    print(text)
+    print(f"flexform up: interrupted at t = {result.reached:.2f} s of "
+          f"{result.scenario.duration:.2f} s, after {wall:.1f} s wall: trajectory.csv, "
+          f"metrics.json (\"complete\": false), the figures and run.rrd in {config.out} cover "
+          f"0-{result.reached:.2f} s only", file=sys.stderr)
+    return 130

@@ -12,3 +12,12 @@ class UsageError(Exception):
 
 class RunFailedError(RuntimeError):
     """The run could not go on (a swarm that never came up): exit status 1."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) during a swarm run, after what was recorded so far was
+    written: ``result`` holds it (its ``reached`` says how far it got)."""
+
+    def __init__(self, result: object) -> None:
+        super().__init__("interrupted")
+        self.result = result

@@ -32,7 +32,7 @@ from flexform.bus.session import (
     express_from_env,
     free_tcp_port,
 )
-from flexform.errors import RunFailedError, UsageError
+from flexform.errors import RunFailedError, RunInterrupted, UsageError
 from flexform.launcher.tuning import low_latency as low_latency_request
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.scenarios import Scenario, to_toml
@@ -192,10 +192,13 @@ class Progress:
         t = sup.tick * sup.sc.dt
         worst = int(np.argmax(sup.worst_e_l))
         faults = [f.link for f in sup.sc.link_faults if f.active(t)]
-        procs = [f"{e[1]} {e[2]}" for e in sup.events[-1:]] if sup.events else []
+        # the newest process fault and the newest live change (drive keys, phase
+        # switches), each under its own name
+        procs = [f"{e[1]} {e[2]}" for e in sup.events if e[1] not in ("live", "faults")][-1:]
+        live = [e[2] for e in sup.events if e[1] == "live"][-1:]
         line = (f"t {t:6.2f}/{sup.sc.duration:.2f} s | worst e_l {sup.worst_e_l[worst]:.3f} m "
                 f"(robot {sup.ids[worst]}) | agents {len(sup.alive)}/{len(sup.ids)} | faults: "
-                f"{', '.join(faults + procs) or 'none'}")
+                f"{', '.join(faults + procs) or 'none'}" + (f" | live: {live[0]}" if live else ""))
         print(("\r" + line.ljust(110)) if self.tty else line, end="" if self.tty else "\n",
               file=sys.stderr, flush=True)
 
@@ -250,7 +253,7 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)
-    result = None
+    result, interrupted = None, False
     check_port_free(endpoint)
     try:
         procs.spawn("router")
@@ -266,11 +269,13 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
                 procs.spawn(rid)
             try:
                 sup.loop()
+            except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM: keep what was recorded
+                interrupted = True
             finally:
                 progress.end()
                 counters = sup.query_counters(timeout=1.0) if sup.done else {}
                 sup.stop_swarm()
-                result = sup.result(counters)
+                result = sup.result(counters) if sup.tick >= 0 else None
         finally:
             node.close()
     finally:
@@ -279,4 +284,6 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
             finish_recording(result, out if out_dir is not None else None, recorder)
         elif recorder is not None:
             recorder.close(stop_viewer=True)
+    if interrupted:
+        raise RunInterrupted(result)
     return result

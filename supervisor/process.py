@@ -388,7 +388,12 @@ class Supervisor:
         names = COUNTERS
         table = {c: np.array([[counters.get(r, {}).get(c, 0) for r in self.ids]])
                  for c in names}
-        t = np.arange(self.sc.ticks) * self.sc.dt
+        # a run cut short keeps the ticks it reached: its files and metrics end there
+        ticks = self.sc.ticks if self.done else max(self.tick + 1, 0)
+        data = self.data if self.done else {k: v[:, :ticks] for k, v in self.data.items()}
+        reached = None if self.done else ticks * self.sc.dt
+        t = np.arange(ticks) * self.sc.dt
         # what was flown: the scenario with every live change (flexform sim replays it)
         flown = self.live.effective(self.ref_sent)
-        return EngineResult(flown, np.array([self.sc.seed]), t, self.data, table, self.events)
+        return EngineResult(flown, np.array([self.sc.seed]), t, data, table, self.events,
+                            reached)

@@ -42,10 +42,12 @@ def test_sim_writes_the_four_files_and_the_recording(tmp_path, capsys):
     assert len(rows) - 1 == 150 * 4
     assert [r[1] for r in rows[1:5]] == ["1", "2", "3", "4"]
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {"scenario", "seed", "transient", "settle_threshold", "changes",
+    assert set(metrics) == {"scenario", "seed", "complete", "reached", "transient",
+                            "settle_threshold", "changes",
                             "settled_windows", "robots", "string_stability", "counters"}
     assert metrics["scenario"] == "paper-scenario1-delta" and metrics["seed"] == 1
     assert metrics["transient"] == 20.0 and metrics["changes"] == []
+    assert metrics["complete"] is True and metrics["reached"] == 1.5
     assert set(metrics["robots"]) == {"1", "2", "3", "4"}
     assert all(set(m) == ROBOT_KEYS for m in metrics["robots"].values())
     assert set(metrics["counters"]["2"]) == {"received", "dropped", "late", "stale",

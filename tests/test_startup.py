@@ -132,3 +132,50 @@ def test_a_router_that_cannot_start_is_named_at_once(tmp_path):
         assert wait_until(lambda: procs.failure() is not None, timeout=5)
     finally:
         procs.stop_all()
+
+
+def _up(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "flexform", "up", "paper-scenario1-delta", "--out",
+         str(tmp_path / "run"), "--swarm", f"int{os.getpid()}", *extra], cwd=tmp_path,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.slow
+def test_an_interrupted_run_says_so_and_its_files_end_where_it_stopped(tmp_path):
+    import csv
+    import json
+    import signal
+
+    proc = _up(tmp_path, "--time-mode", "realtime")
+    assert proc.stderr is not None
+    for line in proc.stderr:  # the progress line (not a tty: one line each)
+        if line.startswith("t ") and float(line.split()[1].split("/")[0]) >= 3.0:
+            break
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["complete"] is False and 3.0 <= metrics["reached"] < 50.0
+    assert metrics["settled_windows"] == []  # none inside the few seconds reached
+    with (tmp_path / "run" / "trajectory.csv").open() as f:
+        rows = list(csv.reader(f))[1:]
+    assert len(rows) == round(metrics["reached"] / 0.01) * 4  # not padded to 50 s
+    assert float(rows[-1][0]) < metrics["reached"]
+    assert f"interrupted at t = {metrics['reached']:.2f} s of 50.00 s" in err
+    assert "convergence not judged" in out
+
+
+@pytest.mark.slow
+def test_an_interrupt_during_start_up_says_nothing_was_recorded(tmp_path):
+    import signal
+
+    proc = _up(tmp_path)
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # printed before anything starts
+    assert first.startswith("flexform up: swarm ")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted during start-up" in err and "nothing was recorded" in err, err
+    assert not (tmp_path / "run" / "metrics.json").exists()
