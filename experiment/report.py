@@ -264,12 +264,20 @@ def _agreement_lines(spec: ExperimentSpec, store: ResultsStore, note: str) -> li
 
 # ---------------------------------------------------------------- report
 
+def _has_link_faults(spec: ExperimentSpec) -> bool:
+    """Whether some grid point puts a fault on the links (the window applies then)."""
+    rates = ("drop", "latency", "jitter", "burst_length")
+    return (any(v for axis in rates for v in spec.axes[axis])
+            or any(d is not None for d in spec.axes["down"]))
+
+
 def describe(spec: ExperimentSpec) -> list[str]:
     w0, w1 = spec.window
+    links = ' / '.join(';'.join(v) for v in spec.axes['links'])
     lines = [f"- base scenario: `{_rel(spec.base_path)}` ({spec.base.duration:g} s, "
              f"dt {spec.base.dt:g} s, robots {', '.join(spec.base.robot_ids)})",
-             f"- link faults active {w0:g}-{w1:g} s on links "
-             f"{' / '.join(';'.join(v) for v in spec.axes['links'])}",
+             f"- link faults active {w0:g}-{w1:g} s on links {links}" if _has_link_faults(spec)
+             else "- no link faults in the grid",
              f"- seeds: {len(spec.seeds)} ({_seed_text(spec.seeds)}); metrics after "
              f"t = {spec.settle:g} s; tolerance {spec.tolerance:g} m"]
     for axis in AXES:

@@ -495,3 +495,13 @@ def test_a_fault_free_point_that_breaks_is_called_out(tmp_path):
     assert any("already break" in line and "tolerance of 0.5 m is tighter" in line
                for line in lines), lines
     assert "No grid point breaks in this range." not in lines
+
+
+def test_a_report_names_link_faults_only_where_the_grid_has_some():
+    from flexform.experiment.report import describe
+
+    specs = ROOT / "scenarios" / "experiments"
+    noise = "\n".join(describe(load_spec(specs / "noise.toml")))
+    assert "- no link faults in the grid" in noise and "link faults active" not in noise
+    step = "\n".join(describe(load_spec(specs / "latency-loss-step.toml")))
+    assert "- link faults active 10-50 s on links *->*" in step
