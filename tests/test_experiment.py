@@ -500,7 +500,7 @@ def test_a_fault_free_point_that_breaks_is_called_out(tmp_path):
 def test_a_report_names_link_faults_only_where_the_grid_has_some():
     from flexform.experiment.report import describe
 
-    specs = ROOT / "scenarios" / "experiments"
+    specs = REPO / "scenarios" / "experiments"
     noise = "\n".join(describe(load_spec(specs / "noise.toml")))
     assert "- no link faults in the grid" in noise and "link faults active" not in noise
     step = "\n".join(describe(load_spec(specs / "latency-loss-step.toml")))
