@@ -40,9 +40,16 @@ compose-smoke:
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# The figures of docs/performance.md's main tables (each a module of benchmarks/,
+# run from this folder); `make bench BENCH_FLAGS=--tiny` runs them in seconds.
+BENCH_FLAGS ?=
 bench: $(STAMP)
-	$(VENV)/bin/python benchmarks/bench_engine.py
-	$(VENV)/bin/python benchmarks/bench_swarm.py
+	$(VENV)/bin/python -m benchmarks.bench_import $(BENCH_FLAGS)
+	$(VENV)/bin/python -m benchmarks.bench_engine $(BENCH_FLAGS)
+	$(VENV)/bin/python -m benchmarks.bench_latency $(BENCH_FLAGS)
+	$(VENV)/bin/python -m benchmarks.bench_lockstep $(BENCH_FLAGS)
+	$(VENV)/bin/python -m benchmarks.bench_realtime $(BENCH_FLAGS)
+	$(VENV)/bin/python -m benchmarks.bench_agent_start $(BENCH_FLAGS)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -1,37 +1,35 @@
-"""Cost of the wire codec per message (figures for docs/performance.md).
+"""Cost of the wire codec per message: build, encode, decode of each kind.
 
-    .venv/bin/python benchmarks/bench_codec.py [--before REV]
+    .venv/bin/python -m benchmarks.bench_codec [--json OUT.json]
+    .venv/bin/python -m benchmarks.bench_codec --compare BEFORE.json AFTER.json
 
 Times building, encoding (with validation: encode checks what it packs) and
-decoding (with validation) of each kind, against bare ``msgpack.packb`` /
-``unpackb`` of the same map, in one run. ``--before REV`` also times the
-codec of git revision REV (its ``bus/codec.py``, loaded as a temporary
-module) on the same messages in the same run, for a before/after table.
-Not a test: it prints figures; nothing asserts on them.
+decoding (with validation) of each message kind with the installed flexform's
+codec (``flexform.bus.codec``), against bare ``msgpack.packb`` / ``unpackb`` of
+the same map, in one run. ``--json`` also writes the figures and each kind's
+bytes. For a before/after table, run it in each checkout with that checkout's
+own venv, then ``--compare`` the two files: it prints both sides and whether
+they put the same bytes on the wire.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
-import subprocess
-import sys
-import tempfile
+import json
 import timeit
 from collections.abc import Callable
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import msgpack
 import msgspec
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from benchmarks import _common as common
+from flexform.bus import codec
 
-from flexform.bus import codec  # noqa: E402
-
+KINDS = ("state", "odom", "cmd", "clock", "truth", "status")
 N_TRUTH = 10  # robots in the truth message
+SENDERS = {"state": "2", "odom": "2", "cmd": "2", "status": "2"}
+COLUMNS = ("build", "encode", "decode", "packb", "unpackb")
 
 
 def _fields(kind: str) -> dict[str, Any]:
@@ -54,65 +52,73 @@ def _fields(kind: str) -> dict[str, Any]:
     }[kind]  # fmt: skip
 
 
-SENDERS = {"state": "2", "odom": "2", "cmd": "2", "status": "2"}
-
-
-def _per_call_us(fn: Callable[[], Any], number: int = 2000, repeat: int = 30) -> float:
+def _per_call_us(fn: Callable[[], Any], number: int, repeat: int) -> float:
     """Best of many short runs: on a shared machine the best is the least disturbed."""
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
 
 
-def _load_codec(rev: str) -> ModuleType:
-    """``bus/codec.py`` of git revision ``rev`` as a module of its own."""
-    source = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:bus/codec.py"],
-                            check=True, capture_output=True, text=True).stdout
-    with tempfile.TemporaryDirectory(prefix="bench_codec_") as tmp:
-        path = Path(tmp) / "codec_before.py"
-        path.write_text(source)
-        spec = importlib.util.spec_from_file_location("codec_before", path)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["codec_before"] = module  # dataclasses look their module up
-        spec.loader.exec_module(module)
-    return module
-
-
-def _times(module: ModuleType, kind: str) -> tuple[float, float, float, bytes]:
-    """(build, encode, decode) µs per message of ``kind`` with ``module``'s codec."""
-    cls = module.MESSAGE_TYPES[kind]
+def measure(kind: str, number: int = 2000, repeat: int = 30) -> dict[str, Any]:
+    """µs per message of ``kind`` for each of COLUMNS, and its bytes (hex)."""
+    cls = codec.MESSAGE_TYPES[kind]
     fields = _fields(kind)
     msg = cls(**fields)
-    payload = module.encode(msg)
+    payload = codec.encode(msg)
     sender = SENDERS.get(kind)
-    build = _per_call_us(lambda: cls(**fields))
-    enc = _per_call_us(lambda: module.encode(msg))
-    dec = _per_call_us(lambda: module.decode(payload, kind, sender))
-    return build, enc, dec, payload
+    envelope = msgpack.unpackb(payload)
+
+    def timed(fn: Callable[[], Any]) -> float:
+        return _per_call_us(fn, number, repeat)
+
+    return {"build": timed(lambda: cls(**fields)), "encode": timed(lambda: codec.encode(msg)),
+            "decode": timed(lambda: codec.decode(payload, kind, sender)),
+            "packb": timed(lambda: msgpack.packb(envelope, use_bin_type=True)),
+            "unpackb": timed(lambda: msgpack.unpackb(payload, raw=False)),
+            "bytes": payload.hex()}
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--before", metavar="REV", help="also time bus/codec.py of this revision")
-    args = parser.parse_args(argv)
-    before = _load_codec(args.before) if args.before else None
+def _table(figures: dict[str, dict[str, Any]]) -> None:
+    print(f"{'kind':7} " + " ".join(f"{c:>7}" for c in COLUMNS))
+    for kind, row in figures.items():
+        print(f"{kind:7} " + " ".join(f"{row[c]:7.2f}" for c in COLUMNS)
+              + f"   ({len(row['bytes']) // 2} bytes)")
+
+
+def compare(before: dict[str, Any], after: dict[str, Any]) -> None:
+    """The two files' figures side by side, kind by kind."""
+    print(f"before: {before['machine']}\nafter:  {after['machine']}")
+    print(f"{'kind':7} " + " ".join(f"{c + ' b/a':>15}" for c in COLUMNS[:3]) + "  same bytes")
+    for kind in after["kinds"]:
+        b, a = before["kinds"].get(kind), after["kinds"][kind]
+        if b is None:
+            print(f"{kind:7} (not in before)")
+            continue
+        cells = " ".join(f"{b[c]:7.2f}/{a[c]:<7.2f}" for c in COLUMNS[:3])
+        print(f"{kind:7} {cells}  {'yes' if b['bytes'] == a['bytes'] else 'NO'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = common.parser(__doc__)
+    p.add_argument("--json", type=Path, metavar="OUT", help="also write the figures here")
+    p.add_argument("--compare", nargs=2, type=Path, metavar=("BEFORE", "AFTER"),
+                   help="print two --json files side by side (runs nothing)")
+    p.add_argument("--number", type=int, default=2000, help="calls per timing (2000)")
+    p.add_argument("--repeat", type=int, default=30, help="best of N timings (30)")
+    args = common.tiny(p.parse_args(argv), number=50, repeat=3)
+    if args.compare:
+        before, after = (json.loads(f.read_text()) for f in args.compare)
+        compare(before, after)
+        return 0
+    print(common.machine())
     print(f"msgspec {msgspec.__version__}, msgpack {msgpack.version}; µs per message, "
-          "best of 30 runs of 2,000" + (f"; before = {args.before}" if before else ""))
-    head = f"{'kind':7} {'build':>6} {'encode':>7} {'decode':>7} {'packb':>6} {'unpackb':>7}"
-    if before:
-        head += f"  | before: {'build':>6} {'encode':>7} {'decode':>7}  same bytes"
-    print(head)
-    for kind in ("state", "odom", "cmd", "clock", "truth", "status"):
-        build, enc, dec, payload = _times(codec, kind)
-        envelope = msgpack.unpackb(payload)
-        pack = _per_call_us(lambda e=envelope: msgpack.packb(e, use_bin_type=True))
-        unpack = _per_call_us(lambda p=payload: msgpack.unpackb(p, raw=False))
-        line = (f"{kind:7} {build:6.2f} {enc:7.2f} {dec:7.2f} {pack:6.2f} {unpack:7.2f}")
-        if before:
-            b_build, b_enc, b_dec, b_payload = _times(before, kind)
-            line += (f"  |         {b_build:6.2f} {b_enc:7.2f} {b_dec:7.2f}  "
-                     f"{'yes' if b_payload == payload else 'NO'}")
-        print(f"{line}   ({len(payload)} bytes)")
+          f"best of {args.repeat} runs of {args.number:,}")
+    figures = {kind: measure(kind, args.number, args.repeat) for kind in KINDS}
+    _table(figures)
+    if args.json:
+        args.json.write_text(json.dumps({"machine": common.machine(), "kinds": figures},
+                                        indent=1))
+        print(f"written to {args.json}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    common.run(main)

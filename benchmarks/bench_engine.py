@@ -1,19 +1,23 @@
 """Throughput of the in-process engine, in robot-steps per second.
 
-    .venv/bin/python benchmarks/bench_engine.py [--trials 1000] [--duration 10] [--repeat 3]
+    .venv/bin/python -m benchmarks.bench_engine [--trials 1000] [--duration 10] [--repeat 3]
                                                 [--sweep] [--profile FILE]
 
 Measures, in one run and on one core (the numpy thread pools are limited
 to one thread before numpy is imported):
 
-1. the batched engine: ``simulate`` over ``--trials`` seeds of paper
-   scenario 1 (4 robots), recording only e_l and e_θ, in float32 (the
-   engine computes in the batch's dtype) and in float64 (the default);
-2. one 4-robot run with every trajectory field (what ``flexform sim`` does);
+1. the batched engine over ``--trials`` seeds of paper scenario 1 (4
+   robots), recording only e_l and e_θ, in float32 (the engine computes in
+   the batch's dtype) and in float64 (the default). ``flexform.simulate``
+   records every field, so this calls the engine's own
+   ``flexform.engine.simulate.simulate`` with ``fields=``;
+2. one 4-robot run with every trajectory field, ``flexform.simulate`` (what
+   ``flexform sim`` does);
 3. the same law on Python floats, one robot-step at a time, through the
    agents' own code (``float_loop``: the receive side, prediction, hops,
-   law, actuation, unicycle step of model/, no bus), with the share of it
-   an agent's tick spends in the receive side + target + law;
+   law, actuation, unicycle step of control/, faults/ and plant/, no bus),
+   with the share of it an agent's tick spends in the receive side + target
+   + law;
 
 and prints the figures, the ratios, how far the float32 batch's e_l and
 e_θ are from the float64 one's, and whether the float path's e_l equals
@@ -34,7 +38,6 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
 import cProfile  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
@@ -43,8 +46,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "scenarios" / "paper-scenario1-delta.toml"
+import flexform  # noqa: E402
+from benchmarks import _common as common  # noqa: E402
+from flexform.engine.simulate import simulate  # noqa: E402
+from flexform.scenarios.reference import build_reference  # noqa: E402
+
 #: the batch engine's target throughput [robot-steps/s]
 TARGET = 10e6
 #: batch sizes (trials) of ``--sweep``
@@ -120,8 +126,8 @@ def _best(fn, repeat: int) -> tuple[float, float, object]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--trials", type=int, default=1000)
+    p = common.parser(__doc__)
+    p.add_argument("--trials", type=int, default=1000, help="seeds in the batch (1000)")
     p.add_argument("--duration", type=float, default=10.0,
                    help="simulated seconds of scenario 1 per run (default 10)")
     p.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
@@ -129,14 +135,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="also time the float32 batch at "
                         f"{', '.join(map(str, SWEEP))} trials")
     p.add_argument("--profile", type=Path, help="write a cProfile of the batch run here")
-    args = p.parse_args(argv)
+    args = common.tiny(p.parse_args(argv), trials=8, duration=1.0, repeat=1)
+    print(common.machine())
 
-    sys.path.insert(0, str(ROOT))  # a script run from anywhere in the checkout
-    from flexform.engine.simulate import simulate
-    from flexform.scenarios import load_scenario, with_duration
-    from flexform.scenarios.reference import build_reference
-
-    scenario = with_duration(load_scenario(SCENARIO), args.duration)
+    scenario = flexform.with_duration(flexform.load_scenario(common.SCENARIO1), args.duration)
     N, K = len(scenario.robots), scenario.ticks
     seeds = np.arange(args.trials)
 
@@ -146,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     simulate(scenario, seeds[:2], fields=("e_l",))  # warm caches and imports
     t_batch, w_batch, out32 = _best(batch, args.repeat)
     t_batch64, w_batch64, out64 = _best(lambda: batch(np.float64), args.repeat)
-    t_single, w_single, _ = _best(lambda: simulate(scenario), args.repeat)
+    t_single, w_single, _ = _best(lambda: flexform.simulate(scenario), args.repeat)
     ref = build_reference(scenario)
     t_float, w_float, (steps_float, el_float, owned) = _best(
         lambda: float_loop(scenario, ref, K), args.repeat)
@@ -174,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<46}{cpu:>9.3f}{wall:>10.3f}{rate:>15,.0f}")
     print(f"float path: {owned / steps_float * 1e6:.1f} us per robot-tick in receive side + "
           f"target + law (an agent's tick without codec and bus)")
-    single = simulate(scenario, fields=("e_l",))
+    single = flexform.simulate(scenario)
     print("float path e_l at the end == float64 engine's, bit for bit: "
           f"{el_float == single.data['e_l'][0, -1].tolist()}")
     print(f"batch / float path: {rate_batch / rate_float:.1f}x;  "
@@ -199,4 +201,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    common.run(main)

@@ -1,6 +1,6 @@
-"""What security costs (figures for docs/performance.md, "Secure swarm").
+"""What security costs: latency and lockstep speed, plain, --secure and --secure --tls.
 
-    .venv/bin/python benchmarks/bench_secure.py [--rounds 2000] [--duration 20] [--repeats 2]
+    .venv/bin/python -m benchmarks.bench_secure [--rounds 2000] [--duration 20] [--repeats 2]
 
 P1s one-way latency of a state message through bus/ (Node + codec) via a
     router: plain tcp, --secure (user/password + access control), --secure
@@ -8,115 +8,69 @@ P1s one-way latency of a state message through bus/ (Node + codec) via a
     at once; the pinger alternates between them in blocks, so machine load
     hits all three alike. The pinger is the supervisor's identity (it may
     write the reference), the echo robot 1's (it reads the reference and
-    writes its own state): the same keys and rules as a real swarm.
-P2s lockstep speed of paper scenario 1, plain, secure and secure+TLS runs
-    interleaved (``repeats`` rounds), loop seconds from the world's log.
-
-Not a test: it prints figures; nothing asserts on them.
+    writes its own state): the same keys and rules as a real swarm (the echo:
+    benchmarks/programs.py's secure-echo).
+P2s lockstep speed of paper scenario 1 (``flexform.run_swarm``), plain, secure
+    and secure+TLS runs interleaved (``repeats`` rounds), loop seconds from the
+    world's log.
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from msgspec.structs import replace
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-from bench_swarm import SCENARIO1, _run_measured, _state  # noqa: E402
-
-from flexform.bus.codec import decode  # noqa: E402
-from flexform.bus.node import Node  # noqa: E402
-from flexform.bus.session import BusConfig, free_tcp_port  # noqa: E402
-from flexform.launcher.secure import init_keys  # noqa: E402
-from flexform.scenarios import load_scenario, with_duration  # noqa: E402
+import flexform
+from benchmarks import _common as common
+from flexform.bus.codec import decode
+from flexform.launcher.secure import init_keys
 
 SWARM = "benchsec"
 VARIANTS = ("plain", "secure", "tls")
 
-ECHO = r"""
-import sys, time
-from msgspec.structs import replace
-from flexform.bus.codec import decode
-from flexform.bus.node import Node
-from flexform.bus.session import BusConfig
-endpoint, config = sys.argv[1], (sys.argv[2] or None)
-node = Node(BusConfig(mode="client", connect=(endpoint,), swarm=sys.argv[3], config_file=config))
-node.subscribe("ping", node.keys.reference())
-print("ready", flush=True)
-deadline = time.monotonic() + 300
-while time.monotonic() < deadline:
-    item = node.next(0.2)
-    if item is not None:
-        msg = decode(item.payload, "state")
-        node.publish(node.keys.state("1"), replace(msg, robot="1", upstream="ref"))
-node.close()
-"""
-
 
 def _setup(variant: str, tmp: Path) -> tuple[str, str | None, str | None, str | None]:
-    """(endpoint, router config, echo config, pinger config) of one variant."""
-    proto = "tls" if variant == "tls" else "tcp"
-    endpoint = f"{proto}/127.0.0.1:{free_tcp_port()}"
+    """(protocol, router config, echo config, pinger config) of one variant."""
     if variant == "plain":
-        return endpoint, None, None, None
-    keydir = init_keys(tmp / variant, load_scenario(SCENARIO1), SWARM, tls=variant == "tls")
-    return (endpoint, str(keydir.config("router")), str(keydir.config("robot-1")),
-            str(keydir.config("supervisor")))
+        return "tcp", None, None, None
+    keydir = init_keys(tmp / variant, flexform.load_scenario(common.SCENARIO1), SWARM,
+                       tls=variant == "tls")
+    return ("tls" if variant == "tls" else "tcp", str(keydir.config("router")),
+            str(keydir.config("robot-1")), str(keydir.config("supervisor")))
 
 
 def p1_secure(rounds: int, block: int = 50) -> None:
-    procs: list[subprocess.Popen] = []
-    nodes: dict[str, Node] = {}
     results: dict[str, list[float]] = {v: [] for v in VARIANTS}
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            for variant in VARIANTS:
-                endpoint, router_conf, echo_conf, ping_conf = _setup(variant, Path(tmp))
-                own = ["--config", router_conf] if router_conf else []
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "flexform", "router", "--listen", endpoint, "--swarm",
-                     SWARM, *own], cwd=ROOT, stdout=subprocess.DEVNULL))
-                time.sleep(0.7)
-                echo = subprocess.Popen([sys.executable, "-c", ECHO, endpoint, echo_conf or "",
-                                         SWARM], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-                procs.append(echo)
-                assert echo.stdout is not None and echo.stdout.readline().strip() == "ready"
-                node = nodes[variant] = Node(BusConfig(mode="client", connect=(endpoint,),
-                                                       swarm=SWARM, config_file=ping_conf))
-                node.subscribe("pong", node.keys.state("1"))
-            time.sleep(0.5)
-            ping = replace(_state(0), robot="ref", upstream="")
-            for i in range(rounds // block + 2):
-                for variant, node in nodes.items():
-                    for _ in range(block):
-                        t0 = time.perf_counter()
-                        node.publish(node.keys.reference(), ping)
-                        item = node.next(2.0)
-                        if item is None:
-                            continue
-                        decode(item.payload, "state")
-                        if i >= 2:
-                            results[variant].append((time.perf_counter() - t0) / 2)
-        finally:
-            for node in nodes.values():
-                node.close()
-            for proc in procs:
-                proc.terminate()
-                proc.wait()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        nodes = {}
+        for variant in VARIANTS:
+            proto, router_conf, echo_conf, ping_conf = _setup(variant, Path(tmp))
+            endpoint, _ = stack.enter_context(common.router(SWARM, proto, router_conf))
+            stack.enter_context(common.children(
+                [("secure-echo", endpoint, echo_conf or "", SWARM)]))
+            node = nodes[variant] = common.node(endpoint, swarm=SWARM, config=ping_conf)
+            stack.callback(node.close)
+            node.subscribe("pong", node.keys.state("1"))
+        time.sleep(0.5)
+        ping = replace(common.state_sample(), robot="ref", upstream="")
+        for i in range(rounds // block + 2):
+            for variant, node in nodes.items():
+                for _ in range(block):
+                    t0 = time.perf_counter()
+                    node.publish(node.keys.reference(), ping)
+                    item = node.next(2.0)
+                    if item is None:
+                        continue
+                    decode(item.payload, "state")
+                    if i >= 2:
+                        results[variant].append((time.perf_counter() - t0) / 2)
 
-    def pct(xs: list[float], q: float) -> float:
-        xs = sorted(xs)
-        return xs[min(int(q * len(xs)), len(xs) - 1)] * 1e6
-
+    pct = common.percentile_us
     plain = results["plain"]
     print(f"P1s one-way latency via router, bus/ (Node + codec), {len(plain)} round trips per "
           f"variant, interleaved in blocks of {block} (half RTT):")
@@ -128,13 +82,15 @@ def p1_secure(rounds: int, block: int = 50) -> None:
 
 
 def p2_secure(duration: float, repeats: int) -> None:
-    scenario = with_duration(load_scenario(SCENARIO1), duration)
+    scenario = flexform.with_duration(flexform.load_scenario(common.SCENARIO1), duration)
     loops: dict[str, list[float]] = {v: [] for v in VARIANTS}
     for r in range(repeats):
         for variant in VARIANTS:
-            figures = _run_measured(scenario, "lockstep", f"{SWARM}{r}{variant}",
-                                    secure=variant != "plain", tls=variant == "tls")
-            loops[variant].append(figures["loop"])
+            figures = common.run_measured(scenario, "lockstep", f"{SWARM}{r}{variant}",
+                                          secure=variant != "plain", tls=variant == "tls")
+            if figures.loop is None:
+                raise RuntimeError("the world's log has no lockstep loop time")
+            loops[variant].append(figures.loop)
     plain = statistics.median(loops["plain"])
     print(f"P2s lockstep, {len(scenario.robot_ids)} robots, {duration:g} s simulated "
           f"({scenario.ticks} ticks), median of {repeats} interleaved runs:")
@@ -145,18 +101,21 @@ def p2_secure(duration: float, repeats: int) -> None:
               f"(ratio to plain {loop / plain:.2f}; runs {each})")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=2000)
-    parser.add_argument("--duration", type=float, default=20.0)
-    parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--only", default="P1,P2", help="P1, P2 or both")
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> int:
+    p = common.parser(__doc__)
+    p.add_argument("--rounds", type=int, default=2000, help="P1s round trips per variant (2000)")
+    p.add_argument("--duration", type=float, default=20.0, help="P2s simulated seconds (20)")
+    p.add_argument("--repeats", type=int, default=2, help="P2s rounds of the three runs (2)")
+    p.add_argument("--only", default="P1,P2", help="P1, P2 or both")
+    args = common.tiny(p.parse_args(argv), rounds=40, duration=0.5, repeats=1)
+    print(common.machine())
     if "P1" in args.only.upper():
-        p1_secure(args.rounds)
+        p1_secure(args.rounds, min(50, max(args.rounds // 4, 1)))
     if "P2" in args.only.upper():
         p2_secure(args.duration, args.repeats)
+    print(f"load average after: {common.load():.1f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    common.run(main)

@@ -1,51 +1,45 @@
 """The engine's results as bytes, to compare two versions of the engine.
 
-    .venv/bin/python benchmarks/engine_fingerprint.py OUT.npz [--root CHECKOUT]
-    .venv/bin/python benchmarks/engine_fingerprint.py --compare A.npz B.npz
+    .venv/bin/python -m benchmarks.engine_fingerprint OUT.npz [--seeds 3] [--duration D]
+    .venv/bin/python -m benchmarks.engine_fingerprint --compare A.npz B.npz
 
-Runs paper scenarios 1 and 2 and ``compose-demo-faults`` (drops, latency,
-bursts, a kill) over several seeds, in float64 and float32, with every
-trajectory field, and stores every field, counter and the events. Run it in
-two checkouts (``--root``: whose engine to import) and ``--compare`` the
-files: a change meant to leave the engine's results alone must give equal
-bytes (NaN patterns included). Optional keywords to ``simulate`` (e.g.
-``--threads 2``) are passed through, so a split run can be compared with a
-whole one.
+Runs every shipped scenario (``flexform.shipped_names()``) over several seeds,
+in float64 and float32, with every trajectory field (``flexform.simulate``),
+and stores every field, counter and the events of the installed flexform.
+To compare two versions, run it in each checkout with that checkout's own
+venv (``cd OTHER && .venv/bin/python -m benchmarks.engine_fingerprint
+/tmp/other.npz``) and ``--compare`` the files: a change meant to leave the
+engine's results alone must give equal bytes (NaN patterns included).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-CASES = (("paper-scenario1-delta", 20.0, 4), ("paper-scenario2-delta-to-rectangle", 20.0, 4),
-         ("compose-demo-faults", None, 5))
+import flexform
+from benchmarks import _common as common
 
 
-def fingerprint(root: Path, extra: dict) -> dict[str, np.ndarray]:
-    """{name: array} of every case's fields, counters and events."""
-    sys.path.insert(0, str(root))
-    from flexform.engine.simulate import simulate
-    from flexform.scenarios import load_scenario, with_duration
-
+def fingerprint(seeds: int, duration: float | None) -> dict[str, np.ndarray]:
+    """{name: array} of every shipped scenario's fields, counters and events."""
     out: dict[str, np.ndarray] = {}
-    for name, duration, seeds in CASES:
-        sc = load_scenario(root / "scenarios" / f"{name}.toml")
-        if duration is not None:
-            sc = with_duration(sc, duration)
+    for name in flexform.shipped_names():
+        sc = flexform.load_scenario(name)
+        if duration is not None and duration < sc.duration:
+            sc = flexform.with_duration(sc, duration)
         for dtype in (np.float64, np.float32):
-            res = simulate(sc, np.arange(seeds) + sc.seed, dtype=dtype, **extra)
+            run = flexform.simulate(sc, np.arange(seeds) + sc.seed, dtype=dtype)
             tag = f"{name}/{np.dtype(dtype).name}"
-            out |= {f"{tag}/data/{k}": v for k, v in res.data.items()}
-            out |= {f"{tag}/counters/{k}": v for k, v in res.counters.items()}
-            out[f"{tag}/events"] = np.array([repr(e) for e in res.events], dtype=str)
+            out |= {f"{tag}/data/{k}": v for k, v in run.data.items()}
+            out |= {f"{tag}/counters/{k}": v for k, v in run.counters.items()}
+            out[f"{tag}/events"] = np.array([repr(e) for e in run.result.events], dtype=str)
+        print(f"   {name}: {sc.duration:g} s x {seeds} seeds, float64 and float32", flush=True)
     return out
 
 
-def compare(a: dict, b: dict) -> list[str]:
+def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> list[str]:
     """The names whose arrays differ in keys, shape, dtype or bytes."""
     bad = sorted(set(a) ^ set(b))
     for k in sorted(set(a) & set(b)):
@@ -56,12 +50,14 @@ def compare(a: dict, b: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("out", nargs="?", type=Path)
-    p.add_argument("--root", type=Path, default=Path(__file__).resolve().parents[1])
-    p.add_argument("--threads", type=int, help="passed to simulate()")
-    p.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
-    args = p.parse_args(argv)
+    p = common.parser(__doc__)
+    p.add_argument("out", nargs="?", type=Path, help="the .npz file to write")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per scenario (3)")
+    p.add_argument("--duration", type=float,
+                   help="cut every scenario to this many seconds (default: whole)")
+    p.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"),
+                   help="compare two fingerprints (exit 1 if they differ)")
+    args = common.tiny(p.parse_args(argv), seeds=1, duration=1.0)
     if args.compare:
         a, b = (dict(np.load(f)) for f in args.compare)
         bad = compare(a, b)
@@ -70,12 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if bad else 0
     if args.out is None:
         p.error("give OUT.npz or --compare A B")
-    extra = {} if args.threads is None else {"threads": args.threads}
-    arrays = fingerprint(args.root.resolve(), extra)
+    print(common.machine())
+    arrays = fingerprint(args.seeds, args.duration)
     np.savez(args.out, **arrays)
     print(f"{len(arrays)} arrays written to {args.out}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    common.run(main)
