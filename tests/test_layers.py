@@ -2,9 +2,9 @@
 
 Every import of a first-party module, at module level or inside a function,
 must point to the same layer or a lower one; processes never import each
-other; no two modules import each other, directly or round a cycle; and every
+other; no two modules import each other, directly or round a cycle; every
 package folder is one of the ``flexform`` subpackages that pyproject.toml maps
-and installs.
+and installs; and no module, the benchmarks' included, is over the size limit.
 """
 
 from __future__ import annotations
@@ -49,6 +49,8 @@ PROCESSES = {"agent", "world", "supervisor"}
 MODEL = {"plant", "faults", "control", "scenarios", "analysis"}
 #: about 400 lines: past this a module holds more than one job
 MAX_LINES = 420
+#: folders of programs on top of flexform: checked like its packages, never installed
+PROGRAMS = ("benchmarks",)
 
 
 def _name(path: Path) -> str:
@@ -63,12 +65,15 @@ def _name(path: Path) -> str:
 
 
 def _folders() -> list[Path]:
-    return sorted(p for p in ROOT.iterdir() if (p / "__init__.py").exists())
+    """The package folders: each a subpackage of flexform."""
+    return sorted(p for p in ROOT.iterdir()
+                  if (p / "__init__.py").exists() and p.name not in PROGRAMS)
 
 
 def _modules() -> dict[str, Path]:
+    """Every first-party module by import name: the package's and the programs'."""
     found = {}
-    for folder in _folders():
+    for folder in [*_folders(), *(ROOT / name for name in PROGRAMS)]:
         for path in sorted(folder.rglob("*.py")):
             found[_name(path)] = path
     return found
@@ -160,12 +165,22 @@ def test_modules_stay_small(module: str) -> None:
 
 def test_the_rule_catches_an_upward_import(tmp_path: Path) -> None:
     """The checker itself: an upward import in a control module is found, and
-    ranks below the engine's."""
+    ranks below the engine's; an import of a benchmark from the package is found
+    and ranks above everything."""
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from flexform.engine.simulate import simulate\n")
-    assert _imports(bad) == {"flexform.engine.simulate"}
+    bad.write_text("def f():\n    from flexform.engine.simulate import simulate\n"
+                   "    from benchmarks import _common\n")
+    assert _imports(bad) == {"flexform.engine.simulate", "benchmarks", "benchmarks._common"}
     assert LAYERS[_layer_key("flexform.engine.simulate")] > LAYERS[_layer_key(
         "flexform.control.law")]
+    assert LAYERS[_layer_key("benchmarks._common")] > LAYERS[_layer_key("flexform")]
+
+
+def test_the_benchmarks_are_checked_too() -> None:
+    """benchmarks/ is in the graph (layers, cycles) and under the size limit."""
+    benchmarks = {m for m in MODULES if m.split(".")[0] == "benchmarks"}
+    assert {"benchmarks._common", "benchmarks.bench_engine"} <= benchmarks
+    assert all(_layer_key(m) == "benchmarks" for m in benchmarks)
 
 
 def test_the_model_imports_nothing_of_the_wire() -> None:
