@@ -22,7 +22,7 @@ from typing import Annotated, Any, ClassVar, Literal
 import msgspec
 from msgspec import Meta
 
-from flexform.control.params import MAX_OMEGA, MAX_SPEED
+from flexform.control.params import MAX_HEADING, MAX_OMEGA, MAX_POSITION, MAX_SPEED
 from flexform.ids import ID_OR_EMPTY_PATTERN, ID_PATTERN, REF_ID, ROBOT_ID_PATTERN, ROLES
 
 SCHEMA_VERSION = 1
@@ -35,16 +35,8 @@ room for a truth message of MAX_ROBOTS robots."""
 MAX_ROBOTS = 1024
 """Most robots in one truth message."""
 
-MAX_POSITION = 1e6
-"""Largest |coordinate| and |length| (positions, e_l, e_r), m."""
-
 MAX_ANGLE = 1e3
 """Largest |angle| of an error or other wrapped angle, rad."""
-
-MAX_HEADING = 1e9
-"""Largest |heading| (theta, target_theta), rad: the world integrates headings
-without wrapping them (the engine does the same), so a robot that keeps
-turning at 1 rad/s passes 1e3 rad after 17 minutes."""
 
 MAX_TIME = 1e10
 """Largest simulated time or wall-clock stamp, s (times are >= 0)."""

@@ -27,12 +27,12 @@ from flexform.cli.summary import summary
 from flexform.engine.simulate import simulate
 from flexform.recording.files import write_run
 from flexform.recording.rerun_log import VIEWER_MODES, save_run
-from flexform.scenarios import Scenario, ScenarioError, load_scenario, with_duration
+from flexform.scenarios import MAX_SEED, Scenario, ScenarioError, load_scenario, with_duration
 
 #: seconds between progress lines on stderr
 PROGRESS_EVERY = 5.0
 #: largest seed the link model's random numbers accept
-SEED_MAX = 2**32 - 1
+SEED_MAX = MAX_SEED
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from flexform.errors import UsageError
 from flexform.launcher.local import run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
-from flexform.scenarios import load_scenario, with_duration
+from flexform.scenarios import load_scenario, with_duration, with_values
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ def main(config: UpConfig) -> int:
     if config.duration is not None:
         scenario = with_duration(scenario, config.duration)
     if config.seed is not None:
-        scenario = scenario.replace(seed=config.seed)
+        scenario = with_values(scenario, {"seed": config.seed})  # checked: one line if bad
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     held = wants_hold(config.low_latency)

@@ -17,31 +17,51 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexform.control.formation import COLUMN, LINE
-from flexform.ids import REF_ID
+from flexform.ids import REF_ID, RobotRef
+from flexform.schema import MAX_SECONDS, FieldError, Record, number
 
 Hop = tuple[int, float]  #: (LINE, lateral offset s) or (COLUMN, spacing l_d)
 
 
+#: widest lateral offset and longest column spacing [m]
+MAX_SPAN = 1e4
+
+
 # The formation's structure in one phase, as a scenario's [[phases]] declares it.
-@dataclass(frozen=True)
-class Member:
-    robot: str
-    offset: float  #: signed lateral offset s [m]: > 0 left of the leader
+class Member(Record, frozen=True):
+    robot: RobotRef
+    offset: number(-MAX_SPAN, MAX_SPAN, " m")  #: signed lateral offset s [m]: > 0 left
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.offset == 0:
+            raise FieldError("offset", "a member must sit beside its leader (offset != 0)")
 
 
-@dataclass(frozen=True)
-class Subgroup:
-    leader: str
-    follows: str | None  #: leader of the preceding subgroup; None: tracks the reference
-    spacing: float  #: column spacing l_d behind the preceding subgroup [m]
-    members: tuple[Member, ...]
+class Subgroup(Record, frozen=True):
+    leader: RobotRef
+    follows: RobotRef | None = None  #: leader of the preceding subgroup; None: the reference
+    spacing: number(0.0, MAX_SPAN, " m") = 0.0  #: column spacing l_d behind it [m]
+    members: tuple[Member, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.follows is not None and self.spacing <= 0:
+            raise FieldError("spacing", "a following subgroup needs a column spacing > 0")
 
 
-@dataclass(frozen=True)
-class Phase:
-    start: float
-    name: str
+class Formation(Record, frozen=True, kw_only=True):
+    """A formation: its subgroups, and a name ("" until its scenario or the live
+    change that brings it names it)."""
+
+    name: str = ""
     subgroups: tuple[Subgroup, ...]
+
+
+class Phase(Formation, frozen=True, kw_only=True):
+    """A formation from ``start`` on."""
+
+    start: number(0.0, MAX_SECONDS, " s") = 0.0
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,11 @@ Every other module imports these; a scenario file may override the gains
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, fields
+from typing import Literal
+
+import msgspec
+
+from flexform.schema import FieldError, Record, number
 
 # Speed limits of every command and reference, whatever a scenario's [limits] say:
 # what a command message carries (bus/messages.py reads them from here) and what
@@ -16,6 +19,14 @@ from dataclasses import asdict, dataclass, fields
 MAX_SPEED = 100.0
 #: largest |ω| of a command or a reference segment [rad/s]
 MAX_OMEGA = 100.0
+#: largest |coordinate| and |length| (positions, e_l, e_r) of a scenario and the wire [m]
+MAX_POSITION = 1e6
+#: largest |heading| [rad]: the world integrates headings without wrapping them
+#: (the engine does the same), so a robot that keeps turning at 1 rad/s passes
+#: 1e3 rad after 17 minutes
+MAX_HEADING = 1e9
+#: largest gain (any larger is a typo, not a tuning)
+MAX_GAIN = 1e6
 
 # Numerical guards (not tuning knobs).
 #: |ω_t| below this is replaced by ±OMEGA_MIN in (2) (Remark 1) [rad/s].
@@ -32,9 +43,11 @@ COS_MIN = 1e-12
 REST_HOLD_RADIUS = 0.02
 
 
-@dataclass(frozen=True)
-class Gains:
-    """Gains of the tracking law (13)-(15) and the field (6).
+Gain = number(0.0, MAX_GAIN, above=True)  #: > 0
+
+
+class Gains(Record, frozen=True):
+    """Gains of the tracking law (13)-(15) and the field (6), each > 0.
 
     Attributes
     ----------
@@ -55,23 +68,15 @@ class Gains:
     (k_d = 1, k_l = 1, k_θ = 2, σ = 0.3, ε = 0.05).
     """
 
-    k_d: float = 1.0
-    k_l: float = 1.0
-    k_theta: float = 2.0
-    sigma: float = 0.3
-    eps: float = 0.05
-    omega_min: float = OMEGA_MIN
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise TypeError(f"gain {f.name} must be a number, got {value!r}")
-            if not math.isfinite(value) or value <= 0:
-                raise ValueError(f"gain {f.name} must be finite and > 0, got {value!r}")
+    k_d: Gain = 1.0
+    k_l: Gain = 1.0
+    k_theta: Gain = 2.0
+    sigma: Gain = 0.3
+    eps: Gain = 0.05
+    omega_min: Gain = OMEGA_MIN
 
     def as_dict(self) -> dict[str, float]:
-        return asdict(self)
+        return msgspec.structs.asdict(self)
 
 
 #: ``[control] column``: the paper's point on the preceding leader's current circle
@@ -82,8 +87,13 @@ COLUMN_MODES = ("paper", "route")
 LAWS = ("vector-field", "l-psi")
 
 
-@dataclass(frozen=True)
-class Control:
+class Control(Record, frozen=True):
     predict: bool = True  #: move upstream data forward over its age (delay compensation)
-    column: str = "paper"  #: one of COLUMN_MODES
-    law: str = "vector-field"  #: one of LAWS
+    column: Literal[COLUMN_MODES] = "paper"  #: one of COLUMN_MODES
+    law: Literal[LAWS] = "vector-field"  #: one of LAWS
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.law == "l-psi" and self.column != "paper":
+            raise FieldError("column", "the l-psi law keeps its own rigid geometry; "
+                                       'column = "route" needs law = "vector-field"')

@@ -32,10 +32,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, fields
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, NamedTuple
 
+import msgspec
 import numpy as np
+from msgspec import Meta
 
 from flexform.faults.rng import (
     CH_DROP,
@@ -43,45 +45,45 @@ from flexform.faults.rng import (
     stable_id,
     uniform,
 )
+from flexform.ids import MAX_ID_LEN
+from flexform.schema import MAX_SECONDS, FieldError, Record, convert, number
 
 
-class FaultSpecError(ValueError):
+class FaultSpecError(FieldError):
     """A link fault specification is malformed; the message names the field."""
 
 
-@dataclass(frozen=True)
-class LinkFault:
+Probability = number(0.0, 1.0)
+Delay = number(0.0, MAX_SECONDS, " s")
+#: "src->dst": robot ids, "ref" (the reference) or "*" (any), blanks around them allowed
+_END = rf"\s*(?:\*|[A-Za-z0-9_-]{{1,{MAX_ID_LEN}}})\s*"
+LINK_PATTERN = rf"\A{_END}->{_END}\Z"
+
+
+class LinkFault(Record, frozen=True):
     """One scheduled fault on the links matching ``link`` ("src->dst", ``*`` any)."""
 
-    link: str = "*->*"
-    start: float = 0.0
-    end: float = math.inf
-    drop: float = 0.0
-    burst_enter: float = 0.0
-    burst_exit: float = 1.0
-    burst_loss: float = 1.0
-    latency: float = 0.0
-    jitter: float = 0.0
-    duplicate: float = 0.0
-    reorder: float = 0.0
-    reorder_delay: float = 0.05
+    field_error: ClassVar[type[FieldError]] = FaultSpecError
+
+    link: Annotated[str, Meta(pattern=LINK_PATTERN,
+                              description="'src->dst' (robot ids, ref or *)")] = "*->*"
+    start: Delay = 0.0
+    end: Annotated[float, Meta(ge=0.0, extra={"unit": " s"})] = math.inf
+    drop: Probability = 0.0
+    burst_enter: Probability = 0.0
+    burst_exit: Probability = 1.0
+    burst_loss: Probability = 1.0
+    latency: Delay = 0.0
+    jitter: Delay = 0.0
+    duplicate: Probability = 0.0
+    reorder: Probability = 0.0
+    reorder_delay: Delay = 0.05
     down: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.link, str):
-            raise FaultSpecError(f"link: expected 'src->dst' (ids or *), got {self.link!r}")
-        src, sep, dst = self.link.partition("->")
-        if not sep or not src.strip() or not dst.strip():
-            raise FaultSpecError(f"link: expected 'src->dst' (ids or *), got {self.link!r}")
-        for name in ("drop", "burst_enter", "burst_exit", "burst_loss", "duplicate", "reorder"):
-            check_number(name, getattr(self, name), low=0.0, high=1.0)
-        for name in ("latency", "jitter", "reorder_delay", "start"):
-            check_number(name, getattr(self, name), low=0.0, high=1e6)
-        check_number("end", self.end, low=0.0, high=math.inf)
+        super().__post_init__()
         if self.end <= self.start:
-            raise FaultSpecError(f"end: must be after start ({self.start}), got {self.end}")
-        if not isinstance(self.down, bool):
-            raise FaultSpecError(f"down: must be true or false, got {self.down!r}")
+            raise FaultSpecError("end", f"must be after start ({self.start}), got {self.end}")
 
     @property
     def source(self) -> str:
@@ -104,31 +106,16 @@ class LinkFault:
     @classmethod
     def from_dict(cls, spec: Mapping[str, Any]) -> LinkFault:
         """Build from a scenario/bus map; unknown keys are errors, not silence."""
-        if not isinstance(spec, Mapping):
-            raise FaultSpecError(f"a link fault must be a table, got {type(spec).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(spec) - known)
-        if unknown:
-            raise FaultSpecError(f"{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        values = dict(spec)
-        for key in ("start", "end", "drop", "burst_enter", "burst_exit", "burst_loss", "latency",
-                    "jitter", "duplicate", "reorder", "reorder_delay"):
-            if key in values and isinstance(values[key], int) and not isinstance(values[key], bool):
-                values[key] = float(values[key])
-        return cls(**values)
+        try:
+            return convert(spec, cls)
+        except FieldError as err:
+            raise FaultSpecError(err.field, err.reason) from None
 
     def to_dict(self) -> dict[str, Any]:
-        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out = msgspec.structs.asdict(self)
         if math.isinf(self.end):
-            del out["end"]  # msgpack/TOML have no inf
+            del out["end"]  # open-ended: said by leaving it out
         return out
-
-
-def check_number(name: str, value: object, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise FaultSpecError(f"{name}: must be a number, got {value!r}")
-    if math.isnan(value) or not low <= value <= high:
-        raise FaultSpecError(f"{name}: must be in [{low}, {high}], got {value!r}")
 
 
 class LinkParams(NamedTuple):

@@ -7,18 +7,21 @@ draw the same noise for the same message.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from flexform.faults.links import check_number
+from flexform.faults.links import FaultSpecError
 from flexform.faults.rng import CH_NOISE, extend, extend_int, mix_keys, signed_unit, uniform_int
+from flexform.schema import FieldError, Record, number
+
+#: largest amplitude of any component (m, m/s, rad/s, rad)
+MAX_NOISE = 10.0
+Amplitude = number(0.0, MAX_NOISE)
 
 
-@dataclass(frozen=True)
-class MeasurementNoise:
+class MeasurementNoise(Record, frozen=True, dict=True):  # dict: room for the cached draws
     """Zero-mean uniform noise on what a robot hears from another robot.
 
     Amplitudes: ``position`` [m] on x and y, ``velocity`` [m/s] on v,
@@ -26,14 +29,12 @@ class MeasurementNoise:
     positions and velocities. Not applied to the formation reference.
     """
 
-    position: float = 0.0
-    velocity: float = 0.0
-    angular: float = 0.0
-    heading: float = 0.0
+    field_error: ClassVar[type[FieldError]] = FaultSpecError
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            check_number(f.name, getattr(self, f.name), low=0.0, high=1e3)
+    position: Amplitude = 0.0
+    velocity: Amplitude = 0.0
+    angular: Amplitude = 0.0
+    heading: Amplitude = 0.0
 
     @property
     def amplitudes(self) -> tuple[float, float, float, float, float]:

@@ -17,20 +17,39 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
+from msgspec import Meta
+
+from flexform.schema import ID, MAX_SECONDS, FieldError, Record, number
 
 PROCESS_ACTIONS = ("kill", "pause", "restart")
 
 
-@dataclass(frozen=True)
-class ProcessFault:
+class ProcessFault(Record, frozen=True):
     """Kill, pause or restart a robot's agent (``robot``) or the world (``"world"``)."""
+
+    action: Literal[PROCESS_ACTIONS]
+    target: Annotated[str, Meta(description="a robot id or 'world'", extra=ID)]
+    at: number(0.0, MAX_SECONDS, " s")
+    #: kill: restart after; pause: resume after [s]
+    duration: number(0.0, MAX_SECONDS, " s", above=True) | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.action == "pause" and self.duration is None:
+            raise FieldError("duration", "a pause needs a duration")
+
+
+class ProcessEvent(NamedTuple):
+    """What happens to a process at a tick: a fault's action, or the restart or
+    "resume" a fault with a duration implies."""
 
     action: str
     target: str
     at: float
-    duration: float | None = None  #: kill: restart after; pause: resume after [s]
+    duration: float | None = None
 
 
 #: seconds until a SIGSTOPped process's liveliness token expires (zenoh lease)
@@ -59,16 +78,16 @@ def _tick(t: float, dt: float) -> int:
 
 
 def process_fault_ticks(faults: Iterable[ProcessFault], dt: float
-                        ) -> list[tuple[int, ProcessFault]]:
+                        ) -> list[tuple[int, ProcessEvent]]:
     """(tick, fault) of every agent process fault, with the implied restarts
     and resumes; the world holds its odometry at these ticks (lockstep)."""
     out = []
     for f in faults:
         if f.target == "world":
             continue
-        out.append((_tick(f.at, dt), f))
+        out.append((_tick(f.at, dt), ProcessEvent(f.action, f.target, f.at, f.duration)))
         if f.duration is not None:
-            end = ProcessFault("restart" if f.action == "kill" else "resume", f.target,
+            end = ProcessEvent("restart" if f.action == "kill" else "resume", f.target,
                                f.at + f.duration)
             out.append((_tick(end.at, dt), end))
     return sorted(out, key=lambda item: item[0])

@@ -12,3 +12,12 @@ class UsageError(Exception):
 
 class RunFailedError(RuntimeError):
     """The run could not go on (a swarm that never came up): exit status 1."""
+
+
+class FieldError(ValueError):
+    """A rule on one field of a declared format is broken (flexform/schema.py):
+    ``str(err)`` is 'field: reason', the field a dotted key path."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field}: {reason}" if field else reason)
+        self.field, self.reason = field, reason

@@ -10,6 +10,11 @@ schema (bus/keys.py) all read these rules from here.
 from __future__ import annotations
 
 import re
+from typing import Annotated
+
+from msgspec import Meta
+
+from flexform.schema import ID
 
 REF_ID = "ref"
 """Reserved sender id of the formation reference (virtual leader)."""
@@ -36,6 +41,13 @@ ROBOT_ID_PATTERN = rf"\A(?!{REF_ID}\Z){_ID_CHARS}\Z"
 
 ID_OR_EMPTY_PATTERN = rf"\A(?:{_ID_CHARS})?\Z"
 """A valid id or "" (none), as a regex for ``re.search``."""
+
+NEW_ROBOT_ID_PATTERN = rf"\A(?!(?:{'|'.join(sorted(RESERVED_IDS))})\Z){_ID_CHARS}\Z"
+"""An id a scenario may give a robot: a valid id that is none of :data:`RESERVED_IDS`."""
+
+NEW_ROBOT_ID_RULE = (f"a robot id of 1-{MAX_ID_LEN} characters of [A-Za-z0-9_-], not a reserved id "
+                     f"({', '.join(sorted(RESERVED_IDS))})")
+""":data:`NEW_ROBOT_ID_PATTERN` in words."""
 
 
 def is_valid_id(value: object) -> bool:
@@ -70,3 +82,13 @@ def check_role(role: object) -> str:
     if role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     return role  # type: ignore[return-value]
+
+
+# --- ids in declared formats (flexform/schema.py); a TOML integer reads as its text
+
+RobotName = Annotated[str, Meta(pattern=NEW_ROBOT_ID_PATTERN, description=NEW_ROBOT_ID_RULE,
+                                extra=ID)]
+"""The id a scenario gives a robot (``[[robots]] id``)."""
+
+RobotRef = Annotated[str, Meta(description="a robot id", extra=ID)]
+"""A robot named by its id; the format's rules check that the robot exists."""

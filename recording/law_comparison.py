@@ -174,10 +174,10 @@ def steady_turn_lines() -> list[str]:
     """l-ψ's column follower in a steady turn (r = 5 m, l_d = 2 m): measured against
     the rigid geometry and against the pursuit figure r - sqrt(r² - l²)."""
     from flexform.faults.noise import MeasurementNoise
-    from flexform.scenarios import OmegaProfile, Segment
+    from flexform.scenarios import Segment
 
     base = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml").replace(
-        segments=(Segment(60.0, 0.5, OmegaProfile(0.1)),), duration=60.0,
+        segments=(Segment(until=60.0, v=0.5, omega=0.1),), duration=60.0,
         noise=MeasurementNoise())
     width = {}
     for label, control in LAWS:

@@ -32,6 +32,7 @@ from flexform.faults.noise import MeasurementNoise
 from flexform.recording.law_comparison import comparison_section
 from flexform.recording.plots import plot_errors, plot_routes
 from flexform.scenarios import Scenario, load_scenario
+from flexform.scenarios.omega import omega_text
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = (ROOT / "scenarios" / "paper-scenario1-delta.toml",
@@ -80,12 +81,6 @@ def _f(value: float | None, digits: int = 3) -> str:
     return "–" if value is None or np.isnan(value) else f"{value:.{digits}f}"
 
 
-def _omega_text(seg) -> str:
-    if seg.omega.t0 is None:
-        return f"{seg.omega.constant:g}"
-    return f"{seg.omega.scale:g} tanh(t - {seg.omega.t0:g})"
-
-
 def setup_section(scenario: Scenario, path: Path) -> list[str]:
     out = [f"Scenario file: `{path.relative_to(ROOT)}`. Why these values (from the file):",
            "", f"> {header_comment(path)}", ""]
@@ -95,7 +90,7 @@ def setup_section(scenario: Scenario, path: Path) -> list[str]:
     out += ["", "| reference segment | v [m/s] | ω [rad/s] |", "|---|---|---|"]
     start = 0.0
     for seg in scenario.segments:
-        out.append(f"| {start:g}–{seg.until:g} s | {seg.v:g} | {_omega_text(seg)} |")
+        out.append(f"| {start:g}–{seg.until:g} s | {seg.v:g} | {omega_text(seg.omega)} |")
         start = seg.until
     out += ["", "| phase | from | subgroup leader | follows (spacing l_d) | members (offset s) |",
             "|---|---|---|---|---|"]

@@ -1,8 +1,9 @@
 """The scenario format and the shipped scenarios.
 
-A scenario file's values (types; the formation's phases, the gains, the link
-and process faults are the types of control/ and faults/ they configure),
-reading and validation (parse), writing (write), the formation reference it
+A scenario file's tables, declared once as Records (types; the formation's
+phases, the gains, the link and process faults are the types of control/ and
+faults/ they configure), the rules across their fields (rules), reading
+(parse), writing (write), changing (edit), the formation reference it
 describes (reference), and live changes to it (live). The TOML files beside
 this module are the shipped scenarios (``flexform.scenarios.shipped``).
 
@@ -10,28 +11,31 @@ The names every other module uses are imported here, so ``from flexform.scenario
 import Scenario, load_scenario`` is the one way in.
 """
 
-from flexform.control.hierarchy import Member, Phase, Subgroup
+from flexform.control.hierarchy import Formation, Member, Phase, Subgroup
 from flexform.control.params import Control
 from flexform.faults.process import PROCESS_ACTIONS, ProcessFault
 from flexform.scenarios.edit import scenario_table, set_value, with_duration, with_values
 from flexform.scenarios.omega import OmegaProfile
-from flexform.scenarios.parse import (
-    MAX_DURATION,
+from flexform.scenarios.parse import load_scenario, parse_phase, parse_scenario, read_toml
+from flexform.scenarios.rules import (
     check_phase_radius,
-    load_scenario,
-    parse_phase,
-    parse_scenario,
+    check_scenario,
+    check_subgroups,
     tightest_radius,
     widest_offset,
 )
-from flexform.scenarios.reader import TableReader, bounds_text, read_toml
 from flexform.scenarios.types import (
     LIMIT_FIELDS,
+    MAX_DURATION,
+    MAX_SEED,
+    Faults,
     Limits,
+    ReferencePlan,
     Robot,
     Scenario,
     ScenarioError,
     ScenarioMismatchError,
+    ScenarioTable,
     Segment,
 )
 from flexform.scenarios.write import (
@@ -45,23 +49,28 @@ from flexform.scenarios.write import (
 __all__ = [
     "LIMIT_FIELDS",
     "MAX_DURATION",
+    "MAX_SEED",
     "PROCESS_ACTIONS",
     "Control",
+    "Faults",
+    "Formation",
     "Limits",
     "Member",
     "OmegaProfile",
     "Phase",
     "ProcessFault",
+    "ReferencePlan",
     "Robot",
     "Scenario",
     "ScenarioError",
     "ScenarioMismatchError",
+    "ScenarioTable",
     "Segment",
     "Subgroup",
-    "TableReader",
-    "bounds_text",
     "check_phase_radius",
+    "check_scenario",
     "check_start_plan",
+    "check_subgroups",
     "load_scenario",
     "parse_phase",
     "parse_scenario",

@@ -9,19 +9,14 @@ misspelt key or a bad value gives the same one-line error. Experiment specs'
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from typing import Any
 
 from flexform.scenarios.parse import parse_scenario
 from flexform.scenarios.types import Scenario, ScenarioError
-from flexform.scenarios.write import to_toml
+from flexform.scenarios.write import scenario_table
 
-
-def scenario_table(scenario: Scenario) -> dict[str, Any]:
-    """The scenario as the plain tables of a scenario file (``parse_scenario`` reads
-    them back equal): change any of it and parse it again."""
-    return tomllib.loads(to_toml(scenario))
+__all__ = ["scenario_table", "set_value", "with_duration", "with_values"]
 
 
 def set_value(table: dict[str, Any], key: str, value: Any) -> None:

@@ -26,9 +26,8 @@ import numpy as np
 
 from flexform.control.hierarchy import Phase
 from flexform.plant.kinematics import unicycle_step
-from flexform.scenarios.omega import OmegaProfile
-from flexform.scenarios.parse import check_phase_radius, tightest_radius, widest_offset
 from flexform.scenarios.reference import build_reference
+from flexform.scenarios.rules import check_phase_radius, tightest_radius, widest_offset
 from flexform.scenarios.types import Scenario, Segment
 
 #: a driven reference's bounds where ``[limits]`` leaves them out
@@ -151,13 +150,13 @@ class LiveReference:
         out = [s for s in sc.segments if s.until < t0 - 1e-9]
         cut = next(s for s in sc.segments if s.until >= t0 - 1e-9)
         if start > 0:
-            out.append(Segment(t0, cut.v, cut.omega))
+            out.append(Segment(until=t0, v=cut.v, omega=cut.omega))
         v, w = self.ref.v, self.ref.omega
         last = max(upto, start)
         for k in range(start, last + 1):
             if k == last or v[k + 1] != v[k] or w[k + 1] != w[k]:
                 until = (k + 1) * sc.dt if k < last else sc.duration
-                out.append(Segment(until, float(v[k]), OmegaProfile(constant=float(w[k]))))
+                out.append(Segment(until=until, v=float(v[k]), omega=float(w[k])))
         return tuple(out)
 
 
@@ -166,7 +165,8 @@ def with_live_phase(scenario: Scenario, tick: int, phase: Phase) -> Scenario:
     ones dropped (the live change replaces the rest of the schedule)."""
     t = tick * scenario.dt
     kept = tuple(p for p in scenario.phases if p.start < t - 1e-9)
-    return scenario.replace(phases=(*kept, Phase(t, phase.name, phase.subgroups)))
+    return scenario.replace(phases=(*kept, Phase(start=t, name=phase.name,
+                                                 subgroups=phase.subgroups)))
 
 
 def check_live_phase(scenario: Scenario, tick: int, phase: Phase, source: str,

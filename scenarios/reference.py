@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios.omega import omega_at
 from flexform.scenarios.types import Scenario
 
 
@@ -35,7 +36,7 @@ def velocity_profile(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.
     for start, seg in zip(starts, scenario.segments, strict=True):
         sel = (t >= start - 1e-9) & ((t < seg.until - 1e-9) | (seg is scenario.segments[-1]))
         v[sel] = seg.v
-        omega[sel] = [seg.omega(float(ti)) for ti in t[sel]]
+        omega[sel] = [omega_at(seg.omega, float(ti)) for ti in t[sel]]
     return v, omega
 
 

@@ -1,77 +1,158 @@
-"""Scenario values: robots, formation reference, phases, noise, gains, limits, faults.
+"""The scenario format, declared once: the tables of a scenario file as Records.
 
-Frozen dataclasses, made valid by scenarios/parse.py; the format is in
-scenarios/README.md.
+:class:`ScenarioTable` is the file's top level; every field's type says what a
+file may hold (bounds, choices, defaults; unknown keys are errors), and the
+value types of the layers below it configures are themselves the tables:
+:class:`~flexform.control.hierarchy.Phase`, :class:`~flexform.control.params.Gains`,
+:class:`~flexform.faults.links.LinkFault`, ... (flexform/schema.py says how a
+file is checked against them). :class:`Scenario` is a table read from
+somewhere (its ``path``). The rules across fields are scenarios/rules.py's; the
+format in words is scenarios/README.md.
+
+To add a table: declare its Record (in the layer of the concept it configures)
+and add a field of that type to :class:`ScenarioTable` with a default, e.g.
+``world: World = World()``; a table of several kinds is a tagged union,
+``obstacles: tuple[Circle | Polygon | Wall, ...] = ()`` with each kind a
+``Record, tag_field="kind", tag="circle"``. Then document its keys in
+scenarios/README.md (tests/test_scenario_validation.py compares the two).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any
+
+import msgspec
+from msgspec import Meta
 
 from flexform.control.hierarchy import Phase
-from flexform.control.params import Control, Gains
+from flexform.control.params import MAX_HEADING, MAX_OMEGA, MAX_POSITION, MAX_SPEED, Control, Gains
 from flexform.errors import UsageError
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
 from flexform.faults.process import ProcessFault
-from flexform.scenarios.omega import OmegaProfile
+from flexform.ids import RobotName
+from flexform.scenarios.omega import Omega, omega_step
+from flexform.schema import MAX_SECONDS, Record, number, whole
+
+#: longest scenario, s
+MAX_DURATION = 1e5
+#: largest dt, s
+MAX_DT = 1.0
+#: largest seed: what the link model's counter-based random numbers accept
+MAX_SEED = 2**32 - 1
+#: largest acceleration limit (m/s², rad/s²): any larger is no limit, or a typo
+MAX_ACCEL = 1e6
 
 
 class ScenarioError(UsageError, ValueError):
     """A scenario is invalid; ``str(err)`` is one line: 'file: field: reason'."""
 
 
-@dataclass(frozen=True)
-class Robot:
-    id: str
-    start: tuple[float, float, float]
+class ScenarioMismatchError(UsageError, RuntimeError):
+    """This process and the supervisor were started from different scenarios."""
 
 
-@dataclass(frozen=True)
-class Segment:
-    until: float
-    v: float
-    omega: OmegaProfile
+Coordinate = number(-MAX_POSITION, MAX_POSITION, " m")
+Pose = Annotated[tuple[Coordinate, Coordinate, number(-MAX_HEADING, MAX_HEADING, " rad")],
+                 Meta(description="[x, y, theta] (m, m, rad)")]
 
 
-@dataclass(frozen=True)
-class Limits:
+Seed = whole(0, MAX_SEED)
+
+
+def _one_or_more(item: Any) -> Any:
+    return Annotated[tuple[item, ...], Meta(min_length=1)]
+
+
+class Robot(Record, frozen=True):
+    id: RobotName
+    start: Pose
+
+
+class Segment(Record, frozen=True, kw_only=True):
+    """The reference's (v, ω) until ``until``."""
+
+    until: number(0.0, MAX_SECONDS, " s", above=True) | None = None  #: None: to the end
+    v: number(-MAX_SPEED, MAX_SPEED, " m/s")
+    omega: Omega = 0.0
+
+
+class ReferencePlan(Record, frozen=True):
+    """``[reference]``: the virtual leader's start pose and its motion, in time order."""
+
+    start: Pose
+    segments: _one_or_more(Segment)
+
+
+class Limits(Record, frozen=True):
     """Actuator limits the world applies to every command (None: no limit), and
     the acceleration limits a driven reference obeys (``flexform drive``; None:
     flexform.scenarios.live's defaults; v_max and omega_max bound its rates too)."""
 
-    v_max: float | None = None  #: largest |v| [m/s]
-    omega_max: float | None = None  #: largest |ω| [rad/s]
-    v_accel: float | None = None  #: largest |dv/dt| of a driven reference [m/s²]
-    omega_accel: float | None = None  #: largest |dω/dt| of a driven reference [rad/s²]
+    v_max: number(0.0, MAX_SPEED, " m/s", above=True) | None = None  #: largest |v|
+    omega_max: number(0.0, MAX_OMEGA, " rad/s", above=True) | None = None  #: largest |ω|
+    v_accel: number(0.0, MAX_ACCEL, " m/s²", above=True) | None = None  #: largest |dv/dt|
+    omega_accel: number(0.0, MAX_ACCEL, " rad/s²", above=True) | None = None  #: |dω/dt|
 
 
-LIMIT_FIELDS = ("v_max", "omega_max", "v_accel", "omega_accel")
+LIMIT_FIELDS = Limits.__struct_fields__
 
 
-@dataclass(frozen=True)
-class Scenario:
-    name: str
-    path: str
-    duration: float
-    dt: float
-    seed: int
-    robots: tuple[Robot, ...]
-    reference_start: tuple[float, float, float]
-    segments: tuple[Segment, ...]
-    phases: tuple[Phase, ...]
-    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
-    gains: Gains = field(default_factory=Gains)
-    limits: Limits = field(default_factory=Limits)
-    control: Control = field(default_factory=Control)
-    link_faults: tuple[LinkFault, ...] = ()
-    process_faults: tuple[ProcessFault, ...] = ()
+class Faults(Record, frozen=True):
+    """``[faults]``: scheduled link faults and process faults."""
+
+    links: tuple[LinkFault, ...] = ()
+    process: tuple[ProcessFault, ...] = ()
+
+
+class ScenarioTable(Record, frozen=True, kw_only=True):
+    """A scenario file's top level (scenarios/README.md)."""
+
+    name: str = ""  #: "" when read: the file's stem
     description: str = ""
+    duration: number(0.0, MAX_DURATION, " s", above=True)
+    dt: number(0.0, MAX_DT, " s", above=True) = 0.01
+    seed: Seed = 0
+    robots: _one_or_more(Robot)
+    reference: ReferencePlan
+    phases: _one_or_more(Phase)
+    noise: MeasurementNoise = MeasurementNoise()
+    gains: Gains = Gains()
+    limits: Limits = Limits()
+    control: Control = Control()
+    faults: Faults = Faults()
+
+
+#: the fields a Scenario reads by their old flat names: (table, field)
+_FLAT = {"reference_start": ("reference", "start"), "segments": ("reference", "segments"),
+         "link_faults": ("faults", "links"), "process_faults": ("faults", "process")}
+
+
+class Scenario(ScenarioTable, frozen=True, kw_only=True):
+    """A scenario as read from ``path`` (not a key of the file: where it came from),
+    valid (scenarios/parse.py made it)."""
+
+    path: str = ""
 
     @property
     def robot_ids(self) -> tuple[str, ...]:
         return tuple(r.id for r in self.robots)
+
+    @property
+    def reference_start(self) -> tuple[float, float, float]:
+        return self.reference.start
+
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        return self.reference.segments
+
+    @property
+    def link_faults(self) -> tuple[LinkFault, ...]:
+        return self.faults.links
+
+    @property
+    def process_faults(self) -> tuple[ProcessFault, ...]:
+        return self.faults.process
 
     @property
     def ticks(self) -> int:
@@ -88,13 +169,15 @@ class Scenario:
         """Times the reference's motion or the formation changes (0 excluded)."""
         times = {p.start for p in self.phases if p.start > 0}
         times |= {s.until for s in self.segments[:-1]}
-        times |= {s.omega.t0 for s in self.segments if s.omega.t0 is not None}
+        times |= {t for s in self.segments if (t := omega_step(s.omega)) is not None}
         return sorted(t for t in times if 0 < t < self.duration)
 
     def replace(self, **changes: Any) -> Scenario:
-        from dataclasses import replace
-        return replace(self, **changes)
-
-
-class ScenarioMismatchError(UsageError, RuntimeError):
-    """This process and the supervisor were started from different scenarios."""
+        """A copy with ``changes`` (fields, or the flat names ``segments``,
+        ``reference_start``, ``link_faults``, ``process_faults``), checked field by
+        field; the rules across fields are not run again."""
+        for flat, (table, field) in _FLAT.items():
+            if flat in changes:
+                inner = changes.get(table, getattr(self, table))
+                changes[table] = msgspec.structs.replace(inner, **{field: changes.pop(flat)})
+        return msgspec.structs.replace(self, **changes)

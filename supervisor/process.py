@@ -35,8 +35,8 @@ from flexform.bus.codec import (
 from flexform.bus.keys import parse_robot_key
 from flexform.bus.node import DELETE, Inbound, Node, update_alive
 from flexform.control.uplink import COUNTERS
-from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
-from flexform.scenarios import ProcessFault, Scenario, ScenarioError, start_plan_args
+from flexform.faults.process import PROCESS_WAIT, ProcessEvent, process_fault_ticks
+from flexform.scenarios import Scenario, ScenarioError, start_plan_args
 from flexform.supervisor.live import LiveControl
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
@@ -126,8 +126,8 @@ class Supervisor:
             "faults": self._on_faults, "request": self._on_request,
         }
 
-    def _process_schedule(self) -> dict[int, list[ProcessFault]]:
-        by_tick: dict[int, list[ProcessFault]] = {}
+    def _process_schedule(self) -> dict[int, list[ProcessEvent]]:
+        by_tick: dict[int, list[ProcessEvent]] = {}
         for tick, fault in process_fault_ticks(self.sc.process_faults, self.sc.dt):
             by_tick.setdefault(tick, []).append(fault)
         return by_tick
@@ -336,7 +336,7 @@ class Supervisor:
         if self.recorder is not None:
             self.recorder.log_event(t, kind, text)
 
-    def _carry_out(self, fault: ProcessFault, k: int) -> None:
+    def _carry_out(self, fault: ProcessEvent, k: int) -> None:
         if fault.action != "resume" and fault.target in self.alive \
                 and self.live.time_mode == "lockstep":
             # its state of tick k - 1 may still be in its zenoh batch (the world moved

@@ -25,7 +25,9 @@ PACKAGE = "flexform"
 LAYERS = {
     "flexform.errors": 0,  # the foundations: the errors a user can act on,
     "flexform.xp": 0,      # the array namespace,
-    "flexform.ids": 0,     # what an id is
+    "flexform.ids": 0,     # what an id is,
+    "flexform.explain": 0,  # msgspec's errors in words,
+    "flexform.schema": 0,  # how a declared format (a file, a value) is checked
     "plant": 1,            # the robot's body: kinematics (1), actuation
     "faults": 1,           # the fault model: links, noise, process faults, their RNG
     "control": 2,          # the law (2)-(15), formation (22)-(24), hierarchy, the command

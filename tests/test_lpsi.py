@@ -79,10 +79,10 @@ def test_width_metric_shows_the_rigid_follower_outside_and_the_vector_field_on_t
     pursuit follower's: one that heads at its leader); the paper's law stays on it."""
     from flexform.analysis.metrics import compute_metrics
     from flexform.faults.noise import MeasurementNoise
-    from flexform.scenarios import OmegaProfile, Segment
+    from flexform.scenarios import Segment
 
     scenario = load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml").replace(
-        segments=(Segment(60.0, 0.5, OmegaProfile(0.1)),), duration=60.0,
+        segments=(Segment(until=60.0, v=0.5, omega=0.1),), duration=60.0,
         noise=MeasurementNoise())
     width = {}
     for law in ("vector-field", "l-psi"):

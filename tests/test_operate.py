@@ -70,7 +70,8 @@ def test_a_live_lockstep_session_is_refused_switched_driven_and_replayed(tmp_pat
     full = with_duration(load_scenario(SCENARIO2), 14.0)
     # the scheduled rectangle moved past the live switch (the live switch drops it)
     scenario = full.replace(phases=(full.phases[0],
-                                    Phase(13.0, "rectangle", full.phases[1].subgroups)))
+                                    Phase(start=13.0, name="rectangle",
+                                          subgroups=full.phases[1].subgroups)))
     run = SwarmRun(scenario, tmp_path / "run", swarm="operate")
     (tmp_path / "bad.toml").write_text(BAD_PHASE)
     with _operator(run) as op:

@@ -28,7 +28,7 @@ def _raw(**omega) -> dict:
 def test_the_sine_scenario_reads_and_samples_a_sine():
     sc = load_scenario(SINE)
     (seg,) = sc.segments
-    assert seg.omega == OmegaProfile(sine=0.1, period=20.0)
+    assert seg.omega == OmegaProfile(sin=0.1, period=20.0)
     ref = build_reference(sc)
     np.testing.assert_allclose(ref.omega, 0.1 * np.sin(2 * np.pi * ref.t / 20.0), atol=1e-15)
     assert np.all(ref.v == 0.5)
@@ -77,7 +77,7 @@ def test_remark_2_checks_the_peak_between_the_ends():
     raw = _raw(sin=0.3, period=40.0)  # |ω| peaks at t = 10 s: radius 1.67 m < 2 m
     parse_scenario(_cut(raw, 6.0), "s.toml")  # over [0, 6] |ω| <= 0.243: radius 2.06 m
     # over [0, 17] both ends are below the limit (ω = 0 and 0.136), the peak is not
-    prof = OmegaProfile(sine=0.3, period=40.0)
+    prof = OmegaProfile(sin=0.3, period=40.0)
     assert max(abs(prof(0.0)), abs(prof(17.0))) < 0.25
     with pytest.raises(ScenarioError, match="Remark 2"):
         parse_scenario(_cut(raw, 17.0), "s.toml")
@@ -87,7 +87,7 @@ def test_remark_2_checks_the_peak_between_the_ends():
 @given(a=st.floats(-2, 2), period=st.floats(0.5, 50), lo=st.floats(0, 100),
        span=st.floats(0, 60))
 def test_sine_max_abs_is_the_largest_value_on_the_interval(a, period, lo, span):
-    prof = OmegaProfile(sine=a, period=period)
+    prof = OmegaProfile(sin=a, period=period)
     t = np.linspace(lo, lo + span, 20001)
     sampled = float(np.max(np.abs(a * np.sin(2 * np.pi * t / period))))
     bound = prof.max_abs(lo, lo + span)

@@ -191,8 +191,8 @@ def test_control_keys_round_trip(tmp_path, control):
 
 
 @pytest.mark.parametrize("table,reason", [
-    ('column = "circle"', 'must be "paper" or "route"'),
-    ('law = "pid"', 'must be "vector-field" or "l-psi"'),
+    ('column = "circle"', 'control.column: must be "paper" or "route", got \'circle\''),
+    ('law = "pid"', 'control.law: must be "l-psi" or "vector-field", got \'pid\''),
     ('law = "l-psi"\ncolumn = "route"', 'column = "route" needs law = "vector-field"'),
 ])
 def test_bad_control_keys_say_what_is_allowed(tmp_path, table, reason):

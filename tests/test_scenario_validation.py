@@ -1,9 +1,11 @@
-"""Every validation rule of scenarios/, one case each.
+"""Every validation rule of scenarios/, one case each, with the message a user gets.
 
 Each case breaks a valid scenario in one way, writes it as TOML and loads
-it: the error must be a single line that names the file and the field.
+it: the error is a single line, the file, the key's path and the reason
+(the bound or the rule, and the value given), exactly as listed here.
 A few cases also go through the command line: exit status 2, one line on
-stderr, no traceback.
+stderr, no traceback. The keys the format accepts are the keys that
+scenarios/README.md documents.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 import subprocess
 import sys
 from collections.abc import Callable
@@ -109,176 +112,254 @@ def setter(path: str, value) -> Callable[[], dict]:
 _DELETE = object()
 SG0 = "phases[0].subgroups"
 
-# (case id, broken scenario, field the message must name, words of the reason)
-CASES: list[tuple[str, Callable[[], dict], str, str]] = [
+# (case id, broken scenario, the message after "FILE: ": the key's path, then the reason)
+CASES: list[tuple[str, Callable[[], dict], str]] = [
     # top level
-    ("unknown top field", setter("colour", "red"), "colour", "unknown field"),
-    ("duration missing", setter("duration", _DELETE), "duration", "missing"),
-    ("duration not a number", setter("duration", "long"), "duration", "must be a number"),
-    ("duration infinite", setter("duration", math.inf), "duration", "finite"),
-    ("duration nan", setter("duration", math.nan), "duration", "finite"),
-    ("duration negative", setter("duration", -5.0), "duration", "> 0"),
-    ("duration zero", setter("duration", 0.0), "duration", "> 0"),
-    ("duration too long", setter("duration", 1e6), "duration", "must be at most 100000 s"),
-    ("dt zero", setter("dt", 0.0), "dt", "> 0"),
-    ("dt too large", setter("dt", 2.0), "dt", "must be at most 1,"),
-    ("dt above duration", edit(lambda r: r.update(duration=0.5, dt=0.8)), "dt",
-     "must not exceed duration"),
-    ("seed negative", setter("seed", -1), "seed", "must be in"),
-    ("seed fractional", setter("seed", 1.5), "seed", "whole number"),
-    ("seed too large", setter("seed", 2**33), "seed", "must be in"),
-    ("name not a string", setter("name", 3), "name", "must be a string"),
+    ("unknown top field", setter("colour", "red"),
+     "colour: unknown field (allowed: control, description, dt, duration, faults, gains, "
+     "limits, name, noise, phases, reference, robots, seed)"),
+    ("duration missing", setter("duration", _DELETE),
+     "duration: missing (a number)"),
+    ("duration not a number", setter("duration", "long"),
+     "duration: must be a number, got 'long'"),
+    ("duration infinite", setter("duration", math.inf),
+     "duration: must be a finite number > 0 and at most 100000 s, got inf"),
+    ("duration nan", setter("duration", math.nan),
+     "duration: must be a finite number > 0 and at most 100000 s, got nan"),
+    ("duration negative", setter("duration", -5.0),
+     "duration: must be > 0 and at most 100000 s, got -5"),
+    ("duration zero", setter("duration", 0.0),
+     "duration: must be > 0 and at most 100000 s, got 0"),
+    ("duration too long", setter("duration", 1e6),
+     "duration: must be > 0 and at most 100000 s, got 1e+06"),
+    ("dt zero", setter("dt", 0.0),
+     "dt: must be > 0 and at most 1 s, got 0"),
+    ("dt too large", setter("dt", 2.0),
+     "dt: must be > 0 and at most 1 s, got 2"),
+    ("dt above duration", edit(lambda r: r.update(duration=0.5, dt=0.8)),
+     "dt: must not exceed duration (0.5)"),
+    ("seed negative", setter("seed", -1),
+     "seed: must be in [0, 4294967295], got -1"),
+    ("seed fractional", setter("seed", 1.5),
+     "seed: must be a whole number, got 1.5"),
+    ("seed too large", setter("seed", 2**33),
+     "seed: must be in [0, 4294967295], got 8589934592"),
+    ("name not a string", setter("name", 3),
+     "name: must be a string, got 3"),
     # robots
-    ("robots missing", setter("robots", _DELETE), "robots", "missing"),
-    ("robots not an array", setter("robots", 4), "robots", "array of tables"),
-    ("robots empty", setter("robots", []), "robots", "at least one robot"),
-    ("robot not a table", setter("robots[1]", 7), "robots[1]", "must be a table"),
-    ("robot unknown field", setter("robots[0].colour", "red"), "robots[0].colour",
-     "unknown field"),
-    ("robot id invalid", setter("robots[0].id", "a b"), "robots[0].id", "[A-Za-z0-9_-]"),
-    ("robot id reserved", setter("robots[0].id", "ref"), "robots[0].id", "reserved"),
-    ("robot id missing", setter("robots[0].id", _DELETE), "robots[0].id", "got None"),
-    ("robot id duplicate", setter("robots[2].id", "a"), "robots[2].id", "duplicate robot id"),
-    ("start wrong length", setter("robots[1].start", [1.0, 2.0]), "robots[1].start",
-     "[x, y, theta]"),
-    ("start non-finite", setter("robots[1].start", [1.0, math.inf, 0.0]), "robots[1].start",
-     "finite"),
-    ("start not numbers", setter("robots[1].start", [1.0, "y", 0.0]), "robots[1].start",
-     "finite numbers"),
+    ("robots missing", setter("robots", _DELETE),
+     "robots: missing (an array of tables)"),
+    ("robots not an array", setter("robots", 4),
+     "robots: must be an array of tables, got 4"),
+    ("robots empty", setter("robots", []),
+     "robots: needs at least 1 [[robots]] table, got 0"),
+    ("robot not a table", setter("robots[1]", 7),
+     "robots[1]: must be a table, got 7"),
+    ("robot unknown field", setter("robots[0].colour", "red"),
+     "robots[0].colour: unknown field (allowed: id, start)"),
+    ("robot id invalid", setter("robots[0].id", "a b"),
+     "robots[0].id: must be a robot id of 1-64 characters of [A-Za-z0-9_-], not a reserved id "
+     "(agent, ref, router, supervisor, world), got 'a b'"),
+    ("robot id reserved", setter("robots[0].id", "ref"),
+     "robots[0].id: must be a robot id of 1-64 characters of [A-Za-z0-9_-], not a reserved id "
+     "(agent, ref, router, supervisor, world), got 'ref'"),
+    ("robot id missing", setter("robots[0].id", _DELETE),
+     "robots[0].id: missing (a robot id of 1-64 characters of [A-Za-z0-9_-], not a reserved "
+     "id (agent, ref, router, supervisor, world))"),
+    ("robot id duplicate", setter("robots[2].id", "a"),
+     "robots[2].id: duplicate robot id 'a'"),
+    ("start wrong length", setter("robots[1].start", [1.0, 2.0]),
+     "robots[1].start: must be [x, y, theta] (m, m, rad), got [1.0, 2.0]"),
+    ("start non-finite", setter("robots[1].start", [1.0, math.inf, 0.0]),
+     "robots[1].start[1]: must be a finite number in [-1e+06, 1e+06] m, got inf"),
+    ("start not numbers", setter("robots[1].start", [1.0, "y", 0.0]),
+     "robots[1].start[1]: must be a number, got 'y'"),
     # reference
-    ("reference unknown field", setter("reference.colour", 1), "reference.colour",
-     "unknown field"),
-    ("reference not a table", setter("reference", 3), "reference", "must be a table"),
-    ("reference start bad", setter("reference.start", [0.0]), "reference.start",
-     "[x, y, theta]"),
-    ("segments missing", setter("reference.segments", _DELETE), "reference.segments",
-     "missing"),
-    ("segments empty", setter("reference.segments", []), "reference.segments",
-     "at least one segment"),
+    ("reference unknown field", setter("reference.colour", 1),
+     "reference.colour: unknown field (allowed: segments, start)"),
+    ("reference not a table", setter("reference", 3),
+     "reference: must be a table, got 3"),
+    ("reference start bad", setter("reference.start", [0.0]),
+     "reference.start: must be [x, y, theta] (m, m, rad), got [0.0]"),
+    ("segments missing", setter("reference.segments", _DELETE),
+     "reference.segments: missing (an array of tables)"),
+    ("segments empty", setter("reference.segments", []),
+     "reference.segments: needs at least 1 [[reference.segments]] table, got 0"),
     ("segment unknown field", setter("reference.segments[0].speed", 1.0),
-     "reference.segments[0].speed", "unknown field"),
+
+     "reference.segments[0].speed: unknown field (allowed: omega, until, v)"),
     ("segment until negative", setter("reference.segments[0].until", -1.0),
-     "reference.segments[0].until", "> 0"),
+
+     "reference.segments[0].until: must be > 0 and at most 1e+06 s, got -1"),
     ("segments out of order", setter("reference.segments[1].until", 5.0),
-     "reference.segments[1].until", "time order"),
-    ("segments end early", setter("reference.segments[1].until", 15.0), "reference.segments",
-     "before duration"),
+
+     "reference.segments[1].until: segments must be in time order (after 10.0), got 5.0"),
+    ("segments end early", setter("reference.segments[1].until", 15.0),
+     "reference.segments: the last segment ends at 15.0, before duration 20.0"),
     ("segment v missing", setter("reference.segments[0].v", _DELETE),
-     "reference.segments[0].v", "missing"),
+
+     "reference.segments[0].v: missing (a number)"),
     ("segment v non-finite", setter("reference.segments[0].v", math.nan),
-     "reference.segments[0].v", "finite"),
-    ("segment v absurd", setter("reference.segments[0].v", 1000.0), "reference.segments[0].v",
-     "must be in"),
+
+     "reference.segments[0].v: must be a finite number in [-100, 100] m/s, got nan"),
+    ("segment v absurd", setter("reference.segments[0].v", 1000.0),
+     "reference.segments[0].v: must be in [-100, 100] m/s, got 1000"),
     ("segment omega absurd", setter("reference.segments[0].omega", -500.0),
-     "reference.segments[0].omega", "must be in"),
+
+     "reference.segments[0].omega: must be in [-100, 100] rad/s, got -500"),
     ("omega profile unknown field", setter("reference.segments[1].omega.sin", 1.0),
-     "reference.segments[1].omega.sin", "unknown field"),
+
+     "reference.segments[1].omega.sin: unknown field in a tanh profile (allowed: tanh, t0)"),
     ("omega profile t0 missing", setter("reference.segments[1].omega.t0", _DELETE),
-     "reference.segments[1].omega.t0", "missing"),
+
+     "reference.segments[1].omega.t0: missing (a tanh profile is { tanh, t0 })"),
     ("omega profile t0 negative", setter("reference.segments[1].omega.t0", -1.0),
-     "reference.segments[1].omega.t0", "must be at least 0"),
+
+     "reference.segments[1].omega.t0: must be in [0, 1e+06] s, got -1"),
     ("omega profile tanh non-finite", setter("reference.segments[1].omega.tanh", math.inf),
-     "reference.segments[1].omega.tanh", "finite"),
+
+     "reference.segments[1].omega.tanh: must be a finite number in [-100, 100] rad/s, got inf"),
     # phases
-    ("phases missing", setter("phases", _DELETE), "phases", "missing"),
-    ("phases empty", setter("phases", []), "phases", "at least one phase"),
-    ("phase unknown field", setter("phases[0].shape", "delta"), "phases[0].shape",
-     "unknown field"),
-    ("first phase late", setter("phases[0].start", 1.0), "phases[0].start", "must start at 0"),
-    ("phase start negative", setter("phases[1].start", -1.0), "phases[1].start",
-     "must be at least 0"),
+    ("phases missing", setter("phases", _DELETE),
+     "phases: missing (an array of tables)"),
+    ("phases empty", setter("phases", []),
+     "phases: needs at least 1 [[phases]] table, got 0"),
+    ("phase unknown field", setter("phases[0].shape", "delta"),
+     "phases[0].shape: unknown field (allowed: name, start, subgroups)"),
+    ("first phase late", setter("phases[0].start", 1.0),
+     "phases[0].start: the first phase must start at 0"),
+    ("phase start negative", setter("phases[1].start", -1.0),
+     "phases[1].start: must be in [0, 1e+06] s, got -1"),
     ("phases out of order", edit(lambda r: r["phases"].insert(
-        2, {**copy.deepcopy(r["phases"][1]), "start": 4.0})), "phases[2].start",
-     "out of order"),
-    ("phase after the end", setter("phases[1].start", 20.0), "phases[1].start",
-     "at or after the end"),
-    ("subgroups missing", setter("phases[0].subgroups", _DELETE), "phases[0].subgroups",
-     "missing"),
+        2, {**copy.deepcopy(r["phases"][1]), "start": 4.0})),
+     "phases[2].start: phases out of order: 4.0 after 8.0"),
+    ("phase after the end", setter("phases[1].start", 20.0),
+     "phases[1].start: starts at or after the end of the run (20.0)"),
+    ("subgroups missing", setter("phases[0].subgroups", _DELETE),
+     "phases[0].subgroups: missing (an array of tables)"),
     # subgroups
-    ("subgroup unknown field", setter(f"{SG0}[0].shape", 1), f"{SG0}[0].shape",
-     "unknown field"),
-    ("leader missing", setter(f"{SG0}[0].leader", _DELETE), f"{SG0}[0].leader",
-     "missing robot id"),
-    ("leader unknown robot", setter(f"{SG0}[0].leader", "z"), f"{SG0}[0].leader",
-     "unknown robot id 'z'"),
-    ("leader not an id", setter(f"{SG0}[0].leader", [1]), f"{SG0}[0].leader",
-     "must be a robot id"),
-    ("follows unknown robot", setter(f"{SG0}[1].follows", "z"), f"{SG0}[1].follows",
-     "unknown robot id 'z'"),
-    ("spacing negative", setter(f"{SG0}[1].spacing", -2.0), f"{SG0}[1].spacing", "must be in"),
-    ("spacing zero when following", setter(f"{SG0}[1].spacing", 0.0), f"{SG0}[1].spacing",
-     "column spacing > 0"),
+    ("subgroup unknown field", setter(f"{SG0}[0].shape", 1),
+     "phases[0].subgroups[0].shape: unknown field (allowed: follows, leader, members, spacing)"),
+    ("leader missing", setter(f"{SG0}[0].leader", _DELETE),
+     "phases[0].subgroups[0].leader: missing (a robot id)"),
+    ("leader unknown robot", setter(f"{SG0}[0].leader", "z"),
+     "phases[0].subgroups[0].leader: unknown robot id 'z'"),
+    ("leader not an id", setter(f"{SG0}[0].leader", [1]),
+     "phases[0].subgroups[0].leader: must be a robot id, got [1]"),
+    ("follows unknown robot", setter(f"{SG0}[1].follows", "z"),
+     "phases[0].subgroups[1].follows: unknown robot id 'z'"),
+    ("spacing negative", setter(f"{SG0}[1].spacing", -2.0),
+     "phases[0].subgroups[1].spacing: must be in [0, 10000] m, got -2"),
+    ("spacing zero when following", setter(f"{SG0}[1].spacing", 0.0),
+     "phases[0].subgroups[1].spacing: a following subgroup needs a column spacing > 0"),
     ("member unknown field", setter(f"{SG0}[1].members[0].side", "left"),
-     f"{SG0}[1].members[0].side", "unknown field"),
+
+     "phases[0].subgroups[1].members[0].side: unknown field (allowed: offset, robot)"),
     ("member unknown robot", setter(f"{SG0}[1].members[0].robot", "z"),
-     f"{SG0}[1].members[0].robot", "unknown robot id"),
+
+     "phases[0].subgroups[1].members[0].robot: unknown robot id 'z'"),
     ("member offset zero", setter(f"{SG0}[1].members[0].offset", 0.0),
-     f"{SG0}[1].members[0].offset", "offset != 0"),
+
+     "phases[0].subgroups[1].members[0].offset: a member must sit beside its leader (offset "
+     "!= 0)"),
     ("member offset missing", setter(f"{SG0}[1].members[0].offset", _DELETE),
-     f"{SG0}[1].members[0].offset", "missing"),
+
+     "phases[0].subgroups[1].members[0].offset: missing (a number)"),
     ("member offset non-finite", setter(f"{SG0}[1].members[0].offset", -math.inf),
-     f"{SG0}[1].members[0].offset", "finite"),
+
+     "phases[0].subgroups[1].members[0].offset: must be a finite number in [-10000, 10000] m, "
+     "got -inf"),
     ("robot in two subgroups", setter(f"{SG0}[2].members", [{"robot": "c", "offset": 1.0}]),
-     f"{SG0}[2]", "'c' is in two subgroups"),
-    ("leader twice", setter(f"{SG0}[2].leader", "b"), f"{SG0}[2]", "'b' is in two subgroups"),
-    ("robot in no subgroup", setter(f"{SG0}[1].members", []), "phases[0].subgroups",
-     "'c' is in no subgroup"),
-    ("two roots", setter(f"{SG0}[2].follows", _DELETE), "phases[0].subgroups",
-     "exactly one subgroup must track the reference"),
+
+     "phases[0].subgroups[2]: robot 'c' is in two subgroups"),
+    ("leader twice", setter(f"{SG0}[2].leader", "b"),
+     "phases[0].subgroups[2]: robot 'b' is in two subgroups"),
+    ("robot in no subgroup", setter(f"{SG0}[1].members", []),
+     "phases[0].subgroups: robot 'c' is in no subgroup"),
+    ("two roots", setter(f"{SG0}[2].follows", _DELETE),
+     "phases[0].subgroups: exactly one subgroup must track the reference (no 'follows'), "
+     "found 2"),
     ("no root", edit(lambda r: r["phases"][0]["subgroups"][0].update(follows="d", spacing=2.0)),
-     "phases[0].subgroups",
-     "exactly one subgroup must track the reference"),
-    ("dangling follows", setter(f"{SG0}[2].follows", "c"), "phases[0].subgroups",
-     "dangling"),
+
+     "phases[0].subgroups: exactly one subgroup must track the reference (no 'follows'), "
+     "found 0"),
+    ("dangling follows", setter(f"{SG0}[2].follows", "c"),
+     "phases[0].subgroups: subgroup of 'd' follows 'c', which leads no subgroup (dangling "
+     "reference)"),
     ("follows cycle", edit(lambda r: r["phases"][0]["subgroups"][1].update(follows="d")),
-     "phases[0].subgroups", "cycle"),
+
+     "phases[0].subgroups: 'follows' forms a cycle through 'b'"),
     # noise, gains, limits, control
-    ("noise unknown field", setter("noise.colour", 0.1), "noise.colour", "unknown field"),
-    ("noise negative", setter("noise.position", -0.02), "noise.position", "must be in"),
-    ("noise non-finite", setter("noise.velocity", math.inf), "noise.velocity", "finite"),
-    ("gains unknown field", setter("gains.k_x", 1.0), "gains.k_x", "unknown field"),
-    ("gain negative", setter("gains.k_l", -1.0), "gains.k_l", "> 0"),
-    ("gain zero", setter("gains.sigma", 0.0), "gains.sigma", "> 0"),
-    ("gain non-finite", setter("gains.k_theta", math.nan), "gains.k_theta", "finite"),
-    ("limits unknown field", setter("limits.a_max", 1.0), "limits.a_max", "unknown field"),
-    ("limit negative", setter("limits.v_max", -1.0), "limits.v_max", "> 0"),
-    ("control unknown field", setter("control.filter", True), "control.filter",
-     "unknown field"),
-    ("predict not a bool", setter("control.predict", "yes"), "control.predict",
-     "true or false"),
+    ("noise unknown field", setter("noise.colour", 0.1),
+     "noise.colour: unknown field (allowed: angular, heading, position, velocity)"),
+    ("noise negative", setter("noise.position", -0.02),
+     "noise.position: must be in [0, 10], got -0.02"),
+    ("noise non-finite", setter("noise.velocity", math.inf),
+     "noise.velocity: must be a finite number in [0, 10], got inf"),
+    ("gains unknown field", setter("gains.k_x", 1.0),
+     "gains.k_x: unknown field (allowed: eps, k_d, k_l, k_theta, omega_min, sigma)"),
+    ("gain negative", setter("gains.k_l", -1.0),
+     "gains.k_l: must be > 0 and at most 1e+06, got -1"),
+    ("gain zero", setter("gains.sigma", 0.0),
+     "gains.sigma: must be > 0 and at most 1e+06, got 0"),
+    ("gain non-finite", setter("gains.k_theta", math.nan),
+     "gains.k_theta: must be a finite number > 0 and at most 1e+06, got nan"),
+    ("limits unknown field", setter("limits.a_max", 1.0),
+     "limits.a_max: unknown field (allowed: omega_accel, omega_max, v_accel, v_max)"),
+    ("limit negative", setter("limits.v_max", -1.0),
+     "limits.v_max: must be > 0 and at most 100 m/s, got -1"),
+    ("control unknown field", setter("control.filter", True),
+     "control.filter: unknown field (allowed: column, law, predict)"),
+    ("predict not a bool", setter("control.predict", "yes"),
+     "control.predict: must be true or false, got 'yes'"),
     # faults
-    ("faults unknown field", setter("faults.network", []), "faults.network", "unknown field"),
-    ("link fault unknown field", setter("faults.links[0].loss", 0.1), "faults.links[0].loss",
-     "unknown field"),
-    ("link fault probability", setter("faults.links[0].drop", 1.5), "faults.links[0].drop",
-     "must be in"),
+    ("faults unknown field", setter("faults.network", []),
+     "faults.network: unknown field (allowed: links, process)"),
+    ("link fault unknown field", setter("faults.links[0].loss", 0.1),
+     "faults.links[0].loss: unknown field (allowed: burst_enter, burst_exit, burst_loss, "
+     "down, drop, duplicate, end, jitter, latency, link, reorder, reorder_delay, start)"),
+    ("link fault probability", setter("faults.links[0].drop", 1.5),
+     "faults.links[0].drop: must be in [0, 1], got 1.5"),
     ("link fault negative latency", setter("faults.links[0].latency", -0.1),
-     "faults.links[0].latency", "must be in"),
+
+     "faults.links[0].latency: must be in [0, 1e+06] s, got -0.1"),
     ("link fault ends before start", setter("faults.links[0].end", 0.5),
-     "faults.links[0].end", "after start"),
-    ("link fault malformed", setter("faults.links[0].link", "a-b"), "faults.links[0].link",
-     "src->dst"),
+
+     "faults.links[0].end: must be after start (1.0), got 0.5"),
+    ("link fault malformed", setter("faults.links[0].link", "a-b"),
+     "faults.links[0].link: must be 'src->dst' (robot ids, ref or *), got 'a-b'"),
     ("link fault unknown robot", setter("faults.links[0].link", "a->z"),
-     "faults.links[0].link", "unknown robot id 'z'"),
+
+     "faults.links[0].link: unknown robot id 'z'"),
     ("process fault unknown field", setter("faults.process[0].signal", 9),
-     "faults.process[0].signal", "unknown field"),
+
+     "faults.process[0].signal: unknown field (allowed: action, at, duration, target)"),
     ("process fault action", setter("faults.process[0].action", "explode"),
-     "faults.process[0].action", "must be one of"),
+
+     'faults.process[0].action: must be one of "kill", "pause", "restart", got \'explode\''),
     ("process fault target", setter("faults.process[0].target", "z"),
-     "faults.process[0].target", "robot id or 'world'"),
+
+     "faults.process[0].target: must be a robot id or 'world', got 'z'"),
     ("process fault at negative", setter("faults.process[0].at", -1.0),
-     "faults.process[0].at", "must be at least 0"),
+
+     "faults.process[0].at: must be in [0, 1e+06] s, got -1"),
     ("process fault duration negative", setter("faults.process[0].duration", -1.0),
-     "faults.process[0].duration", "> 0"),
+
+     "faults.process[0].duration: must be > 0 and at most 1e+06 s, got -1"),
     ("pause without duration", edit(lambda r: r["faults"]["process"][0].update(
         action="pause") or r["faults"]["process"][0].pop("duration")),
-     "faults.process[0].duration", "a pause needs a duration"),
+
+     "faults.process[0].duration: a pause needs a duration"),
     # Remark 2: a member as wide as the tightest turn radius would reverse
     ("remark 2 constant turn", setter(f"{SG0}[1].members[0].offset", -5.0),
-     f"{SG0}[1].members[0].offset", "Remark 2"),
+
+     "phases[0].subgroups[1].members[0].offset: |-5.0| m is not below the reference's "
+     "tightest turn radius 5 m in this phase (Remark 2: the inner robot would reverse)"),
     # ω = 0.6 tanh(t - 15) from 10 s: radius 0.5/0.6 < 1 m in the line phase, 1 m member
     ("remark 2 tanh turn", setter("reference.segments[1].omega.tanh", 0.6),
-     "phases[1].subgroups[0].members[0].offset", "Remark 2"),
+
+     "phases[1].subgroups[0].members[0].offset: |1.0| m is not below the reference's tightest "
+     "turn radius 0.833 m in this phase (Remark 2: the inner robot would reverse)"),
 ]
 
 
@@ -294,16 +375,12 @@ def test_the_base_scenario_is_valid(tmp_path):
     assert scenario.change_times() == [8.0, 10.0, 15.0]
 
 
-@pytest.mark.parametrize(("case", "make", "field", "reason"), CASES, ids=[c[0] for c in CASES])
-def test_rule(tmp_path, case, make, field, reason):
+@pytest.mark.parametrize(("case", "make", "expected"), CASES, ids=[c[0] for c in CASES])
+def test_rule(tmp_path, case, make, expected):
     path = write(tmp_path, make())
     with pytest.raises(ScenarioError) as exc:
         load_scenario(path)
-    message = str(exc.value)
-    assert "\n" not in message, message
-    assert message.startswith(f"{path}: {field}: ") or message.startswith(f"{path}: {field} "), \
-        f"{case}: {message}"
-    assert reason in message, f"{case}: {message}"
+    assert str(exc.value) == f"{path}: {expected}", case
 
 
 def test_remark_2_radius_just_inside_is_accepted(tmp_path):
@@ -348,7 +425,7 @@ CLI_CASES = ["unknown top field", "robot id duplicate", "follows cycle", "remark
 
 @pytest.mark.parametrize("case", CLI_CASES)
 def test_cli_rejects_in_one_line(tmp_path, capsys, case):
-    make, field = next((c[1], c[2]) for c in CASES if c[0] == case)
+    make, field = next((c[1], c[2].split(": ")[0]) for c in CASES if c[0] == case)
     path = write(tmp_path, make())
     assert main(["sim", str(path), "--out", str(tmp_path / "out")]) == 2
     captured = capsys.readouterr()
@@ -432,5 +509,51 @@ def test_reserved_ids_are_refused(reserved: str):
 
     raw = copy.deepcopy(base())
     raw["robots"][0]["id"] = reserved
-    with pytest.raises(ScenarioError, match="not one of"):
+    with pytest.raises(ScenarioError, match=r"robots\[0\]\.id: .*not a reserved id"):
         parse_scenario(raw, "reserved.toml")
+
+
+def test_robot_ids_may_be_toml_integers(tmp_path):
+    """``id = 1``, ``leader = 1`` ... read as the text "1": the same scenario."""
+    text = (ROOT / "scenarios" / "paper-scenario1-delta.toml").read_text(encoding="utf-8")
+    numbered = re.sub(r'(id|leader|follows|robot|target) = "(\d+)"', r"\1 = \2", text)
+    assert numbered != text and 'leader = "' not in numbered
+    path = tmp_path / "numbered.toml"
+    path.write_text(numbered, encoding="utf-8")
+    by_number, by_text = load_scenario(path), load_scenario("paper-scenario1-delta")
+    assert by_number.replace(path=by_text.path) == by_text
+
+
+def _readme_keys() -> dict[str, set[str]]:
+    """The keys scenarios/README.md documents, by table: a heading names a table
+    (its first `code`, brackets stripped; a tagged kind adds '(kind = "x")'), and
+    the first column of its key tables names keys; a table's own subtables count
+    as its keys."""
+    keys: dict[str, set[str]] = {}
+    table = None
+    for line in (ROOT / "scenarios" / "README.md").read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            code = re.search(r"`([^`]+)`", line)
+            kind = re.search(r'\((\w+ = "[\w-]+")\)', line)
+            table = "" if line.strip("# ") == "Top level" else \
+                None if code is None else code[1].strip("[]") + (f" ({kind[1]})" if kind else "")
+            if table is not None:
+                keys.setdefault(table, set())
+        elif table is not None and line.startswith("| `"):
+            keys[table] |= set(re.findall(r"`(\w+)`", line.split("|")[1]))
+    for name in list(keys):
+        parent, _, child = name.split(" (")[0].rpartition(".")
+        if child and parent in keys:
+            keys[parent].add(child)
+    return keys
+
+
+def test_the_readme_documents_every_key_the_format_accepts():
+    from flexform.scenarios import ScenarioTable
+    from flexform.schema import table_keys
+
+    accepted = {table: set(k) for table, k in table_keys(ScenarioTable).items()}
+    documented = _readme_keys()
+    assert set(documented) >= set(accepted), set(accepted) - set(documented)
+    for table, k in accepted.items():
+        assert documented[table] == k, (table, k ^ documented[table])

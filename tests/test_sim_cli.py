@@ -201,4 +201,5 @@ def test_unwritable_out_fails_before_any_work(command: str, capsys) -> None:
 def test_duration_too_long_says_at_most(tmp_path: Path, capsys) -> None:
     assert main(["sim", str(S1), "--out", str(tmp_path), "--duration", "1e12"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "duration: must be at most 100000 s" in err and len(err.splitlines()) == 1
+    assert "duration: must be > 0 and at most 100000 s, got 1e+12" in err
+    assert len(err.splitlines()) == 1

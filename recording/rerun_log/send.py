@@ -148,13 +148,8 @@ def scenario_events(scenario: Scenario) -> list[tuple[float, str, str]]:
 
 
 def _fault_params(fault: Any) -> str:
-    from dataclasses import fields
+    import msgspec
 
-    parts = []
-    for f in fields(fault):
-        if f.name in ("link", "start", "end"):
-            continue
-        value = getattr(fault, f.name)
-        if value != f.default:
-            parts.append(f"{f.name}={value}")
+    parts = [f"{key}={value}" for key, value in msgspec.to_builtins(fault).items()
+             if key not in ("link", "start", "end")]  # the fields set, defaults left out
     return " ".join(parts) or "no effect"
