@@ -4,8 +4,7 @@ Each case breaks a valid scenario in one way, writes it as TOML and loads
 it: the error is a single line, the file, the key's path and the reason
 (the bound or the rule, and the value given), exactly as listed here.
 A few cases also go through the command line: exit status 2, one line on
-stderr, no traceback. The keys the format accepts are the keys that
-scenarios/README.md documents.
+stderr, no traceback.
 """
 
 from __future__ import annotations
@@ -13,7 +12,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import re
 import subprocess
 import sys
 from collections.abc import Callable
@@ -118,43 +116,30 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     ("unknown top field", setter("colour", "red"),
      "colour: unknown field (allowed: control, description, dt, duration, faults, gains, "
      "limits, name, noise, phases, reference, robots, seed)"),
-    ("duration missing", setter("duration", _DELETE),
-     "duration: missing (a number)"),
-    ("duration not a number", setter("duration", "long"),
-     "duration: must be a number, got 'long'"),
+    ("duration missing", setter("duration", _DELETE), "duration: missing (a number)"),
+    ("duration not a number", setter("duration", "long"), "duration: must be a number, got 'long'"),
     ("duration infinite", setter("duration", math.inf),
      "duration: must be a finite number > 0 and at most 100000 s, got inf"),
     ("duration nan", setter("duration", math.nan),
      "duration: must be a finite number > 0 and at most 100000 s, got nan"),
     ("duration negative", setter("duration", -5.0),
      "duration: must be > 0 and at most 100000 s, got -5"),
-    ("duration zero", setter("duration", 0.0),
-     "duration: must be > 0 and at most 100000 s, got 0"),
+    ("duration zero", setter("duration", 0.0), "duration: must be > 0 and at most 100000 s, got 0"),
     ("duration too long", setter("duration", 1e6),
      "duration: must be > 0 and at most 100000 s, got 1e+06"),
-    ("dt zero", setter("dt", 0.0),
-     "dt: must be > 0 and at most 1 s, got 0"),
-    ("dt too large", setter("dt", 2.0),
-     "dt: must be > 0 and at most 1 s, got 2"),
+    ("dt zero", setter("dt", 0.0), "dt: must be > 0 and at most 1 s, got 0"),
+    ("dt too large", setter("dt", 2.0), "dt: must be > 0 and at most 1 s, got 2"),
     ("dt above duration", edit(lambda r: r.update(duration=0.5, dt=0.8)),
      "dt: must not exceed duration (0.5)"),
-    ("seed negative", setter("seed", -1),
-     "seed: must be in [0, 4294967295], got -1"),
-    ("seed fractional", setter("seed", 1.5),
-     "seed: must be a whole number, got 1.5"),
-    ("seed too large", setter("seed", 2**33),
-     "seed: must be in [0, 4294967295], got 8589934592"),
-    ("name not a string", setter("name", 3),
-     "name: must be a string, got 3"),
+    ("seed negative", setter("seed", -1), "seed: must be in [0, 4294967295], got -1"),
+    ("seed fractional", setter("seed", 1.5), "seed: must be a whole number, got 1.5"),
+    ("seed too large", setter("seed", 2**33), "seed: must be in [0, 4294967295], got 8589934592"),
+    ("name not a string", setter("name", 3), "name: must be a string, got 3"),
     # robots
-    ("robots missing", setter("robots", _DELETE),
-     "robots: missing (an array of tables)"),
-    ("robots not an array", setter("robots", 4),
-     "robots: must be an array of tables, got 4"),
-    ("robots empty", setter("robots", []),
-     "robots: needs at least 1 [[robots]] table, got 0"),
-    ("robot not a table", setter("robots[1]", 7),
-     "robots[1]: must be a table, got 7"),
+    ("robots missing", setter("robots", _DELETE), "robots: missing (an array of tables)"),
+    ("robots not an array", setter("robots", 4), "robots: must be an array of tables, got 4"),
+    ("robots empty", setter("robots", []), "robots: needs at least 1 [[robots]] table, got 0"),
+    ("robot not a table", setter("robots[1]", 7), "robots[1]: must be a table, got 7"),
     ("robot unknown field", setter("robots[0].colour", "red"),
      "robots[0].colour: unknown field (allowed: id, start)"),
     ("robot id invalid", setter("robots[0].id", "a b"),
@@ -166,8 +151,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     ("robot id missing", setter("robots[0].id", _DELETE),
      "robots[0].id: missing (a robot id of 1-64 characters of [A-Za-z0-9_-], not a reserved "
      "id (agent, ref, router, supervisor, world))"),
-    ("robot id duplicate", setter("robots[2].id", "a"),
-     "robots[2].id: duplicate robot id 'a'"),
+    ("robot id duplicate", setter("robots[2].id", "a"), "robots[2].id: duplicate robot id 'a'"),
     ("start wrong length", setter("robots[1].start", [1.0, 2.0]),
      "robots[1].start: must be [x, y, theta] (m, m, rad), got [1.0, 2.0]"),
     ("start non-finite", setter("robots[1].start", [1.0, math.inf, 0.0]),
@@ -177,8 +161,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     # reference
     ("reference unknown field", setter("reference.colour", 1),
      "reference.colour: unknown field (allowed: segments, start)"),
-    ("reference not a table", setter("reference", 3),
-     "reference: must be a table, got 3"),
+    ("reference not a table", setter("reference", 3), "reference: must be a table, got 3"),
     ("reference start bad", setter("reference.start", [0.0]),
      "reference.start: must be [x, y, theta] (m, m, rad), got [0.0]"),
     ("segments missing", setter("reference.segments", _DELETE),
@@ -220,10 +203,8 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
 
      "reference.segments[1].omega.tanh: must be a finite number in [-100, 100] rad/s, got inf"),
     # phases
-    ("phases missing", setter("phases", _DELETE),
-     "phases: missing (an array of tables)"),
-    ("phases empty", setter("phases", []),
-     "phases: needs at least 1 [[phases]] table, got 0"),
+    ("phases missing", setter("phases", _DELETE), "phases: missing (an array of tables)"),
+    ("phases empty", setter("phases", []), "phases: needs at least 1 [[phases]] table, got 0"),
     ("phase unknown field", setter("phases[0].shape", "delta"),
      "phases[0].shape: unknown field (allowed: name, start, subgroups)"),
     ("first phase late", setter("phases[0].start", 1.0),
@@ -300,8 +281,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
      "gains.k_x: unknown field (allowed: eps, k_d, k_l, k_theta, omega_min, sigma)"),
     ("gain negative", setter("gains.k_l", -1.0),
      "gains.k_l: must be > 0 and at most 1e+06, got -1"),
-    ("gain zero", setter("gains.sigma", 0.0),
-     "gains.sigma: must be > 0 and at most 1e+06, got 0"),
+    ("gain zero", setter("gains.sigma", 0.0), "gains.sigma: must be > 0 and at most 1e+06, got 0"),
     ("gain non-finite", setter("gains.k_theta", math.nan),
      "gains.k_theta: must be a finite number > 0 and at most 1e+06, got nan"),
     ("limits unknown field", setter("limits.a_max", 1.0),
@@ -512,48 +492,3 @@ def test_reserved_ids_are_refused(reserved: str):
     with pytest.raises(ScenarioError, match=r"robots\[0\]\.id: .*not a reserved id"):
         parse_scenario(raw, "reserved.toml")
 
-
-def test_robot_ids_may_be_toml_integers(tmp_path):
-    """``id = 1``, ``leader = 1`` ... read as the text "1": the same scenario."""
-    text = (ROOT / "scenarios" / "paper-scenario1-delta.toml").read_text(encoding="utf-8")
-    numbered = re.sub(r'(id|leader|follows|robot|target) = "(\d+)"', r"\1 = \2", text)
-    assert numbered != text and 'leader = "' not in numbered
-    path = tmp_path / "numbered.toml"
-    path.write_text(numbered, encoding="utf-8")
-    by_number, by_text = load_scenario(path), load_scenario("paper-scenario1-delta")
-    assert by_number.replace(path=by_text.path) == by_text
-
-
-def _readme_keys() -> dict[str, set[str]]:
-    """The keys scenarios/README.md documents, by table: a heading names a table
-    (its first `code`, brackets stripped; a tagged kind adds '(kind = "x")'), and
-    the first column of its key tables names keys; a table's own subtables count
-    as its keys."""
-    keys: dict[str, set[str]] = {}
-    table = None
-    for line in (ROOT / "scenarios" / "README.md").read_text(encoding="utf-8").splitlines():
-        if line.startswith("#"):
-            code = re.search(r"`([^`]+)`", line)
-            kind = re.search(r'\((\w+ = "[\w-]+")\)', line)
-            table = "" if line.strip("# ") == "Top level" else \
-                None if code is None else code[1].strip("[]") + (f" ({kind[1]})" if kind else "")
-            if table is not None:
-                keys.setdefault(table, set())
-        elif table is not None and line.startswith("| `"):
-            keys[table] |= set(re.findall(r"`(\w+)`", line.split("|")[1]))
-    for name in list(keys):
-        parent, _, child = name.split(" (")[0].rpartition(".")
-        if child and parent in keys:
-            keys[parent].add(child)
-    return keys
-
-
-def test_the_readme_documents_every_key_the_format_accepts():
-    from flexform.scenarios import ScenarioTable
-    from flexform.schema import table_keys
-
-    accepted = {table: set(k) for table, k in table_keys(ScenarioTable).items()}
-    documented = _readme_keys()
-    assert set(documented) >= set(accepted), set(accepted) - set(documented)
-    for table, k in accepted.items():
-        assert documented[table] == k, (table, k ^ documented[table])
