@@ -18,7 +18,7 @@ from flexform.errors import RunInterrupted, UsageError
 from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
-from flexform.scenarios import load_scenario, with_duration
+from flexform.scenarios import load_scenario, with_duration, with_values
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def _up(config: UpConfig, started: float) -> int:
     if config.duration is not None:
         scenario = with_duration(scenario, config.duration)
     if config.seed is not None:
-        scenario = scenario.replace(seed=config.seed)
+        scenario = with_values(scenario, {"seed": config.seed})  # checked: one line if bad
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     check_port_free(endpoint)  # before anything is printed or started

@@ -21,3 +21,12 @@ class RunInterrupted(KeyboardInterrupt):
     def __init__(self, result: object) -> None:
         super().__init__("interrupted")
         self.result = result
+
+
+class FieldError(ValueError):
+    """A rule on one field of a declared format is broken (flexform/schema.py):
+    ``str(err)`` is 'field: reason', the field a dotted key path."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field}: {reason}" if field else reason)
+        self.field, self.reason = field, reason
