@@ -98,16 +98,19 @@ def test_a_live_lockstep_session_is_refused_switched_driven_and_replayed(tmp_pat
     assert [(p.name, p.start) for p in result.scenario.phases] == [
         ("delta", 0.0), ("rectangle", s * scenario.dt)]
 
-    # converges like the scheduled switch at 6 s (the engine equals a lockstep swarm):
-    # the robots that move to a new slot (2: 1 m -> 2 m out, 4: 2.5 m -> 2 m) follow the
-    # same error curve over the 4 s after the switch (robot 3 is left out: the
-    # reference's turn reverses at 10 s, at another moment after each switch)
-    assert abs(s - 600) <= 60, f"the switch landed at tick {s}, far from the scheduled 600"
+    # converges as a scheduled switch at the same tick does (the engine equals a lockstep
+    # swarm): the robots that move to a new slot (2: 1 m -> 2 m out, 4: 2.5 m -> 2 m)
+    # follow the same error curve over the 4 s after it. Where it lands depends on how
+    # far the run got while the request travelled (a loaded machine: later), so the
+    # scheduled run is made for that tick: after the request went out, before the drive
+    assert 590 <= s <= 1200 - 400, f"the switch landed at tick {s}"
     e_l = np.abs(result.data["e_l"][0])
-    scheduled = np.abs(simulate(full).data["e_l"][0])
+    at_s = full.replace(phases=(full.phases[0], Phase(start=s * scenario.dt, name="rectangle",
+                                                      subgroups=full.phases[1].subgroups)))
+    scheduled = np.abs(simulate(at_s).data["e_l"][0])
     movers = [scenario.robot_ids.index(r) for r in ("2", "4")]
-    after_live, after_sched = e_l[s:s + 400, movers], scheduled[600:1000, movers]
-    assert np.abs(after_live - after_sched).max() < 0.1
+    after_live, after_sched = e_l[s:s + 400, movers], scheduled[s:s + 400, movers]
+    assert np.abs(after_live - after_sched).max() < 1e-9
     assert (after_live[-50:].max(axis=0) < 0.6 * after_live[:50].max(axis=0)).all()  # decays
     assert after_live[:50, 0].max() > 0.5  # robot 2 did have a new slot to reach
 
