@@ -86,6 +86,15 @@ def settled_windows(changes: list[float], end: float,
     return windows
 
 
+def run_windows(result: Any, transient: float = TRANSIENT) -> list[list[float]]:
+    """The settled windows of a run. A driven run (``flexform drive``) is judged on
+    the hold after the operator's last key: its windows before that key are not
+    settled periods but a formation the operator kept moving."""
+    windows = settled_windows(change_times(result), run_end(result), transient)
+    after = result.scenario.last_drive_time()
+    return windows if after is None else [w for w in windows if w[0] >= after - _TIME_TOL]
+
+
 def _intervals(changes: list[float], end: float) -> list[tuple[float, float]]:
     """[start, next change) for t = 0 and every change."""
     starts = [0.0, *changes]
@@ -133,7 +142,7 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
     t = np.asarray(result.t, dtype=float)
     end = run_end(result)
     changes = change_times(result)
-    windows = settled_windows(changes, end, transient)
+    windows = run_windows(result, transient)
     after = t >= transient - _TIME_TOL
     settled = np.zeros_like(after)
     for a, b in windows:
@@ -229,7 +238,7 @@ def batch_metrics(result: Any, *, transient: float = TRANSIENT) -> dict[str, np.
     changes = change_times(result)
     after = t >= transient - _TIME_TOL
     settled = np.zeros_like(after)
-    for a, b in settled_windows(changes, end, transient):
+    for a, b in run_windows(result, transient):
         settled |= _in(t, a, b)
     e_l = np.asarray(result.data["e_l"], dtype=float)
     e_th = np.abs(np.asarray(result.data["e_theta"], dtype=float))

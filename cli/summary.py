@@ -22,6 +22,9 @@ def summary(result: EngineResult, time_mode: str) -> tuple[str, bool]:
     trials = [compute_metrics(result, b) for b in range(len(result.seeds))]
     seeds = f"{trials[0]['seed']}" + (f"..{trials[-1]['seed']}" if len(trials) > 1 else "")
     windows = trials[0]["settled_windows"] or "none (run too short)"
+    last_key = result.scenario.last_drive_time()
+    if last_key is not None:  # a driven run: judged on the hold after the operator's keys
+        windows = f"{windows} (after the last drive key, at {last_key:g} s)"
     worst = (f"  (errors: worst of {len(trials)} trials; recv, drop, stale: their sum)"
              if len(trials) > 1 else "")
     lines = [f"scenario {trials[0]['scenario']}, seed(s) {seeds}, settled windows {windows}",

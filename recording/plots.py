@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from flexform.analysis.metrics import TRANSIENT, change_times, run_end, settled_windows
+from flexform.analysis.metrics import TRANSIENT, change_times, run_windows
 
 #: how many instants the route figure draws the formation at (at least)
 SHAPE_INSTANTS = 6
@@ -143,7 +143,7 @@ def plot_errors(result: Any, path: str | Path, trial: int = 0,
     e_l = np.asarray(result.data["e_l"][trial], dtype=float)
     e_th = np.asarray(result.data["e_theta"][trial], dtype=float)
     changes = change_times(result)
-    windows = settled_windows(changes, run_end(result), transient)
+    windows = run_windows(result, transient)
     fig = _figure(ERRORS_SIZE)
     ax_l, ax_th = fig.subplots(2, 1, sharex=True)
     colours = _colours(len(ids))

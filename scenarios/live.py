@@ -20,72 +20,15 @@ scenarios/reference.py) as any scheduled run.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from flexform.control.hierarchy import Phase
 from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios.drive import DriveLimits, drive_target, limit_step
 from flexform.scenarios.reference import build_reference
-from flexform.scenarios.rules import check_phase_radius, tightest_radius, widest_offset
+from flexform.scenarios.rules import check_phase_radius, tightest_radius
 from flexform.scenarios.types import Scenario, Segment
-
-#: a driven reference's bounds where ``[limits]`` leaves them out
-DEFAULT_V_MAX = 1.0  #: m/s
-DEFAULT_OMEGA_MAX = 1.0  #: rad/s
-DEFAULT_V_ACCEL = 0.5  #: m/s²
-DEFAULT_OMEGA_ACCEL = 1.0  #: rad/s²
-#: |ω| stays at most this share of |v| / widest offset (strictly inside Remark 2)
-REMARK2_MARGIN = 0.9
-#: what one key press changes in the operator's target
-V_STEP = 0.1  #: m/s
-OMEGA_STEP = 0.1  #: rad/s
-DRIVE_ACTIONS = ("faster", "slower", "left", "right", "stop", "reverse")
-
-
-@dataclass(frozen=True)
-class DriveLimits:
-    """Rate and acceleration limits of a driven reference (units as above)."""
-
-    v_max: float
-    omega_max: float
-    v_accel: float
-    omega_accel: float
-
-    @classmethod
-    def of(cls, scenario: Scenario) -> DriveLimits:
-        lim = scenario.limits
-        return cls(lim.v_max or DEFAULT_V_MAX, lim.omega_max or DEFAULT_OMEGA_MAX,
-                   lim.v_accel or DEFAULT_V_ACCEL, lim.omega_accel or DEFAULT_OMEGA_ACCEL)
-
-
-def _clip(value: float, bound: float) -> float:
-    return min(max(value, -bound), bound)
-
-
-def drive_target(action: str, v: float, omega: float, limits: DriveLimits) -> tuple[float, float]:
-    """The operator's new target (v, ω) after one key; clipped to the rate limits."""
-    if action not in DRIVE_ACTIONS:
-        raise ValueError(f"unknown drive action {action!r} (one of {', '.join(DRIVE_ACTIONS)})")
-    if action == "stop":
-        return 0.0, 0.0
-    dv = {"faster": V_STEP, "slower": -V_STEP}.get(action, 0.0)
-    dw = {"left": OMEGA_STEP, "right": -OMEGA_STEP}.get(action, 0.0)
-    if action == "reverse":
-        v = -v
-    return (round(_clip(v + dv, limits.v_max), 9), round(_clip(omega + dw, limits.omega_max), 9))
-
-
-def limit_step(v: float, omega: float, target_v: float, target_omega: float,
-               limits: DriveLimits, dt: float, widest: float) -> tuple[float, float]:
-    """The reference's (v, ω) one tick on: towards the target by at most the
-    acceleration limits, within the rate limits, and |ω| < |v| / widest."""
-    dv, dw = limits.v_accel * dt, limits.omega_accel * dt
-    v_next = _clip(v + _clip(target_v - v, dv), limits.v_max)
-    w_next = _clip(omega + _clip(target_omega - omega, dw), limits.omega_max)
-    if widest > 0:
-        w_next = _clip(w_next, REMARK2_MARGIN * abs(v_next) / widest)
-    return v_next, w_next
 
 
 class LiveReference:
@@ -103,18 +46,26 @@ class LiveReference:
         self.driven_from: int | None = None
         self.target = (0.0, 0.0)
         self.ready = len(self.ref.t) - 1  #: samples 0..ready are final
+        #: (first tick, target) of every key: the driven segments of the replay
+        self.targets: list[tuple[int, tuple[float, float]]] = []
 
     def drive(self, action: str, tick: int) -> tuple[float, float]:
-        """Apply one key from ``tick`` on (the first sample not yet published);
-        the target starts from the (v, ω) published last."""
+        """Apply one key from ``tick`` on (the first sample not yet published; not
+        before tick 1, whose (v, ω) the drive steps from); the target starts from
+        the (v, ω) published last."""
         target = self.target
         if self.driven_from is None:
-            prev = max(tick - 1, 0)
-            target = (float(self.ref.v[prev]), float(self.ref.omega[prev]))
+            tick = max(tick, 1)
+            target = (float(self.ref.v[tick - 1]), float(self.ref.omega[tick - 1]))
         target = drive_target(action, *target, self.limits)  # ValueError: nothing changes
         if self.driven_from is None:
             self.driven_from, self.ready = tick, tick - 1
         self.target = target
+        first = self.ready + 1  # the first sample computed with the new target
+        if self.targets and self.targets[-1][0] == first:
+            self.targets[-1] = (first, target)  # two keys before one tick: the last counts
+        else:
+            self.targets.append((first, target))
         return target
 
     def sample(self, k: int, widest: float) -> tuple[float, ...]:
@@ -141,22 +92,20 @@ class LiveReference:
 
     def segments(self, upto: int) -> tuple[Segment, ...]:
         """The reference as scenario segments: the scheduled ones until the drive
-        began, then one constant segment per run of equal (v, ω) up to tick
-        ``upto`` (the last published), held to the end of the run."""
+        began, then one driven segment per key that took effect by tick ``upto`` (the
+        last published): its target, approached under the limits as it was live
+        (scenarios/reference.py steps it by the same rule), the last held to the end."""
         sc, start = self.sc, self.driven_from
         if start is None:
             return sc.segments
         t0 = start * sc.dt
         out = [s for s in sc.segments if s.until < t0 - 1e-9]
         cut = next(s for s in sc.segments if s.until >= t0 - 1e-9)
-        if start > 0:
-            out.append(Segment(until=t0, v=cut.v, omega=cut.omega))
-        v, w = self.ref.v, self.ref.omega
-        last = max(upto, start)
-        for k in range(start, last + 1):
-            if k == last or v[k + 1] != v[k] or w[k + 1] != w[k]:
-                until = (k + 1) * sc.dt if k < last else sc.duration
-                out.append(Segment(until=until, v=float(v[k]), omega=float(w[k])))
+        out.append(Segment(until=t0, v=cut.v, omega=cut.omega, driven=cut.driven))
+        keys = [(first, target) for first, target in self.targets if first <= max(upto, start)]
+        for i, (_, (v, omega)) in enumerate(keys):
+            until = keys[i + 1][0] * sc.dt if i + 1 < len(keys) else sc.duration
+            out.append(Segment(until=until, v=v, omega=omega, driven=True))
         return tuple(out)
 
 
@@ -180,11 +129,6 @@ def check_live_phase(scenario: Scenario, tick: int, phase: Phase, source: str,
     else:
         radius = tightest_radius(scenario, tick * scenario.dt, scenario.duration)
     check_phase_radius(phase, radius, source)
-
-
-def phase_widest(scenario: Scenario, t: float) -> float:
-    """Widest member offset of the phase at time t (for the drive's Remark 2 bound)."""
-    return widest_offset(scenario.phases[scenario.phase_at(t)])
 
 
 def reference_equal(a: Scenario, b: Scenario) -> bool:

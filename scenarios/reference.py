@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from flexform.plant.kinematics import unicycle_step
+from flexform.scenarios.drive import DriveLimits, limit_step, phase_widest
 from flexform.scenarios.omega import omega_at
 from flexform.scenarios.types import Scenario
 
@@ -40,10 +41,29 @@ def velocity_profile(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.
     return v, omega
 
 
+def drive_profile(scenario: Scenario, t: np.ndarray, v: np.ndarray, omega: np.ndarray) -> None:
+    """(v, ω) of the ticks in driven segments, in place: each tick steps from the one
+    before towards its segment's target by :func:`~flexform.scenarios.drive.limit_step`,
+    as the live supervisor stepped it (so a recorded session replays bit for bit)."""
+    limits = DriveLimits.of(scenario)
+    start = 0.0
+    for seg in scenario.segments:
+        if seg.driven:
+            last = seg is scenario.segments[-1]
+            ticks = np.flatnonzero((t >= start - 1e-9) & ((t < seg.until - 1e-9) | last))
+            for k in ticks.tolist():
+                v[k], omega[k] = limit_step(float(v[k - 1]), float(omega[k - 1]), seg.v,
+                                            float(seg.omega), limits, scenario.dt,
+                                            phase_widest(scenario, k * scenario.dt))
+        start = seg.until
+
+
 def build_reference(scenario: Scenario) -> Reference:
     ticks = scenario.ticks
     t = np.arange(ticks + 1) * scenario.dt
     v, omega = velocity_profile(scenario, t)
+    if any(seg.driven for seg in scenario.segments):
+        drive_profile(scenario, t, v, omega)
     x, y, theta = (np.empty(ticks + 1) for _ in range(3))
     x[0], y[0], theta[0] = scenario.reference_start
     for k in range(ticks):

@@ -48,6 +48,12 @@ def _check_segments(segments: Sequence[Segment], duration: float) -> None:
         if seg.until <= last:
             raise FieldError(f"reference.segments[{i}].until",
                              f"segments must be in time order (after {last}), got {seg.until}")
+        if seg.driven and i == 0:
+            raise FieldError("reference.segments[0].driven", "a driven segment approaches its "
+                             "target from the (v, ω) before it: it cannot be the first")
+        if seg.driven and not isinstance(seg.omega, int | float):
+            raise FieldError(f"reference.segments[{i}].omega",
+                             "a driven segment's omega is a target: a number")
         last = seg.until
     if last < duration:
         raise FieldError("reference.segments",
@@ -131,7 +137,7 @@ def tightest_radius(scenario: Scenario, t_from: float, t_to: float) -> float:
     for seg in scenario.segments:
         lo, hi = max(seg_start, t_from), min(seg.until, t_to)
         seg_start = seg.until
-        if lo >= hi:
+        if lo >= hi or seg.driven:  # a driven reference keeps Remark 2 tick by tick
             continue
         omega = omega_max_abs(seg.omega, lo, hi)
         if omega > 0:

@@ -70,11 +70,15 @@ class Robot(Record, frozen=True):
 
 
 class Segment(Record, frozen=True, kw_only=True):
-    """The reference's (v, ω) until ``until``."""
+    """The reference's (v, ω) until ``until``; a ``driven`` segment's (v, ω) is an
+    operator's target, which the reference approaches under ``[limits]`` from the
+    (v, ω) before it (scenarios/drive.py): how a recorded ``flexform drive`` session
+    replays, one segment per key."""
 
     until: number(0.0, MAX_SECONDS, " s", above=True) | None = None  #: None: to the end
     v: number(-MAX_SPEED, MAX_SPEED, " m/s")
     omega: Omega = 0.0
+    driven: bool = False
 
 
 class ReferencePlan(Record, frozen=True):
@@ -166,11 +170,21 @@ class Scenario(ScenarioTable, frozen=True, kw_only=True):
         return index
 
     def change_times(self) -> list[float]:
-        """Times the reference's motion or the formation changes (0 excluded)."""
+        """Times the reference's motion or the formation changes (0 excluded). A run of
+        driven segments (an operator's keys) is one change, at its start: the keys
+        within it change the reference continuously, not in steps to settle after."""
         times = {p.start for p in self.phases if p.start > 0}
-        times |= {s.until for s in self.segments[:-1]}
+        times |= {s.until for s, after in zip(self.segments[:-1], self.segments[1:], strict=True)
+                  if not (s.driven and after.driven)}
         times |= {t for s in self.segments if (t := omega_step(s.omega)) is not None}
         return sorted(t for t in times if 0 < t < self.duration)
+
+    def last_drive_time(self) -> float | None:
+        """When the last driven segment (an operator's last key) starts; None if the
+        reference is not driven."""
+        starts = [0.0, *(s.until for s in self.segments[:-1])]
+        driven = [t for t, s in zip(starts, self.segments, strict=True) if s.driven]
+        return driven[-1] if driven else None
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with ``changes`` (fields, or the flat names ``segments``,

@@ -14,7 +14,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from flexform.scenarios import Phase, Scenario, ScenarioError, parse_phase, phase_to_dict
-from flexform.scenarios.live import LiveReference, check_live_phase, phase_widest, with_live_phase
+from flexform.scenarios.drive import phase_widest
+from flexform.scenarios.live import LiveReference, check_live_phase, with_live_phase
 
 #: realtime: a switch lands this long after the request [s], time for the
 #: announcement to reach every agent before the tick

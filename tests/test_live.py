@@ -22,15 +22,14 @@ from flexform.scenarios import (
     to_toml,
     with_duration,
 )
-from flexform.scenarios.live import (
+from flexform.scenarios.drive import (
     REMARK2_MARGIN,
     DriveLimits,
-    LiveReference,
     drive_target,
     limit_step,
     phase_widest,
-    with_live_phase,
 )
+from flexform.scenarios.live import LiveReference, with_live_phase
 from flexform.scenarios.reference import build_reference
 from flexform.supervisor.live import LiveControl
 

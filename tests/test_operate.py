@@ -28,7 +28,7 @@ from flexform.engine.simulate import simulate
 from flexform.recording.files import read_trajectory
 from flexform.recording.live import REPLAY_FILE
 from flexform.scenarios import Phase, load_scenario, with_duration
-from flexform.scenarios.live import DriveLimits
+from flexform.scenarios.drive import DriveLimits
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,3 +188,39 @@ def test_drive_under_tmux_steers_the_reference_within_the_limits(tmp_path):
     # the formation keeps up with the driven reference
     assert np.nanmax(np.abs(result.data["e_l"][0][-100:])) < 0.3
 
+
+
+def test_a_driven_ramp_is_one_change_and_the_verdict_reads_the_hold_after_it(tmp_path):
+    """A speed ramp of three keys is one continuous change, not one per tick: the
+    settled windows are the scheduled ones before it and the end, the verdict is
+    the hold after the last key, and replay.toml holds one driven segment per key."""
+    import json
+    import tomllib
+
+    from flexform.analysis.metrics import settled_windows
+    from flexform.cli.summary import summary
+
+    scenario = with_duration(load_scenario("paper-scenario1-delta"), 60.0)
+    run = SwarmRun(scenario, tmp_path / "run", swarm="ramp")
+    with _operator(run) as op:
+        _wait_for_tick(op, 2500)
+        replies = [op.request("drive", {"action": "faster"}) for _ in range(3)]
+    result = run.join()
+    assert all(r.ok for r in replies), [r.text for r in replies]
+    ramp_start = replies[0].at_tick * scenario.dt
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    scheduled = [t for t in load_scenario("paper-scenario1-delta").change_times()
+                 if t < ramp_start]
+    assert metrics["changes"] == [*scheduled, ramp_start], metrics["changes"]
+    # judged on the hold after the last key: the window before the ramp (robot 4 not yet
+    # settled from the scheduled turn at 20 s when the operator took over) is not one
+    last_key = replies[-1].at_tick * scenario.dt
+    assert metrics["settled_windows"] == [w for w in settled_windows(
+        [*scheduled, ramp_start], 60.0) if w[0] >= last_key] == [[58.0, 60.0]]
+    text, ok = summary(result, "lockstep")
+    assert ok and "formation converged" in text, text
+    replay = tomllib.loads((tmp_path / "run" / REPLAY_FILE).read_text())["reference"]["segments"]
+    driven = [s for s in replay if s.get("driven")]
+    assert 1 <= len(driven) <= 3 and driven[-1]["v"] == pytest.approx(0.8), driven
+    engine = simulate(load_scenario(tmp_path / "run" / REPLAY_FILE))
+    np.testing.assert_array_equal(engine.data["x"][0], result.data["x"][0])  # replays exactly

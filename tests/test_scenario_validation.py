@@ -170,7 +170,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
      "reference.segments: needs at least 1 [[reference.segments]] table, got 0"),
     ("segment unknown field", setter("reference.segments[0].speed", 1.0),
 
-     "reference.segments[0].speed: unknown field (allowed: omega, until, v)"),
+     "reference.segments[0].speed: unknown field (allowed: driven, omega, until, v)"),
     ("segment until negative", setter("reference.segments[0].until", -1.0),
 
      "reference.segments[0].until: must be > 0 and at most 1e+06 s, got -1"),
