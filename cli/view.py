@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import socket
 import subprocess
 import tempfile
@@ -30,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from flexform.bus.lifecycle import install_signal_handlers
 from flexform.errors import UsageError
+from flexform.launcher.local import die_with_parent, stop_process
 from flexform.recording.rerun_log import (
     APP_ID,
     RerunToolError,
@@ -140,8 +143,18 @@ def open_viewer(rrd: Path, bind: str = "127.0.0.1") -> int:
             f"no display here (DISPLAY and WAYLAND_DISPLAY are unset): render the recording "
             f"with flexform view {rrd.parent if rrd.name == 'run.rrd' else rrd} --screenshot "
             f"PNG, or open {rrd} with flexform view or rerun on a machine with a display")
-    return subprocess.run([str(rerun_executable()), "--bind", bind, str(rrd)],
-                          env=tool_env(), check=False).returncode
+    # a signal to us stops the viewer too (SIGTERM would otherwise orphan it)
+    previous = install_signal_handlers()
+    viewer = subprocess.Popen([str(rerun_executable()), "--bind", bind, str(rrd)],
+                              env=tool_env(), preexec_fn=die_with_parent)
+    try:
+        return viewer.wait()
+    except (SystemExit, KeyboardInterrupt):
+        stop_process(viewer)
+        return 130
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 # ---------------------------------------------------------------- screenshots

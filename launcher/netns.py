@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flexform.launcher.local import _die_with_parent
+from flexform.launcher.local import die_with_parent, stop_process
 
 NFT_TABLE = "flexform_faults"
 """The nftables table (family inet) that carries a host's faults."""
@@ -161,7 +161,7 @@ class Testbed:
             proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[host].ns, *argv],
                                     stdout=out, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, env=env,
-                                    preexec_fn=_die_with_parent)
+                                    preexec_fn=die_with_parent)
         self.procs.append(proc)
         return proc
 
@@ -169,13 +169,7 @@ class Testbed:
     def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace: float = 5.0) -> None:
         """Signal one process we started (``ip netns exec`` execs, so the pid is
         the program's own) and reap it; SIGKILL after ``grace``."""
-        if proc.poll() is None:
-            proc.send_signal(sig)
-            try:
-                proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_process(proc, sig, grace)
 
     # ------------------------------------------------------------ faults
     def loss(self, host: str, percent: int) -> None:

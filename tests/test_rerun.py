@@ -284,6 +284,22 @@ def test_the_viewer_listens_on_loopback_only_and_quietly(sim_rrd, tmp_path):
         xvfb.terminate()
         xvfb.wait(timeout=30)
     assert " INFO " not in out and " WARN " not in out, out[-2000:]
+    assert viewer.returncode == 130  # a SIGTERM stops it as an interrupt
+    assert not _processes_with_argument(str(sim_rrd)), "the rerun viewer outlived flexform view"
+
+
+def _processes_with_argument(argument: str) -> list[int]:
+    """Pids of live processes that have ``argument`` on their command line."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                argv = (entry / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if argument.encode() in argv:
+                found.append(int(entry.name))
+    return found
 
 
 def _listeners(port: int) -> set[str]:
