@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from flexform.analysis.contacts import world_metrics
 from flexform.analysis.shape import hop_depths, string_stability, width_in_turns
 from flexform.control.uplink import COUNTERS
 
@@ -137,7 +138,8 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
     """Metrics of one trial, as a JSON-ready dict (see the module docstring).
 
     Keys: scenario, seed, transient, settle_threshold, changes,
-    settled_windows, robots (id -> statistics), counters (id -> counts).
+    settled_windows, robots (id -> statistics), counters (id -> counts), and
+    with a ``[world]``: world (analysis/contacts.py: clearances, contacts).
     """
     t = np.asarray(result.t, dtype=float)
     end = run_end(result)
@@ -170,7 +172,7 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
     counters = {rid: {c: int(result.counters[c][trial, i]) for c in COUNTERS
                       if c in result.counters}
                 for i, rid in enumerate(result.ids)}
-    return {
+    out = {
         "scenario": result.scenario.name,
         "seed": int(result.seeds[trial]),
         # a run cut short (Ctrl-C) is not complete: everything here covers [0, reached)
@@ -184,6 +186,10 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
         "string_stability": string_stability(depths, robots),
         "counters": counters,
     }
+    world = world_metrics(result, trial)  # contacts and clearances among obstacles
+    if world is not None:
+        out["world"] = world
+    return out
 
 
 def _has_poses(result: Any) -> bool:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexform.analysis.contacts import WorldRecord
 from flexform.scenarios import Scenario
 
 #: what a run records per robot and tick (the keys of EngineResult.data)
@@ -30,6 +31,9 @@ class EngineResult:
     #: the simulated time a run cut short reached (Ctrl-C): its samples stop there and
     #: its metrics cover [0, reached); None: the run reached its scenario's end
     reached: float | None = None
+    #: contacts and least clearances of a run among obstacles (analysis/contacts.py);
+    #: None without a ``[world]``
+    world: WorldRecord | None = None
 
     @property
     def complete(self) -> bool:
@@ -41,7 +45,11 @@ class EngineResult:
 
     def trial(self, b: int) -> EngineResult:
         """One trial as a batch of one."""
+        world = None
+        if self.world is not None:
+            world = WorldRecord(self.world.min_obstacles[b:b + 1], self.world.min_robots[b:b + 1],
+                                self.world.log.trial_log(b))
         return EngineResult(self.scenario, self.seeds[b:b + 1], self.t,
                             {k: v[b:b + 1] for k, v in self.data.items()},
                             {k: v[b:b + 1] for k, v in self.counters.items()}, self.events,
-                            self.reached)
+                            self.reached, world)

@@ -5,7 +5,8 @@
 
 Runs every shipped scenario (``flexform.shipped_names()``) over several seeds,
 in float64 and float32, with every trajectory field (``flexform.simulate``),
-and stores every field, counter and the events of the installed flexform.
+and stores every field, counter and the events of the installed flexform (and,
+among obstacles, every contact and the least clearances).
 To compare two versions, run it in each checkout with that checkout's own
 venv (``cd OTHER && .venv/bin/python -m benchmarks.engine_fingerprint
 /tmp/other.npz``) and ``--compare`` the files: a change meant to leave the
@@ -35,6 +36,12 @@ def fingerprint(seeds: int, duration: float | None) -> dict[str, np.ndarray]:
             out |= {f"{tag}/data/{k}": v for k, v in run.data.items()}
             out |= {f"{tag}/counters/{k}": v for k, v in run.counters.items()}
             out[f"{tag}/events"] = np.array([repr(e) for e in run.result.events], dtype=str)
+            if run.result.world is not None:  # among obstacles: contacts and clearances
+                world = run.result.world
+                out[f"{tag}/world/contacts"] = np.array(world.log.rows,
+                                                        dtype=float).reshape(-1, 7)
+                out[f"{tag}/world/min_obstacles"] = world.min_obstacles
+                out[f"{tag}/world/min_robots"] = world.min_robots
         print(f"   {name}: {sc.duration:g} s x {seeds} seeds, float64 and float32", flush=True)
     return out
 

@@ -110,6 +110,13 @@ Positions = _per_robot(Position)
 Headings = _per_robot(Heading)
 Speeds = _per_robot(Speed)
 Omegas = _per_robot(Omega)
+Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
+ContactRow = tuple[Count, Count, Fraction, Speed, Speed]
+"""A robot whose step was cut at contact (plant/contact.py): its index in the
+message's robots, what it met (an obstacle's index, or the number of obstacles
++ the other robot's index), the fraction of its step travelled, its speed and
+closing speed [m/s]."""
+ContactRows = _per_robot(ContactRow)
 Flags = _per_robot(bool)
 
 
@@ -271,11 +278,14 @@ class TruthMsg(Message, frozen=True):
     v: Speeds
     omega: Omegas
     commanded: Flags
+    contacts: ContactRows = ()  #: the robots whose step of this tick was cut at contact
 
     def __post_init__(self) -> None:
         n = len(self.robots)
         if any(len(getattr(self, name)) != n for name in self.PER_ROBOT):
             raise InvalidMessage("value", "truth arrays differ in length")
+        if any(row[0] >= n for row in self.contacts):
+            raise InvalidMessage("value", "a contact names a robot the truth does not have")
 
 
 class FaultsMsg(Message, frozen=True):

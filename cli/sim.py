@@ -28,6 +28,7 @@ from flexform.engine.simulate import simulate
 from flexform.recording.files import write_run
 from flexform.recording.rerun_log import VIEWER_MODES, save_run
 from flexform.scenarios import MAX_SEED, Scenario, ScenarioError, load_scenario, with_duration
+from flexform.scenarios.world import world_warnings
 
 #: seconds between progress lines on stderr
 PROGRESS_EVERY = 5.0
@@ -115,6 +116,9 @@ def main(config: SimConfig) -> int:
     scenario = load_scenario(config.scenario)
     if config.duration is not None:
         scenario = with_duration(scenario, config.duration)
+    if not config.quiet:
+        for warning in world_warnings(scenario):
+            print(f"flexform sim: warning: {warning}", file=sys.stderr, flush=True)
     first = scenario.seed if config.seed is None else config.seed
     if first + config.trials - 1 > SEED_MAX:
         raise ScenarioError(f"{config.scenario} (with --seed {first} --trials {config.trials}): "

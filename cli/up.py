@@ -19,6 +19,7 @@ from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario, with_duration, with_values
+from flexform.scenarios.world import world_warnings
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,8 @@ def _up(config: UpConfig, started: float) -> int:
         scenario = with_duration(scenario, config.duration)
     if config.seed is not None:
         scenario = with_values(scenario, {"seed": config.seed})  # checked: one line if bad
+    for warning in world_warnings(scenario):
+        print(f"flexform up: warning: {warning}", file=sys.stderr, flush=True)
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     check_port_free(endpoint)  # before anything is printed or started

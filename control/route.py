@@ -51,6 +51,8 @@ from flexform.control.formation import COLUMN, LINE, RefState, column_target
 ROUTE_STEP = 0.1
 #: slots beyond spacing / ROUTE_STEP: the held pose, rounding, a margin
 _SPARE_SLOTS = 4
+#: records of at most this many slots are searched by counting, longer ones by bisection
+LINEAR_SEARCH = 48
 _X, _Y, _THETA, _V, _OMEGA, _S = range(6)
 
 
@@ -80,54 +82,146 @@ def _distance(ax, ay, bx, by) -> np.ndarray:
 
 
 class RouteMemory:
-    """The recorded routes of ``shape`` upstream links, ``capacity`` poses each."""
+    """The recorded routes of ``shape`` upstream links, ``capacity`` poses each.
+
+    Layout, field- and slot-major: ``poses`` (6, capacity, *shape) holds x, y,
+    θ, v, ω, s of each stored pose in ring order (``head`` is the next slot),
+    and ``arc`` (capacity, *shape) its s again, for the search; a slot that
+    holds no pose (never written, or forgotten) has arc = +inf, so "stored and
+    at or before s" is one comparison. Slot j of route r is column
+    j * routes + r of ``_fields``: the robots of a batch fill their records at
+    about the same pace, so one gather of a slot of every route reads
+    neighbouring memory and gives each field contiguous (a route-major layout
+    reads one page per route).
+    """
 
     def __init__(self, shape: tuple[int, ...], capacity: int, dtype: type = np.float64) -> None:
         if capacity < 2:
             raise ValueError(f"a route memory needs at least 2 slots, got {capacity}")
         self.shape, self.capacity = shape, capacity
-        # x, y, θ, v, ω, s of each stored pose; ring order, ``head`` is the next slot
-        self.poses = np.zeros((6, *shape, capacity), dtype=dtype)
+        self.poses = np.zeros((6, capacity, *shape), dtype=dtype)
+        self.arc = np.full((capacity, *shape), np.inf, dtype=dtype)
         self.head = np.zeros(shape, dtype=np.int64)
         self.count = np.zeros(shape, dtype=np.int64)
         self.last = np.zeros((3, *shape), dtype=dtype)  # x, y, s of the newest stored pose
+        self._routes = int(np.prod(shape, dtype=np.int64))
+        self._fields = self.poses.reshape(6, -1)
+        self._arcs = self.arc.reshape(-1)
+        self._base = np.arange(self._routes).reshape(shape)
+        # search a short record by counting (one comparison over it), a long one by
+        # bisection (s grows strictly along the record, so both give the same count)
+        self._bisect = capacity > LINEAR_SEARCH
+        self._cursor = np.zeros(shape, dtype=np.int64)  # the last search's answer
 
-    def _slot(self, index: np.ndarray) -> np.ndarray:
-        """The stored poses (6, *shape) at ring position ``index`` (mod capacity)."""
-        slot = (index % self.capacity)[None, ..., None]
-        return np.take_along_axis(self.poses, slot, axis=-1)[..., 0]
+    def _flat(self, index: np.ndarray) -> np.ndarray:
+        """Row of ring position ``index`` (mod capacity) of every route. (index - index //
+        M * M is index % M; numpy divides by a constant several times faster than it
+        takes a remainder.)"""
+        M = self.capacity
+        return (index - index // M * M) * self._routes + self._base
+
+    def _full(self, value) -> np.ndarray:
+        """``value`` with the memory's shape (itself when it has it)."""
+        if type(value) is np.ndarray and value.shape == self.shape:
+            return value
+        return np.broadcast_to(value, self.shape)
+
+    def _slot(self, *index: np.ndarray) -> np.ndarray:
+        """The stored poses (6, *shape) (x, y, θ, v, ω, s) at ring position ``index``
+        (mod capacity); with several indices, (6, len(index), *shape)."""
+        rows = np.take(self._fields, self._flat(np.stack(index)), axis=1)
+        return rows[:, 0] if len(index) == 1 else rows
+
+    def _passed(self, first: np.ndarray, s_q: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+        """How many stored poses have s <= s_q = (the route's end) - spacing (int64,
+        *shape)."""
+        if not self._bisect:  # a byte per slot, summed: exact below 256 slots
+            at_or_before = self.arc <= s_q
+            return np.add.reduce(at_or_before.view(np.uint8), axis=0,
+                                 dtype=np.uint8).astype(np.int64)
+        # s_q moves by a few mm a tick and stored poses are ROUTE_STEP apart: the
+        # answer is the last one or next to it; each candidate is checked exactly
+        count = self.count
+        p = np.minimum(self._cursor, count)
+        below = (p == 0) | self._at_or_before(first, p - 1, s_q)
+        above = (p >= count) | ~self._at_or_before(first, p, s_q)
+        if not above.all():  # s_q passed a stored pose: one on
+            on = ~above & ((p + 1 >= count) | ~self._at_or_before(first, p + 1, s_q))
+            p, above = np.where(on, p + 1, p), above | on
+        if not below.all():  # s_q fell back behind one: one back
+            back = ~below & ((p <= 1) | self._at_or_before(first, p - 2, s_q))
+            p, below = np.where(back, p - 1, p), below | back
+        done = above & below
+        if not done.all():
+            p = self._bisection(first, s_q, spacing, done, p)
+        self._cursor = p
+        return p
+
+    def _at_or_before(self, first: np.ndarray, index: np.ndarray, s_q: np.ndarray) -> np.ndarray:
+        """The stored pose ``index`` (0: the oldest) has s <= s_q."""
+        return self._arcs.take(self._flat(first + index)) <= s_q
+
+    def _bisection(self, first: np.ndarray, s_q: np.ndarray, spacing: np.ndarray,
+                   done: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """_passed's answer by bisection where not ``done`` (there ``p`` is it)."""
+        # stored poses are ROUTE_STEP apart at least, so at most spacing / ROUTE_STEP
+        # of them (+ 2 for rounding) lie beyond s_q: the search starts there
+        within = np.ceil(np.maximum(spacing, 0.0) / ROUTE_STEP).astype(np.int64) + 2
+        lo = np.where(done, p, np.maximum(self.count - within, 0))
+        hi = np.where(done, p, self.count)
+        for _ in range(int((hi - lo).max(initial=0)).bit_length()):
+            mid = (lo + hi) >> 1  # the first stored pose with s > s_q
+            beyond = ~self._at_or_before(first, mid, s_q) | (mid >= hi)
+            lo = np.where(beyond, lo, mid + 1)
+            hi = np.where(beyond, mid, hi)
+        return lo
+
+    def _forget(self, mask: np.ndarray | bool) -> None:
+        self.count = np.where(mask, 0, self.count)
+        self._cursor = np.where(mask, 0, self._cursor)
+        mask = np.broadcast_to(np.asarray(mask, dtype=bool), self.shape)
+        if mask.any():
+            self.arc[:, mask] = np.inf
 
     def clear(self, mask: np.ndarray | bool) -> None:
         """Forget the routes where ``mask`` (a new upstream, a restart)."""
-        self.count = np.where(mask, 0, self.count)
+        self._forget(mask)
 
     def record(self, new: np.ndarray | bool, msg: np.ndarray) -> None:
         """Take the heard states ``msg`` (5, *shape): x, y, θ, v, ω, where ``new``."""
         new = np.broadcast_to(np.asarray(new, dtype=bool), self.shape)
-        x, y, theta, v, omega = (np.broadcast_to(m, self.shape) for m in msg)
+        x, y, theta, v, omega = (self._full(m) for m in msg)
         backwards = new & (v < 0.0)
         if backwards.any():
-            self.count = np.where(backwards, 0, self.count)
+            self._forget(backwards)
         empty = self.count == 0
         step = _distance(self.last[0], self.last[1], x, y)
         write = new & ~backwards & (empty | (step >= ROUTE_STEP))
-        if not write.any():
+        idx = np.flatnonzero(write)  # a few routes a tick: a pose every ROUTE_STEP
+        if not idx.size:
             return
-        s = np.where(empty, 0.0, self.last[2] + step)
-        slot = self.head[..., None]
-        for i, value in enumerate((x, y, theta, v, omega, s)):
-            old = np.take_along_axis(self.poses[i], slot, axis=-1)[..., 0]
-            np.put_along_axis(self.poses[i], slot, np.where(write, value, old)[..., None],
-                              axis=-1)
-        self.last = np.where(write, np.stack([x, y, s]).astype(self.last.dtype), self.last)
-        self.head = np.where(write, (self.head + 1) % self.capacity, self.head)
-        self.count = np.where(write, np.minimum(self.count + 1, self.capacity), self.count)
+
+        def at(a: np.ndarray) -> np.ndarray:  # the written routes' values
+            return a.reshape(-1)[idx]
+
+        s = np.where(at(empty), 0.0, at(self.last[2]) + at(step))
+        head, count, cursor = (a.reshape(-1) for a in (self.head, self.count, self._cursor))
+        flat = head[idx] * self._routes + idx
+        self._fields[:, flat] = np.stack([*(at(f) for f in (x, y, theta, v, omega)), s])
+        self._arcs[flat] = self._fields[_S, flat]
+        last = self.last.reshape(3, -1)
+        last[0, idx], last[1, idx], last[2, idx] = at(x), at(y), s
+        # a full ring drops its oldest pose: the search's cursor moves back with it
+        full = count[idx] == self.capacity
+        cursor[idx] = np.where(full, np.maximum(cursor[idx] - 1, 0), cursor[idx])
+        head[idx] = (head[idx] + 1) % self.capacity
+        count[idx] = np.minimum(count[idx] + 1, self.capacity)
 
     def point(self, held: RefState, source: RefState, spacing) -> RefState:
         """The point ``spacing`` of arc behind the route's end. ``held``: the newest
         heard state; ``source``: the same moved forward over its age (or ``held``).
         Where ``spacing`` is 0 the point is ``source`` itself."""
-        M = self.capacity
+        spacing_given = spacing
         spacing = np.broadcast_to(np.asarray(spacing, dtype=self.poses.dtype), self.shape)
         have = self.count > 0
         # the route's end: the newest stretch from the last stored pose via held to source
@@ -135,35 +229,55 @@ class RouteMemory:
                                                          held.x, held.y), 0.0)
         s_end = s_held + _distance(held.x, held.y, source.x, source.y)
         s_q = s_end - spacing
-        # the stored poses at or before s_q (s grows along the record, oldest first)
-        age = (np.arange(M) - self.head[..., None]) % M  # 0: the oldest slot of a full ring
-        stored = age >= (M - self.count)[..., None]
-        passed = (stored & (self.poses[_S] <= s_q[..., None])).sum(axis=-1)
-        lo_rec, hi_rec = (self._slot(self.head - self.count + passed + i) for i in (-1, 0))
-        # past the last stored pose: the newest stretch, via the held state to source
-        held6 = np.stack([np.broadcast_to(f, self.shape) for f in (*held, s_held)])
-        source6 = np.stack([np.broadcast_to(f, self.shape) for f in (*source, s_end)])
-        newest = passed == self.count
-        in_held = s_q <= s_held
-        lo = np.where(newest & ~in_held, held6, lo_rec)
-        hi = np.where(newest, np.where(in_held, held6, source6), hi_rec)
-        on_route = _interpolate(lo, hi, s_q)
-        # before the oldest stored pose: that pose's circle (24), for the arc still missing
-        oldest = self._slot(self.head - self.count)
+        # the stored poses at or before s_q (s grows along the record, oldest first;
+        # a slot without a pose has s = inf)
+        first = self.head - self.count
+        passed = self._passed(first, s_q, spacing)
+        lo, hi = self._slot(first + passed - 1, first + passed).swapaxes(0, 1)
+        # where spacing is 0 the point is source itself (below): nothing else matters
+        at_end = spacing <= 0.0
+        newest = (passed == self.count) & ~at_end
+        if newest.any():  # past the last stored pose: the newest stretch, via held to source
+            held6 = np.stack([self._full(f) for f in (*held, s_held)])
+            source6 = np.stack([self._full(f) for f in (*source, s_end)])
+            in_held = s_q <= s_held
+            lo = np.where(newest & ~in_held, held6, lo)
+            hi = np.where(newest, np.where(in_held, held6, source6), hi)
+        point = _interpolate(lo, hi, s_q)
+        before = (~have | (passed == 0)) & ~at_end
+        if before.any():  # before the oldest stored pose: that pose's circle (24)
+            point = self._before(point, before, have, first, s_q, source, spacing)
+        if at_end.any():
+            point = self._at_end(point, source, at_end, spacing_given)
+        return point
+
+    def _at_end(self, point: RefState, source: RefState, at_end: np.ndarray,
+                spacing) -> RefState:
+        """``point`` with ``source`` where ``at_end``: by column when the spacing is
+        one per robot (the usual case: the robots that follow the reference), so
+        only those columns are copied."""
+        spacing = np.asarray(spacing)
+        if spacing.ndim == 1 and self.shape and spacing.shape[0] == self.shape[-1]:
+            columns = np.flatnonzero(spacing <= 0.0)
+            for p, s in zip(point, source, strict=True):  # point's arrays are its own
+                p[..., columns] = self._full(s)[..., columns]
+            return point
+        return RefState(*(np.where(at_end, self._full(s), p)
+                          for s, p in zip(source, point, strict=True)))
+
+    def _before(self, on_route: RefState, before: np.ndarray, have: np.ndarray,
+                first: np.ndarray, s_q: np.ndarray, source: RefState, spacing) -> RefState:
+        """Where the point lies before the oldest stored pose: (24) from that pose
+        for the arc still missing (from ``source`` with no route at all), moving
+        with the leader's (v, ω) now as in (24): the oldest pose's own may be a
+        robot at rest before its first message (v = 0, the at-rest rule)."""
+        oldest = self._slot(first)
         start = RefState(*(np.where(have, o, s) for o, s in zip(oldest[:5], source, strict=True)))
         missing = np.where(have, oldest[_S] - s_q, spacing)
         behind = column_target(start, np.maximum(missing, 0.0))
-        # ... moving as (24) has it, with the leader's (v, ω) now: the oldest pose's own
-        # may be a robot at rest before its first message (v = 0, the at-rest rule)
         behind = behind._replace(v=np.broadcast_to(source.v, self.shape),
                                  omega=np.broadcast_to(source.omega, self.shape))
-        before = ~have | (passed == 0)
-        point = RefState(*(np.where(before, b, r) for b, r in zip(behind, on_route, strict=True)))
-        at_end = spacing <= 0.0
-        if at_end.any():
-            point = RefState(*(np.where(at_end, np.broadcast_to(s, self.shape), p)
-                               for s, p in zip(source, point, strict=True)))
-        return point
+        return RefState(*(np.where(before, b, r) for b, r in zip(behind, on_route, strict=True)))
 
 
 def _interpolate(lo: np.ndarray, hi: np.ndarray, s_q: np.ndarray) -> RefState:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexform.analysis.contacts import ClearanceMinima, ContactLog
 from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
 from flexform.control.command import command, route_slots
 from flexform.control.formation import HopChain, RefState
@@ -31,6 +32,7 @@ from flexform.faults.links import LinkModel, link_keys
 from flexform.faults.process import process_schedule
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
+from flexform.plant.contact import ContactModel
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario
 from flexform.scenarios.reference import build_reference
@@ -118,6 +120,12 @@ class _Engine:
         self._link_cache: dict[tuple[int, frozenset[str]], _Links] = {}
         self._config_ticks = self._configuration_changes()
         self._init_state(seeds)
+        # robots with a body among obstacles: stop at contact (plant/contact.py)
+        self.contact = None
+        if scenario.world.active:
+            self.contact = ContactModel(scenario.world, self.N, self.dtype)
+            self.minima = ClearanceMinima(self.contact, (self.B, self.N))
+            self.contact_log = ContactLog()
 
     def _configuration_changes(self) -> frozenset[int]:
         """Ticks at which the (phase, lost robots) configuration may change."""
@@ -157,8 +165,9 @@ class _Engine:
             if progress is not None and (k + 1) % every == 0:
                 progress(k + 1, self.K)
         t = np.arange(self.K) * self.sc.dt
+        world = None if self.contact is None else self.minima.record(self.contact_log)
         return EngineResult(self.sc, self.seed_col[:, 0].astype(np.int64), t, self.data,
-                            self.counters, self.events)
+                            self.counters, self.events, world=world)
 
     def step(self, k: int) -> None:
         if self.links is None or k in self._config_ticks:
@@ -174,8 +183,21 @@ class _Engine:
         self._command(tracking, running)
         self._record(k, target, tracking, running)
         self._publish(k, target, running)
-        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, *self.cmd,
-                                                   self.sc.dt)
+        x, y, self.theta = unicycle_step(self.x, self.y, self.theta, *self.cmd, self.sc.dt)
+        if self.contact is not None:
+            x, y = self._stop_at_contact(k, x, y)
+        self.x, self.y = x, y
+
+    def _stop_at_contact(self, k: int, x: np.ndarray, y: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """The step from the poses of tick k to (x, y), cut at contact; the
+        clearance of tick k's poses goes into the run's minima."""
+        clear = self.contact.clearance(self.x, self.y)
+        self.minima.take(clear)
+        x, y, hits = self.contact.step(self.x, self.y, x, y, self.sc.dt, clear)
+        if hits is not None:
+            self.contact_log.add(k, hits, self.N)
+        return x, y
 
     def _switch_links(self, k: int, links: _Links) -> None:
         if self.links is not None and links is not self.links:

@@ -28,6 +28,8 @@ trial agree. Per-robot statistics after the settling time come from
   fault-free run of the same seed (``clean``, with fields x and y): the
   fault's after-effect is gone. Unlike ``recovery`` it does not count the
   transients every run has after a change of the reference's motion;
+- among obstacles (a ``[world]``): :data:`WORLD_STATS` and, per robot, its
+  contacts and least clearance to obstacles (analysis/contacts.py);
 - the message counters summed over robots.
 """
 
@@ -38,6 +40,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from flexform.analysis.contacts import batch_world_metrics
 from flexform.analysis.metrics import batch_metrics
 from flexform.analysis.result import EngineResult
 from flexform.analysis.shape import hop_depths, string_stability, width_in_turns
@@ -51,13 +54,23 @@ FORMATION_STATS = ("rms_e_l", "max_e_l", "settled_max_e_l", "rms_e_theta", "max_
                    "recovery_last", "recovery_clean_last", "fault_ends", "recovery",
                    "recovery_clean", "max_turn_width", "string_growth")
 ROBOT_COLUMNS = ("rms_e_l", "max_e_l", "rms_e_true", "fault_max_e_l")
+#: among obstacles (analysis/contacts.py): contacts and their total time [s], the
+#: hardest closing speed [m/s], the least clearances [m] over robots, robots that met
+#: anything; per robot its contacts and least clearance to obstacles
+WORLD_STATS = ("contacts", "contact_time", "max_closing_speed", "min_clearance_obstacles",
+               "min_clearance_robots", "robots_in_contact")
+WORLD_ROBOT_COLUMNS = ("contacts", "min_clearance_obstacles")
 #: what a run must record for these metrics
 FIELDS = ("e_l", "e_theta", "x", "y", "theta")
 
 
-def metric_columns(robot_ids: Sequence[str]) -> list[str]:
+def metric_columns(robot_ids: Sequence[str], world: bool = False) -> list[str]:
+    """The metrics of a row; ``world``: the scenario has a ``[world]``."""
     robot = [f"{name}_{rid}" for name in ROBOT_COLUMNS for rid in robot_ids]
-    return [*FORMATION_STATS, *robot, *COUNTERS]
+    if not world:
+        return [*FORMATION_STATS, *robot, *COUNTERS]
+    robot += [f"{name}_{rid}" for name in WORLD_ROBOT_COLUMNS for rid in robot_ids]
+    return [*FORMATION_STATS, *WORLD_STATS, *robot, *COUNTERS]
 
 
 def running_mask(result) -> np.ndarray:
@@ -77,7 +90,7 @@ def masked(result) -> EngineResult:
         if k in data:
             data[k] = np.where(off, np.nan, np.asarray(data[k], dtype=float))
     return EngineResult(result.scenario, result.seeds, result.t, data, result.counters,
-                        list(result.events))
+                        list(result.events), result.reached, result.world)
 
 
 def recovery_times(t: np.ndarray, bad: np.ndarray, ends: Sequence[float],
@@ -152,6 +165,7 @@ def trial_rows(result, settle: float, tolerance: float,
         recovery_clean = recovery_times(t, off.any(axis=2), ends, starts, duration)
     else:
         recovery_clean = np.full_like(recovery, np.nan)
+    world = batch_world_metrics(result)
     rows = []
     for b in range(e_l.shape[0]):
         row: dict = {
@@ -177,10 +191,31 @@ def trial_rows(result, settle: float, tolerance: float,
             row[f"max_e_l_{rid}"] = float(per_robot["max_e_l"][b, i])
             row[f"rms_e_true_{rid}"] = float(truth["rms_e_l"][b, i])
             row[f"fault_max_e_l_{rid}"] = float(fault_max[b, i])
+        if world is not None:
+            row.update(_world_stats(world, b, ids))
         for c in COUNTERS:
             row[c] = int(np.asarray(result.counters[c])[b].sum())
         rows.append(row)
     return rows
+
+
+def _world_stats(world: dict[str, np.ndarray], b: int, ids: Sequence[str]) -> dict:
+    """The WORLD_STATS of trial b, and its per-robot world columns."""
+    def least(values: np.ndarray) -> float:
+        return float(values.min()) if np.isfinite(values).any() else math.nan
+
+    row = {"contacts": int(world["contacts"][b].sum()),
+           "contact_time": float(world["contact_time"][b].sum()),
+           "max_closing_speed": float(world["max_closing_speed"][b].max()),
+           "min_clearance_obstacles": least(world["min_clearance_obstacles"][b]),
+           "min_clearance_robots": least(world["min_clearance_robots"][b]),
+           "robots_in_contact": int((world["contacts"][b] > 0).sum())}
+    for i, rid in enumerate(ids):
+        row[f"contacts_{rid}"] = int(world["contacts"][b, i])
+        clearance = world["min_clearance_obstacles"][b, i]
+        row[f"min_clearance_obstacles_{rid}"] = float(clearance) if np.isfinite(clearance) \
+            else math.nan
+    return row
 
 
 def _shape_stats(result, trial: int, settle: float, max_e_l: np.ndarray) -> dict:

@@ -34,6 +34,11 @@ MAX_PANELS = 6
 #: metrics compared between engine and swarm runs of one trial
 AGREEMENT_METRICS = ("rms_e_l", "max_e_l", "rms_e_theta", "rms_e_true", "within",
                      "received", "dropped", "late", "stale")
+#: the grid table's columns among obstacles: (metric, heading, format)
+WORLD_CELLS = (("contacts", "contacts", ".1f"), ("contact_time", "in contact [s]", ".2f"),
+               ("max_closing_speed", "hardest closing [m/s]", ".2f"),
+               ("min_clearance_obstacles", "least clearance, obstacles [m]", ".3f"),
+               ("min_clearance_robots", "least clearance, robots [m]", ".3f"))
 #: rows of the degradation figure: (metric, axis label)
 DEGRADATION_ROWS = (("rms_e_l", "RMS e_l [m]\n(robots' own view)"),
                     ("rms_e_true", "RMS e_true [m]\n(against true upstream)"),
@@ -196,6 +201,9 @@ def _grid_table(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
                                                   "width in turns [m]"]
     if has_recovery:
         head += ["recovery after last fault [s]", "recovery vs fault-free run [s]"]
+    world = spec.base.world.active
+    if world:
+        head += [label for _, label, _ in WORLD_CELLS]
     head += ["dropped", "late", "stale"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for p in spec.points():
@@ -211,6 +219,8 @@ def _grid_table(spec: ExperimentSpec, rows: dict[int, list[dict]]) -> list[str]:
             for name in ("recovery_last", "recovery_clean_last"):
                 cells.append(_cell(_values(ended, name), ".2f", "not recovered")
                              if ended else "n/a")
+        if world:
+            cells += [_cell(_values(rs, name), fmt) for name, _, fmt in WORLD_CELLS]
         cells += [_cell(_values(rs, c), ".0f") for c in ("dropped", "late", "stale")]
         lines.append("| " + " | ".join(cells) + " |")
     return lines

@@ -37,7 +37,7 @@ def columns(metric_columns: Sequence[str], set_keys: Sequence[str] = ()) -> list
 
 
 def spec_columns(spec: ExperimentSpec) -> list[str]:
-    return columns(metric_columns(spec.base.robot_ids), spec.set_keys)
+    return columns(metric_columns(spec.base.robot_ids, spec.base.world.active), spec.set_keys)
 
 
 def _cell(value) -> str:

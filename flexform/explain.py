@@ -22,6 +22,7 @@ from msgspec import inspect as mi
 from flexform.errors import FieldError
 
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$")
+_KEY_AT = re.compile(r"^(?P<what>.*?) - at `key` in `\$(?P<path>[^`]*)`$")
 _TOKEN = re.compile(r"\.([A-Za-z_][A-Za-z0-9_]*)|\[(\d+|\.\.\.)\]")
 _UNKNOWN = re.compile(r"Object contains unknown field `(.+)`")
 _MISSING = re.compile(r"Object missing required field `(.+)`")
@@ -33,8 +34,12 @@ _WRONG = re.compile(r"Expected `.+`, got `.+`|Expected `str` matching regex|Inva
 def explain(err: msgspec.ValidationError, tp: Any, raw: Any) -> tuple[str, str]:
     """(key path, reason) of a msgspec ValidationError raised converting ``raw`` to
     ``tp``: 'noise.position', "must be in [0, 10], got -1"."""
+    if key := _KEY_AT.match(str(err)):  # a table keyed by name, and a name it refuses
+        return _bad_key(err, tp, raw, _tokens(key["path"]))
     match = _AT.match(str(err))
     what, path = match["what"], _tokens(match["path"] or "")
+    if "..." in path:  # msgspec does not name a table's key ('obstacles[...]'): find it
+        path = _name_keys(err, tp, raw, path)
     node, value = _resolve(mi.type_info(tp), path, raw), _lookup(raw, path)
     cause = err.__cause__
     if isinstance(cause, FieldError):  # a rule of the Struct at ``path``
@@ -58,6 +63,53 @@ def explain(err: msgspec.ValidationError, tp: Any, raw: Any) -> tuple[str, str]:
     if _WRONG.match(what) or cause is None:
         return _join(path), f"must be {_noun(node)}, got {_show(value)}"
     return _join(path), str(cause)  # a check of a custom type: its own words
+
+
+def _bad_key(err: msgspec.ValidationError, tp: Any, raw: Any,
+             path: list[str | int]) -> tuple[str, str]:
+    """(the refused key's path, the rule for names) of a table keyed by name."""
+    if "..." in path:
+        path = _name_keys(err, tp, raw, path)
+    table, node = _lookup(raw, path), _resolve(mi.type_info(tp), path, raw)
+    names = bare(node).key_type if isinstance(bare(node), mi.DictType) else None
+    for key in table if isinstance(table, dict) else ():
+        try:
+            msgspec.convert({key: table[key]}, dict[str, Any], strict=True)
+            msgspec.convert(_replaced(raw, path, {key: table[key]}), tp, strict=True)
+        except msgspec.ValidationError as again:
+            if str(again) == str(err):
+                return _join(path, str(key)), f"a name must be {_noun(names)}, got {key!r}"
+    return _join(path), f"a name must be {_noun(names)}"
+
+
+def _name_keys(err: msgspec.ValidationError, tp: Any, raw: Any,
+               path: list[str | int]) -> list[str | int]:
+    """``path`` with each '...' (a value of a table keyed by name) replaced by the
+    key whose value fails: the one whose table alone gives the same error."""
+    path = list(path)
+    for i, token in enumerate(path):
+        container = _lookup(raw, path[:i])
+        if token != "..." or not isinstance(container, dict):
+            continue
+        for key in container:
+            trial = _replaced(raw, path[:i], {key: container[key]})
+            try:
+                msgspec.convert(trial, tp, strict=True)
+            except msgspec.ValidationError as again:
+                if str(again) == str(err):
+                    path[i] = key
+                    break
+    return path
+
+
+def _replaced(raw: Any, path: list[str | int], value: Any) -> Any:
+    """A copy of ``raw`` with the value at ``path`` replaced (the rest shared)."""
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    copy = dict(raw) if isinstance(raw, dict) else list(raw)
+    copy[head] = _replaced(raw[head], rest, value)
+    return copy
 
 
 def _tokens(path: str) -> list[str | int]:

@@ -165,7 +165,8 @@ def _ids_as_text(raw: Any, tree: Any) -> Any:
 def table_keys(tp: Any) -> dict[str, tuple[str, ...]]:
     """Every table of the format ``tp`` by dotted path ('' the top level,
     'reference.segments'), with the keys it accepts. A tagged union's kinds
-    are listed apart: 'world.obstacles (kind = "circle")'."""
+    are listed apart: 'world.obstacles.<id> (kind = "circle")' (the tables of a
+    table keyed by name are its '<id>')."""
     out: dict[str, tuple[str, ...]] = {}
     _collect(mi.type_info(tp), "", out)
     return out
@@ -183,6 +184,8 @@ def _collect(node: Any, path: str, out: dict[str, tuple[str, ...]]) -> None:
             _collect(f.type, f"{path}.{f.name}" if path else f.name, out)
     elif isinstance(node, mi.ListType | mi.VarTupleType):
         _collect(node.item_type, path, out)
+    elif isinstance(node, mi.DictType):  # tables by name: [world.obstacles.<id>]
+        _collect(node.value_type, f"{path}.<id>", out)
     elif isinstance(node, mi.UnionType):
         for t in node.types:
             _collect(t, path, out)

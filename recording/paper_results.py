@@ -30,8 +30,9 @@ from flexform.analysis.metrics import (
 from flexform.engine.simulate import simulate
 from flexform.faults.noise import MeasurementNoise
 from flexform.recording.law_comparison import comparison_section
+from flexform.recording.obstacle_results import section as obstacle_section
 from flexform.recording.plots import plot_errors, plot_routes
-from flexform.scenarios import Scenario, load_scenario
+from flexform.scenarios import Scenario, header_comment, load_scenario
 from flexform.scenarios.omega import omega_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,16 +66,6 @@ PAPER = {
         "6 s shape change and 10 s.",
     ),
 }
-
-
-def header_comment(path: Path) -> str:
-    """The comment block at the top of a scenario file, as plain text."""
-    lines = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if not line.startswith("#"):
-            break
-        lines.append(line.lstrip("#").strip())
-    return " ".join(" ".join(lines).split())
 
 
 def _f(value: float | None, digits: int = 3) -> str:
@@ -269,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += section
         print(f"results: {info['name']}: {info['elapsed']:.1f} s", file=sys.stderr)
     lines += comparison_section(figures)
+    lines += obstacle_section(figures)
     out = args.docs / "results.md"
     out.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     print(f"results: wrote {out}", file=sys.stderr)

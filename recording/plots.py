@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from flexform.analysis.metrics import TRANSIENT, change_times, run_windows
+from flexform.recording.world_plot import draw_contacts, draw_footprint, draw_obstacles
 
 #: how many instants the route figure draws the formation at (at least)
 SHAPE_INSTANTS = 6
@@ -94,17 +95,26 @@ def _triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:
 
 def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
     """Routes of all robots and the reference; formation shape at a few instants."""
+    path = Path(path)
+    fig = _figure(ROUTES_SIZE)
+    ax = fig.add_subplot()
+    draw_routes(ax, result, trial)
+    ax.set_title(f"{result.scenario.name}: routes (seed {int(result.seeds[trial])})")
+    _legend(ax, len(result.ids), loc="best")
+    fig.savefig(path)
+    return path
+
+
+def draw_routes(ax: Any, result: Any, trial: int = 0) -> None:
+    """:func:`plot_routes`'s drawing on the axes ``ax`` (no title, no legend)."""
     from matplotlib.patches import Polygon
 
     from flexform.scenarios.reference import build_reference
 
-    path = Path(path)
     ids = result.ids
     x, y, theta = (np.asarray(result.data[f][trial], dtype=float) for f in ("x", "y", "theta"))
     ref = build_reference(result.scenario)
     t = np.asarray(result.t, dtype=float)
-    fig = _figure(ROUTES_SIZE)
-    ax = fig.add_subplot()
     ax.plot(ref.x[:t.size], ref.y[:t.size], "k--", lw=1.0, label="reference")
     colours = _colours(len(ids))
     index = {rid: i for i, rid in enumerate(ids)}
@@ -112,6 +122,12 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
         ax.plot(x[:, i], y[:, i], color=colours[i], lw=1.2, label=f"robot {rid}")
     span = np.nanmax([np.nanmax(x) - np.nanmin(x), np.nanmax(y) - np.nanmin(y), 1.0])
     size = 0.025 * span
+    world = result.scenario.world
+    if world.robot_radius > 0:  # the heading triangle inside the robot's disc
+        size = world.robot_radius
+    if world.active:  # obstacles, footprints, contacts (recording/world_plot.py)
+        draw_obstacles(ax, result.scenario)
+        draw_contacts(ax, result, trial, x, y)
     for k in shape_instants(t, change_times(result)):
         ok = ~(np.isnan(x[k]) | np.isnan(y[k]) | np.isnan(theta[k]))
         for a, b in formation_edges(result.scenario, float(t[k])):
@@ -119,6 +135,8 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
             if ok[i] and ok[j]:
                 ax.plot([x[k, i], x[k, j]], [y[k, i], y[k, j]], color="0.35", lw=0.8)
         for i in np.flatnonzero(ok):
+            if world.robot_radius > 0:
+                draw_footprint(ax, x[k, i], y[k, i], world.robot_radius, colours[i])
             ax.add_patch(Polygon(_triangle(x[k, i], y[k, i], theta[k, i], size), closed=True,
                                  facecolor=colours[i], edgecolor="k", lw=0.5, zorder=3))
         ax.plot(ref.x[k], ref.y[k], "k+", ms=6)
@@ -127,11 +145,7 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{result.scenario.name}: routes (seed {int(result.seeds[trial])})")
     ax.grid(True, lw=0.3)
-    _legend(ax, len(result.ids), loc="best")
-    fig.savefig(path)
-    return path
 
 
 def plot_errors(result: Any, path: str | Path, trial: int = 0,

@@ -24,6 +24,7 @@ from flexform.scenarios.rules import (
     tightest_radius,
     widest_offset,
 )
+from flexform.scenarios.shipped import header_comment
 from flexform.scenarios.types import (
     LIMIT_FIELDS,
     MAX_DURATION,
@@ -71,6 +72,7 @@ __all__ = [
     "check_scenario",
     "check_start_plan",
     "check_subgroups",
+    "header_comment",
     "load_scenario",
     "parse_phase",
     "parse_scenario",

@@ -15,6 +15,7 @@ from flexform.control.hierarchy import Phase, Subgroup
 from flexform.ids import REF_ID
 from flexform.scenarios.omega import omega_max_abs
 from flexform.scenarios.types import Faults, Robot, Scenario, ScenarioError, Segment
+from flexform.scenarios.world import check_starts
 from flexform.schema import FieldError
 
 
@@ -28,6 +29,7 @@ def check_scenario(scenario: Scenario) -> None:
     for i, phase in enumerate(scenario.phases):
         check_subgroups(phase.subgroups, ids, f"phases[{i}].")
     _check_faults(scenario.faults, ids)
+    check_starts(scenario.robots, scenario.world)
     for i, phase in enumerate(scenario.phases):
         end = scenario.phases[i + 1].start if i + 1 < len(scenario.phases) else scenario.duration
         _check_radius(phase, tightest_radius(scenario, phase.start, end), f"phases[{i}].")

@@ -26,3 +26,14 @@ def resolve(source: str | Path) -> Path:
         return path
     shipped = FOLDER / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
     return shipped if shipped.is_file() else path
+
+
+def header_comment(path: str | Path) -> str:
+    """The comment block at the top of a scenario file (why its values are what
+    they are), as one line."""
+    lines = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    return " ".join(" ".join(lines).split())

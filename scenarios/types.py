@@ -31,6 +31,7 @@ from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
 from flexform.faults.process import ProcessFault
 from flexform.ids import RobotName
+from flexform.plant.shapes import World
 from flexform.scenarios.omega import Omega, omega_step
 from flexform.schema import MAX_SECONDS, Record, number, whole
 
@@ -125,6 +126,7 @@ class ScenarioTable(Record, frozen=True, kw_only=True):
     limits: Limits = Limits()
     control: Control = Control()
     faults: Faults = Faults()
+    world: World = World()
 
 
 #: the fields a Scenario reads by their old flat names: (table, field)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from flexform.analysis.contacts import ContactLog, record_from_poses
 from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
 from flexform.bus.codec import (
     ClockMsg,
@@ -86,6 +87,7 @@ class Supervisor:
         self.ref_sent = -1
         self.done = False
         self.events: list[tuple[float, str, str]] = []
+        self.contact_log = ContactLog()  # the world's contacts, from its truth
         self.worst_e_l = np.zeros(N)
         self._schedule = self._process_schedule()
         self.plan = start_plan_args(scenario)
@@ -264,9 +266,12 @@ class Supervisor:
         commanded = np.array(msg.commanded)
         d["v"][0, k] = np.where(commanded, msg.v, np.nan)
         d["omega"][0, k] = np.where(commanded, msg.omega, np.nan)
+        self.contact_log.add_rows(k, msg.contacts)
         if self.recorder is not None:
             for i, rid in enumerate(self.ids):
                 self.recorder.log_truth(msg.t, rid, msg.x[i], msg.y[i], msg.theta[i])
+            if msg.contacts:
+                self.recorder.log_contacts(self.sc, msg)
 
     def _on_clock(self, msg: ClockMsg) -> None:
         if not msg.running:
@@ -395,5 +400,7 @@ class Supervisor:
         t = np.arange(ticks) * self.sc.dt
         # what was flown: the scenario with every live change (flexform sim replays it)
         flown = self.live.effective(self.ref_sent)
+        world = (record_from_poses(self.sc, data["x"], data["y"], self.contact_log)
+                 if self.sc.world.active else None)  # least clearances from the recorded poses
         return EngineResult(flown, np.array([self.sc.seed]), t, data, table, self.events,
-                            reached)
+                            reached, world)

@@ -92,7 +92,26 @@ def items(rule: Rule, limit: int, keys: Rule | None = None) -> Rule:
 
 POSITION, SPEED, OMEGA = real(1e6), real(100.0), real(100.0)
 ANGLE, HEADING, TIME = real(1e3), real(1e9), real(1e10, low=0.0)
-REALS = (POSITION, SPEED, OMEGA, ANGLE, HEADING, TIME)
+FRACTION = real(1.0, low=0.0)
+REALS = (POSITION, SPEED, OMEGA, ANGLE, HEADING, TIME, FRACTION)
+
+
+def row(*rules: Rule) -> Rule:
+    """A list of exactly len(rules) items, the i-th passing rules[i]."""
+    def check(value: Any) -> set[str] | None:
+        if type(value) is not list or len(value) != len(rules):
+            return {"type"}
+        bad = set()
+        for rule, item in zip(rules, value, strict=True):
+            found = rule(item)
+            bad |= {found} if isinstance(found, str) else (found or set())
+        return bad or None
+    check.fields = rules  # type: ignore[attr-defined]
+    return check
+
+
+#: a contact of the tick: robot index, what it met, s, speed, closing speed
+CONTACT = row(count, count, FRACTION, SPEED, SPEED)
 
 
 def text(value: Any) -> str | None:
@@ -119,6 +138,7 @@ RULES: dict[str, dict[str, Rule]] = {
         "tick": count, "t": TIME, "stamp": TIME, "robots": items(ident(robot=True), 1024),
         "x": items(POSITION, 1024), "y": items(POSITION, 1024), "theta": items(HEADING, 1024),
         "v": items(SPEED, 1024), "omega": items(OMEGA, 1024), "commanded": items(flag, 1024),
+        "contacts": items(CONTACT, 1024),
     },
     "status": {
         "robot": ident(robot=True), "role": one_of("agent", "world", "supervisor", "router"),
@@ -138,7 +158,7 @@ VALID: dict[str, dict[str, Any]] = {
     "clock": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "running": True},
     "truth": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "robots": ["1", "2"], "x": [0.0, 1.5],
               "y": [-1.0, 2.0], "theta": [0.1, -3.0], "v": [0.4, 0.0], "omega": [-0.2, 0.0],
-              "commanded": [True, False]},
+              "commanded": [True, False], "contacts": [[1, 0, 0.5, 0.4, 0.3]]},
     "status": {"robot": "3", "role": "agent", "data_keys": ["flexform/default/robot/1/state"],
                "counters": {"received": 10, "rejected.sender": 1}, "phase": 1, "upstream": "1"},
 }  # fmt: skip
@@ -150,7 +170,9 @@ def cross_field(kind: str, fields: dict[str, Any]) -> str | None:
                             or (fields["robot"] == "ref" and fields["upstream"])):
         return "value"
     if kind == "truth" and len({len(fields[name]) for name in RULES["truth"]
-                                if isinstance(fields[name], list)}) > 1:
+                                if isinstance(fields[name], list) and name != "contacts"}) > 1:
+        return "value"
+    if kind == "truth" and any(c[0] >= len(fields["robots"]) for c in fields["contacts"]):
         return "value"
     return None
 
@@ -179,6 +201,8 @@ VALUES = st.one_of(
     st.lists(st.sampled_from(["1", "2", "r3"]), min_size=2, max_size=2),
     st.lists(st.booleans(), min_size=2, max_size=2),
     st.lists(st.integers(0, 2**53 + 1), max_size=1100).map(lambda v: v if len(v) > 4 else v[:2]),
+    st.lists(st.tuples(st.integers(-1, 3), st.integers(-1, 3), st.sampled_from([0, 0.5, 1.0, 1.5]),
+                       st.floats(-1, 200), st.floats(-1, 200)).map(list), max_size=2),
 )  # fmt: skip
 
 
@@ -188,6 +212,8 @@ def normal(rule: Rule, value: Any) -> Any:
     item = getattr(rule, "item", None)
     if rule in REALS:
         return float(value)
+    if hasattr(rule, "fields"):
+        return tuple(normal(r, v) for r, v in zip(rule.fields, value, strict=True))
     if isinstance(value, list):
         return tuple(normal(item, v) if item else v for v in value)
     return value

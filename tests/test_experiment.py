@@ -505,3 +505,35 @@ def test_a_report_names_link_faults_only_where_the_grid_has_some():
     assert "- no link faults in the grid" in noise and "link faults active" not in noise
     step = "\n".join(describe(load_spec(specs / "latency-loss-step.toml")))
     assert "- link faults active 10-50 s on links *->*" in step
+
+
+DOOR = REPO / "scenarios" / "doorway-line-to-column.toml"
+#: the doorway's width as an axis: 0.3 m is narrower than a robot (0.4 m), 1.0 m the file's
+DOOR_SPEC = f"""
+name = "door"
+base = "{DOOR}"
+duration = 32.0
+seeds = 1
+settle = 20.0
+[grid]
+set = {{ "world.obstacles.door.width" = [0.3, 1.0] }}
+"""
+
+
+@pytest.mark.slow
+def test_an_obstacle_parameter_is_an_axis_and_the_table_has_contacts(tmp_path):
+    spec = load_spec(write_spec(tmp_path, DOOR_SPEC))
+    widths = [spec.scenario(p).world.obstacles[0].width for p in spec.points()]
+    assert widths == [0.3, 1.0]
+    out = tmp_path / "out"
+    run_experiment(spec, out, jobs=1, quiet=True)
+    header, rows = read_rows(out / "results.csv")
+    assert header == columns(metric_columns(("1", "2", "3"), world=True), spec.set_keys)
+    table = {r["world.obstacles.door.width"]: r for r in
+             (dict(zip(header, row, strict=True)) for row in rows)}
+    narrow, wide = table["0.3"], table["1"]  # as the spec's grid names them
+    assert int(narrow["contacts"]) >= 1 and int(narrow["contacts_1"]) == 1  # the leader hits
+    assert float(narrow["min_clearance_obstacles"]) <= 1e-9
+    assert int(wide["contacts"]) == 0 and float(wide["min_clearance_obstacles"]) > 0.25
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "least clearance, obstacles [m]" in report

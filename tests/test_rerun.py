@@ -336,3 +336,45 @@ def test_headless_screenshot_shows_every_robot(sim_rrd, short_result, tmp_path):
         colour = np.array(rl.robot_color(i)) / 255
         close = np.all(np.abs(img - colour) < 12 / 255, axis=-1)
         assert close.sum() >= 30, f"robot {rid}'s colour {rl.robot_color(i)} is not in the image"
+
+
+# ---------------------------------------------------------------- the world
+
+def _among_obstacles():
+    from flexform.plant.shapes import Circle, Wall, World
+    from flexform.scenarios import with_duration
+
+    world = World(robot_radius=0.8, obstacles={"wall": Wall(((4.0, -10.0), (4.0, 10.0)), 0.1),
+                                               "post": Circle((0.0, -3.5), 0.5)})
+    return simulate(with_duration(load_scenario(S1), 20.0).replace(world=world))
+
+
+def test_a_run_among_obstacles_records_them_and_its_contacts(tmp_path):
+    from flexform.analysis.contacts import episodes
+
+    result = _among_obstacles()
+    path = tmp_path / "run.rrd"
+    rl.log_result(result, sink=path)
+    rl.verify_rrd(path)
+    rows = rl.recording_entities(path)
+    events = episodes(result)
+    assert len(events) >= 4
+    assert {"world/obstacles/wall", "world/obstacles/post"} <= set(rows)
+    assert rows["world/contacts"] == len(events)  # one time stamp per contact
+
+
+def test_the_live_recorder_logs_the_world_and_a_truth_message_s_contacts(tmp_path):
+    from flexform.bus.codec import TruthMsg
+
+    result = _among_obstacles()
+    path = tmp_path / "live.rrd"
+    with rl.Recorder(rrd_path=path, robot_ids=result.ids, background=False) as rec:
+        rec.log_world(result.scenario)
+        rec.log_truth(1.0, "1", 0.0, 0.0, 0.0)
+        msg = TruthMsg(tick=100, t=1.0, stamp=0.0, robots=("1", "2"), x=(0.5, 1.5),
+                       y=(0.0, 0.0), theta=(0.0, 0.0), v=(1.0, 0.0), omega=(0.0, 0.0),
+                       commanded=(True, True), contacts=((0, 2, 0.5, 1.0, 0.8),))
+        rec.log_contacts(result.scenario, msg)
+    rows = rl.recording_entities(path)
+    assert rows["world/contacts"] == 1 and "world/obstacles/post" in rows
+    assert rec.robot_radius == 0.8

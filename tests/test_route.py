@@ -122,7 +122,7 @@ def test_driving_backwards_or_a_new_upstream_forgets_the_route():
 def test_memory_is_bounded_by_arc_length():
     capacity = route_capacity([3.0])
     memory = fed(drive(0.5, [(60.0, 0.1)]), capacity=capacity)
-    assert memory.poses.shape[-1] == capacity == int(np.ceil(3.0 / ROUTE_STEP)) + 4
+    assert memory.capacity == capacity == int(np.ceil(3.0 / ROUTE_STEP)) + 4
     held = ref(drive(0.5, [(60.0, 0.1)])[-1])
     oldest = memory.point(held, held, 1e6)  # far beyond the memory: the oldest pose's circle
     assert np.isfinite(float(oldest.x))
@@ -204,3 +204,39 @@ def test_bad_control_keys_say_what_is_allowed(tmp_path, table, reason):
     with pytest.raises(ScenarioError) as err:
         load_scenario(path)
     assert reason in str(err.value) and "control" in str(err.value)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_the_search_of_a_long_record_finds_what_counting_finds(dtype):
+    """A record longer than LINEAR_SEARCH slots is searched from the last answer
+    (and by bisection when that is off by more than one pose); the point must be
+    the one counting every stored pose gives, bit for bit: through ring wraps,
+    forgotten routes, a backward leg, noise, and spacings from 0 to the whole
+    record, on a (trials, robots) batch."""
+    rng = np.random.default_rng(3)
+    shape, capacity = (6, 4), 60
+    searched, counted = RouteMemory(shape, capacity, dtype), RouteMemory(shape, capacity, dtype)
+    counted._bisect = False  # the plain count over every slot (exact below 256 slots)
+    x, y, th = (np.zeros(shape) for _ in range(3))
+    v = rng.uniform(0.3, 1.5, shape)
+    longest = 0
+    for k in range(3000):
+        omega = 0.6 * np.sin(0.004 * k + rng.uniform(0, 6, shape))
+        x, y, th = unicycle_step(x, y, th, v, omega, DT)
+        speed = np.where((k // 700) % 4 == 3, -v, v)  # a backward leg now and then
+        msg = np.stack([x + rng.uniform(-0.02, 0.02, shape), y, th, speed, omega]).astype(dtype)
+        new = rng.random(shape) < 0.9  # lost messages
+        for memory in (searched, counted):
+            memory.record(new, msg)
+        if k % 500 == 250:
+            forget = rng.random(shape) < 0.3
+            searched.clear(forget)
+            counted.clear(forget)
+        held = RefState(*msg)
+        source = RefState(*(np.asarray(f + 0.003, dtype=dtype) for f in msg))
+        spacing = rng.choice([0.0, 0.35, 1.0, 2.0, 4.5, 5.6], size=shape).astype(dtype)
+        a, b = searched.point(held, source, spacing), counted.point(held, source, spacing)
+        for field, p, q in zip(RefState._fields, a, b, strict=True):
+            assert np.asarray(p).tobytes() == np.asarray(q).tobytes(), (k, field)
+        longest = max(longest, int(searched.count.max()))
+    assert longest == capacity  # the ring wrapped

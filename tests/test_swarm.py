@@ -10,6 +10,7 @@ transcendentals (flexform/xp.py, tests/test_xp.py).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -21,9 +22,11 @@ import numpy as np
 import pytest
 from swarm_helpers import SwarmRun, statuses, wait_until
 
+from flexform.analysis.contacts import episodes
 from flexform.analysis.metrics import compute_metrics
 from flexform.engine.simulate import simulate
 from flexform.faults.links import LinkFault
+from flexform.plant.shapes import Circle, Wall, World
 from flexform.scenarios import Control, ProcessFault, load_scenario, with_duration
 
 pytestmark = pytest.mark.slow
@@ -103,6 +106,26 @@ def test_lockstep_route_mode_with_faults_and_a_lost_leader_equals_engine(tmp_pat
         np.testing.assert_array_equal(result.counters[counter][:, kept],
                                       engine.counters[counter][:, kept], err_msg=counter)
     assert engine.counters["duplicated"][0, 2] > 0 and engine.counters["dropped"][0, 4] > 0
+
+
+def test_lockstep_among_obstacles_with_contacts_equals_engine(tmp_path):
+    """Robots of radius 0.8 m among a wall and a post: the world process and the
+    engine stop the same robots at the same contacts (robot-obstacle and
+    robot-robot), so trajectories, the contact log and the least clearances agree
+    bit for bit, and metrics.json has the contacts."""
+    world = World(robot_radius=0.8, obstacles={"wall": Wall(((4.0, -10.0), (4.0, 10.0)), 0.1),
+                                               "post": Circle((0.0, -3.5), 0.5)})
+    scenario = _short(SCENARIO1, 20.0).replace(world=world)
+    result = SwarmRun(scenario, tmp_path / "run", swarm="walls").join()
+    engine = simulate(scenario)
+    _assert_same(result, engine)
+    assert result.world.log.rows == engine.world.log.rows
+    for name in ("min_obstacles", "min_robots"):
+        assert getattr(result.world, name).tobytes() == getattr(engine.world, name).tobytes()
+    kinds = {e["kind"] for e in episodes(engine)}
+    assert kinds == {"obstacle", "robot"}, kinds
+    written = json.loads((tmp_path / "run" / "metrics.json").read_text())["world"]
+    assert written["contacts"] == len(episodes(engine)) >= 4
 
 
 def test_lockstep_l_psi_equals_engine(tmp_path):

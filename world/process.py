@@ -46,10 +46,12 @@ from flexform.bus.session import (
     add_time_mode_argument,
     bus_config_from_args,
 )
+from flexform.control.params import MAX_SPEED
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
+from flexform.plant.contact import ContactModel
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario, check_start_plan, load_scenario
 
@@ -94,6 +96,9 @@ class World:
         self.late_ticks = 0  # realtime: ticks whose odometry went out half a tick late or more
         self.unpublishable = 0  # odometry or truth the codec could not carry
         self._held_truth: dict[str, object] | None = None  # see hold_truth
+        # robots with a body among obstacles: stop at contact, as the engine does
+        self.contact = ContactModel(scenario.world, n) if scenario.world.active else None
+        self.contacts = 0  # robot-ticks cut at contact
         self.running = True
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "cmd": self._on_cmd, "agents": self._on_agents, "supervisor": self._on_supervisor,
@@ -112,7 +117,7 @@ class World:
     def status(self) -> StatusMsg:
         counters = {**self.counters.as_dict(), "agent_ticks": self.agent_ticks,
                     "late_commands": self.late_commands, "late_ticks": self.late_ticks,
-                    "unpublishable": self.unpublishable}
+                    "unpublishable": self.unpublishable, "contacts": self.contacts}
         return StatusMsg(robot="world", role="world", data_keys=(), counters=counters, phase=0,
                          upstream="")
 
@@ -233,8 +238,23 @@ class World:
                                    limits.omega_max)
         self.last_v, self.last_omega = v, omega
         self.fresh[:] = False
-        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, v, omega,
-                                                   self.sc.dt)
+        x, y, self.theta = unicycle_step(self.x, self.y, self.theta, v, omega, self.sc.dt)
+        if self.contact is not None:
+            x, y = self._stop_at_contact(x, y)
+        self.x, self.y = x, y
+
+    def _stop_at_contact(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The step to (x, y) cut at contact (plant/contact.py); the contacts go
+        into the held truth of the tick (held until the next odometry is out)."""
+        x, y, hits = self.contact.step(self.x, self.y, x, y, self.sc.dt)
+        if hits is not None:
+            self.contacts += len(hits)
+            if self._held_truth is not None:
+                speeds = (np.minimum(v, MAX_SPEED).tolist() for v in (hits.speed, hits.closing))
+                self._held_truth["contacts"] = tuple(zip(
+                    hits.robot.tolist(), hits.other.tolist(), hits.s.tolist(), *speeds,
+                    strict=True))
+        return x, y
 
     def run_lockstep(self) -> None:
         for k in range(self.sc.ticks):

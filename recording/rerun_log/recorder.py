@@ -16,6 +16,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from flexform.analysis.contacts import other_name
 from flexform.recording.rerun_log.send import (
     Route,
     route_updates,
@@ -34,6 +35,7 @@ from flexform.recording.rerun_log.tree import (
     ERROR_FIELDS,
     FLUSH_EVERY,
     REFERENCE_PATH,
+    ROBOT_RADIUS,
     VIEWER_MODES,
     default_blueprint,
     error_path,
@@ -46,6 +48,7 @@ from flexform.recording.rerun_log.tree import (
     style_world,
     target_path,
 )
+from flexform.recording.rerun_log.world import log_obstacles, send_contacts
 
 if TYPE_CHECKING:
 
@@ -107,6 +110,7 @@ class Recorder:
         self.web_url: str | None = None
         self.viewer_process: subprocess.Popen | None = None
         self.samples = 0
+        self.robot_radius = ROBOT_RADIUS  #: how big robots are drawn [m] (log_world)
         self._lock = threading.Lock()  # the buffers
         self._send_lock = threading.Lock()  # the routes and the order of sends
         self._closed = False
@@ -171,7 +175,10 @@ class Recorder:
         self._styled.add(key)
         if rid not in self.robot_ids:
             self.robot_ids.append(rid)
-        style(self.stream, self.robot_ids.index(rid), rid)
+        if style is style_truth:
+            style(self.stream, self.robot_ids.index(rid), rid, self.robot_radius)
+        else:
+            style(self.stream, self.robot_ids.index(rid), rid)
 
     def log_truth(self, t: float, robot_id: str, x: float, y: float, theta: float) -> None:
         """Ground-truth pose of a robot at simulated time t (world process)."""
@@ -212,6 +219,21 @@ class Recorder:
     def log_event(self, t: float, kind: str, text: str) -> None:
         """An event (``phase``, ``fault_start``, ``fault_end``, ``relink``, ...), sent at once."""
         send_events(self.stream, [(t, kind, text)])
+
+    def log_world(self, scenario: Any) -> None:
+        """The obstacles (static), and the robots drawn at the world's radius."""
+        if scenario.world.robot_radius > 0:
+            self.robot_radius = scenario.world.robot_radius
+        log_obstacles(self.stream, scenario)
+
+    def log_contacts(self, scenario: Any, msg: Any) -> None:
+        """The contacts of a truth message (world process), sent at once."""
+        events = [{"t": msg.t + s * scenario.dt, "robot": scenario.robot_ids[robot],
+                   "with": other_name(scenario, other), "speed": speed, "closing": closing,
+                   "duration": scenario.dt}
+                  for robot, other, s, speed, closing in msg.contacts]
+        send_contacts(self.stream, events, [msg.x[c[0]] for c in msg.contacts],
+                      [msg.y[c[0]] for c in msg.contacts])
 
     def log_blueprint(self, robot_ids: Sequence[str] | None = None) -> None:
         """Send the default layout (one process per run should: the supervisor)."""

@@ -21,6 +21,7 @@ from flexform.recording.rerun_log.send import (
 from flexform.recording.rerun_log.tree import (
     ERROR_FIELDS,
     REFERENCE_PATH,
+    ROBOT_RADIUS,
     error_path,
     robot_path,
     route_path,
@@ -29,6 +30,7 @@ from flexform.recording.rerun_log.tree import (
     style_truth,
     target_path,
 )
+from flexform.recording.rerun_log.world import log_obstacles, send_contacts
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -56,9 +58,11 @@ def log_result(result: EngineResult, trial: int = 0, *, recording_id: str | None
     try:
         rec, ids = recorder.stream, result.ids
         style_reference(rec)
+        radius = result.scenario.world.robot_radius or ROBOT_RADIUS
         for i, rid in enumerate(ids):
-            style_truth(rec, i, rid)
+            style_truth(rec, i, rid, radius)
             style_target(rec, i, rid)
+        log_obstacles(rec, result.scenario)
         t = np.asarray(result.t, dtype=np.float64)
         d = {k: np.asarray(v[trial]) for k, v in result.data.items()}
         for i, rid in enumerate(ids):
@@ -71,12 +75,28 @@ def log_result(result: EngineResult, trial: int = 0, *, recording_id: str | None
                     send_scalars(rec, error_path(rid, f), t, d[f][:, i])
         _log_reference(rec, result)
         send_events(rec, result_events(result))
+        _log_contacts(rec, result, trial)
         if blueprint:
             recorder.log_blueprint(ids)
     finally:
         if own:
             recorder.close()
     return recorder.recording_id
+
+
+def _log_contacts(rec: rr.RecordingStream, result: EngineResult, trial: int) -> None:
+    """Each contact where the robot stopped (the sample after its onset)."""
+    from flexform.analysis.contacts import episodes
+
+    events = episodes(result, trial)
+    if not events:
+        return
+    index = {rid: i for i, rid in enumerate(result.ids)}
+    last = len(result.t) - 1
+    at = [(min(e["tick"] + 1, last), index[e["robot"]]) for e in events]
+    x = [float(result.data["x"][trial, k, i]) for k, i in at]
+    y = [float(result.data["y"][trial, k, i]) for k, i in at]
+    send_contacts(rec, events, x, y)
 
 
 def result_events(result: EngineResult) -> list[tuple[float, str, str]]:

@@ -138,12 +138,14 @@ def style_world(rec: rr.RecordingStream) -> None:
     rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
 
 
-def style_truth(rec: rr.RecordingStream, index: int, rid: str) -> None:
-    """Colours and sizes, logged once and static by the process that logs the entity."""
+def style_truth(rec: rr.RecordingStream, index: int, rid: str,
+                radius: float = ROBOT_RADIUS) -> None:
+    """Colours and sizes, logged once and static by the process that logs the entity;
+    ``radius``: the robot's (its footprint, in a world with robot_radius) [m]."""
     import rerun as rr
 
     c = [robot_color(index)]
-    rec.log(robot_path(rid), rr.Points2D.from_fields(colors=c, radii=[ROBOT_RADIUS], labels=[rid],
+    rec.log(robot_path(rid), rr.Points2D.from_fields(colors=c, radii=[radius], labels=[rid],
                                                      show_labels=[True]),
             rr.Arrows2D.from_fields(colors=c, radii=[ARROW_RADIUS]), static=True)
     rec.log(route_path(rid), rr.LineStrips2D.from_fields(colors=c, radii=[ROUTE_RADIUS]),
