@@ -523,7 +523,7 @@ set = {{ "world.obstacles.door.width" = [0.3, 1.0] }}
 @pytest.mark.slow
 def test_an_obstacle_parameter_is_an_axis_and_the_table_has_contacts(tmp_path):
     spec = load_spec(write_spec(tmp_path, DOOR_SPEC))
-    widths = [spec.scenario(p).world.obstacles[0].width for p in spec.points()]
+    widths = [spec.scenario(p).world.obstacles["door"].width for p in spec.points()]
     assert widths == [0.3, 1.0]
     out = tmp_path / "out"
     run_experiment(spec, out, jobs=1, quiet=True)
