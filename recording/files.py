@@ -1,7 +1,8 @@
 """What a run leaves on disk: trajectory.csv, metrics.json, routes.png, errors.png.
 
 ``trajectory.csv`` has one row per robot per sample, ordered by sample then
-robot, with the columns :data:`CSV_COLUMNS`. Floats are written with
+robot, with the columns :data:`CSV_COLUMNS` (and :data:`WORLD_COLUMNS` for a
+run among obstacles: clearances and contacts). Floats are written with
 ``repr`` (the shortest text that reads back to the same float), because
 runs are compared with each other to 1e-6 and better; a value the run did
 not record is ``nan``. ``metrics.json`` holds
@@ -25,6 +26,10 @@ from flexform.analysis.result import TRAJECTORY_FIELDS
 from flexform.recording.plots import plot_errors, plot_routes
 
 CSV_COLUMNS = ("t", "robot", *TRAJECTORY_FIELDS)
+#: the columns a run among obstacles adds: each sample's clearance to the obstacles and
+#: to the nearest robot [m] (inf: nothing to meet), and what the robot met in its step
+#: from this sample on (an obstacle's id, "robot <id>", or empty)
+WORLD_COLUMNS = ("clearance_obstacles", "clearance_robots", "contact")
 FILES = {"trajectory": "trajectory.csv", "metrics": "metrics.json", "routes": "routes.png",
          "errors": "errors.png"}
 
@@ -54,15 +59,40 @@ def write_trajectory(result: Any, path: str | Path, trial: int = 0) -> Path:
         else:
             values = np.full((K, len(ids)), np.nan)
         columns.append([[repr(v) for v in row] for row in values.tolist()])
+    header = CSV_COLUMNS
+    if getattr(result, "world", None) is not None:
+        header = (*CSV_COLUMNS, *WORLD_COLUMNS)
+        columns += _world_columns(result, trial)
     path = Path(path)
     with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(CSV_COLUMNS)
+        writer.writerow(header)
         for k in range(K):
             tk = repr(t[k])
             for i, rid in enumerate(ids):
                 writer.writerow([tk, rid, *(col[k][i] for col in columns)])
     return path
+
+
+def _world_columns(result: Any, trial: int) -> list[list[list[str]]]:
+    """WORLD_COLUMNS of a trial, (K, robots) each: the clearances from the recorded
+    poses (the engine's own code), the contacts from the run's log."""
+    from flexform.analysis.contacts import other_name
+    from flexform.plant.contact import ContactModel
+
+    x, y = (np.asarray(result.data[f][trial], dtype=float) for f in ("x", "y"))
+    K, N = x.shape
+    model = ContactModel(result.scenario.world, N)
+    clear = model.clearance(x, y)
+    obstacles = np.full((K, N), np.inf) if clear.obstacles is None else clear.obstacles
+    robots = (np.full((K, N), np.inf) if clear.pairs is None
+              else model.robot_clearance(clear.pairs))
+    met = [[""] * N for _ in range(K)]
+    for _, tick, robot, other, *_ in result.world.log.of_trial(trial):
+        if tick < K:
+            met[tick][robot] = other_name(result.scenario, other)
+    return [[[repr(v) for v in row] for row in values.tolist()] for values in (obstacles, robots)
+            ] + [met]
 
 
 def _json_ready(value: Any) -> Any:
@@ -100,17 +130,25 @@ class Trajectory:
     ids: tuple[str, ...]
     t: np.ndarray
     data: dict[str, np.ndarray]
+    #: (K, robots) what each robot met in its step from each sample ("" nothing),
+    #: for a run among obstacles; None otherwise
+    contact: np.ndarray | None = None
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
     """Read a trajectory.csv written by :func:`write_run`."""
     with Path(path).open(newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
-        header = next(reader)
-        if tuple(header) != CSV_COLUMNS:
-            raise ValueError(f"{path}: expected columns {', '.join(CSV_COLUMNS)}, got "
-                             f"{', '.join(header)}")
+        header = tuple(next(reader))
+        world = header == (*CSV_COLUMNS, *WORLD_COLUMNS)
+        if header != CSV_COLUMNS and not world:
+            raise ValueError(f"{path}: expected columns {', '.join(CSV_COLUMNS)} (and, among "
+                             f"obstacles, {', '.join(WORLD_COLUMNS)}), got {', '.join(header)}")
         rows = list(reader)
+    contact = None
+    if world:  # the last column is text, the clearances are numbers like the rest
+        contact = np.array([row[-1] for row in rows], dtype=str)
+        rows = [row[:-1] for row in rows]
     ids: list[str] = []
     for row in rows:
         if row[1] in ids:
@@ -125,5 +163,6 @@ def read_trajectory(path: str | Path) -> Trajectory:
         raise ValueError(f"{path}: rows are not ordered by sample, then robot")
     values = np.array([[float(v) for v in row[2:]] for row in rows]).reshape(K, N, -1)
     t = np.array([float(rows[k * N][0]) for k in range(K)])
-    data = {name: values[None, :, :, j] for j, name in enumerate(TRAJECTORY_FIELDS)}
-    return Trajectory(tuple(ids), t, data)
+    names = (*TRAJECTORY_FIELDS, *WORLD_COLUMNS[:2]) if world else TRAJECTORY_FIELDS
+    data = {name: values[None, :, :, j] for j, name in enumerate(names)}
+    return Trajectory(tuple(ids), t, data, None if contact is None else contact.reshape(K, N))

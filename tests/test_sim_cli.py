@@ -225,3 +225,31 @@ def test_sim_writes_to_runs_sim_by_default(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert run_cli(S1, "--duration", "0.5", "--quiet") == 0
     assert (tmp_path / "runs" / "sim" / "metrics.json").exists()
+
+
+def test_a_run_among_obstacles_writes_its_contacts_and_clearances(tmp_path, capsys):
+    """The posts beside the S-curve with the paper's column law: robots 3 and 4 hit a
+    post. metrics.json lists the contacts, trajectory.csv marks them and carries each
+    sample's clearances (the metrics' minima are theirs), the summary counts them."""
+    from flexform.recording.files import WORLD_COLUMNS
+
+    path = tmp_path / "posts.toml"
+    text = (ROOT / "scenarios" / "posts-beside-s-curve.toml").read_text(encoding="utf-8")
+    path.write_text(text.replace('column = "route"', 'column = "paper"'), encoding="utf-8")
+    out = tmp_path / "run"
+    assert run_cli(path, "--out", out, "--duration", "30") == 1  # it does not converge
+    printed = capsys.readouterr().out
+    assert "contacts: 2 (" in printed and "hardest: robot 3 with posts" in printed
+    world = json.loads((out / "metrics.json").read_text())["world"]
+    assert [(e["robot"], e["with"]) for e in world["events"]] == [("4", "posts"), ("3", "posts")]
+    back = read_trajectory(out / "trajectory.csv")
+    with (out / "trajectory.csv").open() as f:
+        assert tuple(next(csv.reader(f))) == (*CSV_COLUMNS, *WORLD_COLUMNS)
+    ticks_at, robots_at = np.nonzero(back.contact == "posts")
+    touching = {(float(back.t[k]), back.ids[i]) for k, i in zip(ticks_at, robots_at, strict=True)}
+    assert {rid for _, rid in touching} == {"3", "4"}
+    ticks = sum(round(e["duration"] / 0.01) for e in world["events"])
+    assert len(touching) == ticks
+    for i, rid in enumerate(back.ids):
+        least = float(np.min(back.data["clearance_obstacles"][0, :, i]))
+        assert least == pytest.approx(world["robots"][rid]["min_clearance_obstacles"], abs=0)
