@@ -20,7 +20,7 @@ and the largest closing speed (:func:`world_metrics`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,33 +31,69 @@ from flexform.plant.contact import ContactModel, Contacts
 LOG_FIELDS = ("trial", "tick", "robot", "other", "s", "speed", "closing")
 
 
-@dataclass
 class ContactLog:
     """Rows of (trial, tick, robot, other, s, speed, closing); ``other`` is an
-    obstacle index, or n_obstacles + the other robot's index."""
+    obstacle index, or n_obstacles + the other robot's index. Kept as arrays,
+    a chunk per tick with contacts (a batch of robots pressed to a wall for a
+    minute makes millions of rows)."""
 
-    rows: list[tuple[int, int, int, int, float, float, float]] = field(default_factory=list)
+    def __init__(self, columns: dict[str, np.ndarray] | None = None) -> None:
+        self._chunks: list[dict[str, np.ndarray]] = [columns] if columns else []
+        self._joined: dict[str, np.ndarray] | None = None
 
     def add(self, tick: int, contacts: Contacts, n_robots: int) -> None:
         """One tick's contacts, their flat robot index split into trial and robot."""
         trial, robot = np.divmod(contacts.robot, n_robots)
-        self.rows.extend(zip(trial.tolist(), [tick] * len(contacts), robot.tolist(),
-                             contacts.other.tolist(), contacts.s.tolist(),
-                             contacts.speed.tolist(), contacts.closing.tolist(), strict=True))
+        self._append(trial, tick, robot, contacts.other, contacts.s, contacts.speed,
+                     contacts.closing)
 
     def add_rows(self, tick: int, rows) -> None:
-        """One tick's (robot, other, s, speed, closing) rows of a single run."""
-        self.rows.extend((0, tick, *row) for row in rows)
+        """One tick's (robot, other, s, speed, closing) rows of a single run (a truth
+        message's)."""
+        if rows:
+            robot, other, s, speed, closing = (np.array(c) for c in zip(*rows, strict=True))
+            self._append(np.zeros(len(rows), dtype=np.int64), tick, robot, other, s, speed,
+                         closing)
 
-    def of_trial(self, trial: int) -> list[tuple[int, int, int, int, float, float, float]]:
-        return [r for r in self.rows if r[0] == trial]
+    def _append(self, trial, tick, robot, other, s, speed, closing) -> None:
+        n = len(robot)
+        self._chunks.append({"trial": np.asarray(trial, dtype=np.int64),
+                             "tick": np.full(n, tick, dtype=np.int64),
+                             "robot": np.asarray(robot, dtype=np.int64),
+                             "other": np.asarray(other, dtype=np.int64),
+                             **{k: np.asarray(v, dtype=np.float64)
+                                for k, v in (("s", s), ("speed", speed), ("closing", closing))}})
+        self._joined = None
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every row as one array per field of LOG_FIELDS."""
+        if self._joined is None:
+            self._joined = {k: (np.concatenate([c[k] for c in self._chunks]) if self._chunks
+                                else np.zeros(0, dtype=np.int64 if k in _INTS else np.float64))
+                            for k in LOG_FIELDS}
+            self._chunks = [self._joined] if self._chunks else []
+        return self._joined
+
+    @property
+    def rows(self) -> list[tuple[int, int, int, int, float, float, float]]:
+        """The rows as tuples (for a few: tests, a comparison)."""
+        cols = self.columns
+        return list(zip(*(cols[k].tolist() for k in LOG_FIELDS), strict=True))
 
     def trial_log(self, trial: int) -> ContactLog:
         """The rows of one trial, as trial 0 of a log of its own."""
-        return ContactLog([(0, *r[1:]) for r in self.of_trial(trial)])
+        cols = self.columns
+        mine = cols["trial"] == trial
+        picked = {k: v[mine] for k, v in cols.items()}
+        picked["trial"] = np.zeros(int(mine.sum()), dtype=np.int64)
+        return ContactLog(picked if mine.any() else None)
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return len(self.columns["trial"])
+
+
+_INTS = ("trial", "tick", "robot", "other")
 
 
 @dataclass
@@ -119,6 +155,22 @@ def other_name(scenario: Any, other: int) -> str:
     return f"robot {scenario.robot_ids[other - len(ids)]}"
 
 
+def episode_table(log: ContactLog) -> dict[str, np.ndarray]:
+    """The log's contacts (episodes: a robot's consecutive ticks against one thing),
+    one entry each: trial, robot, other, tick (the onset), s, speed, closing (at the
+    onset), ticks (how long)."""
+    cols = log.columns
+    order = np.lexsort((cols["tick"], cols["robot"], cols["trial"]))
+    trial, robot, tick, other = (cols[k][order] for k in ("trial", "robot", "tick", "other"))
+    onset = np.ones(len(order), dtype=bool)
+    onset[1:] = ((trial[1:] != trial[:-1]) | (robot[1:] != robot[:-1])
+                 | (tick[1:] != tick[:-1] + 1) | (other[1:] != other[:-1]))
+    first = np.flatnonzero(onset)
+    out = {k: cols[k][order][first] for k in LOG_FIELDS}
+    out["ticks"] = np.diff(np.append(first, len(order)))
+    return out
+
+
 def episodes(result: Any, trial: int = 0) -> list[dict[str, Any]]:
     """The contacts of one trial, in time order: t, tick (of the onset), robot,
     with, kind, speed, closing (at the onset), duration."""
@@ -126,25 +178,17 @@ def episodes(result: Any, trial: int = 0) -> list[dict[str, Any]]:
     if record is None:
         return []
     sc, dt = result.scenario, result.scenario.dt
-    open_: dict[int, dict[str, Any]] = {}
-    out: list[dict[str, Any]] = []
-    for _, tick, robot, other, s, speed, closing in sorted(record.log.of_trial(trial),
-                                                           key=lambda r: (r[1], r[2])):
-        ongoing = open_.get(robot)
-        if ongoing is not None and ongoing["other"] == other and ongoing["last"] == tick - 1:
-            ongoing["last"] = tick
-            ongoing["ticks"] += 1
-            continue
-        event = {"t": (tick + s) * dt, "tick": tick, "robot": sc.robot_ids[robot],
-                 "with": other_name(sc, other),
-                 "kind": "obstacle" if other < len(sc.world.ids) else "robot",
-                 "speed": speed, "closing": closing, "ticks": 1,
-                 "other": other, "last": tick}
-        open_[robot] = event
-        out.append(event)
-    for event in out:
-        event["duration"] = event.pop("ticks") * dt
-        del event["other"], event["last"]
+    table = episode_table(record.log)
+    n_obstacles = len(sc.world.ids)
+    out = []
+    for i in np.flatnonzero(table["trial"] == trial):
+        other = int(table["other"][i])
+        out.append({"t": (int(table["tick"][i]) + float(table["s"][i])) * dt,
+                    "tick": int(table["tick"][i]), "robot": sc.robot_ids[table["robot"][i]],
+                    "with": other_name(sc, other),
+                    "kind": "obstacle" if other < n_obstacles else "robot",
+                    "speed": float(table["speed"][i]), "closing": float(table["closing"][i]),
+                    "duration": int(table["ticks"][i]) * dt})
     return sorted(out, key=lambda e: (e["t"], e["robot"]))
 
 
@@ -181,15 +225,13 @@ def batch_world_metrics(result: Any) -> dict[str, np.ndarray] | None:
     if record is None:
         return None
     B, N = record.min_obstacles.shape
-    out = {"min_clearance_obstacles": record.min_obstacles.copy(),
-           "min_clearance_robots": record.min_robots.copy(),
-           "contacts": np.zeros((B, N)), "contact_time": np.zeros((B, N)),
-           "max_closing_speed": np.zeros((B, N))}
-    index = {rid: i for i, rid in enumerate(result.scenario.robot_ids)}
-    for b in range(B):
-        for e in episodes(result, b):
-            i = index[e["robot"]]
-            out["contacts"][b, i] += 1
-            out["contact_time"][b, i] += e["duration"]
-            out["max_closing_speed"][b, i] = max(out["max_closing_speed"][b, i], e["closing"])
-    return out
+    table = episode_table(record.log)
+    at = (table["trial"], table["robot"])
+    contacts, ticks, closing = np.zeros((B, N)), np.zeros((B, N)), np.zeros((B, N))
+    np.add.at(contacts, at, 1)
+    np.add.at(ticks, at, table["ticks"])
+    np.maximum.at(closing, at, table["closing"])
+    return {"min_clearance_obstacles": record.min_obstacles.copy(),
+            "min_clearance_robots": record.min_robots.copy(),
+            "contacts": contacts, "contact_time": ticks * result.scenario.dt,
+            "max_closing_speed": closing}

@@ -21,6 +21,7 @@ import numpy as np
 
 import flexform
 from benchmarks import _common as common
+from flexform.analysis.contacts import LOG_FIELDS
 
 
 def fingerprint(seeds: int, duration: float | None) -> dict[str, np.ndarray]:
@@ -38,8 +39,8 @@ def fingerprint(seeds: int, duration: float | None) -> dict[str, np.ndarray]:
             out[f"{tag}/events"] = np.array([repr(e) for e in run.result.events], dtype=str)
             if run.result.world is not None:  # among obstacles: contacts and clearances
                 world = run.result.world
-                out[f"{tag}/world/contacts"] = np.array(world.log.rows,
-                                                        dtype=float).reshape(-1, 7)
+                out[f"{tag}/world/contacts"] = np.stack(
+                    [world.log.columns[k].astype(float) for k in LOG_FIELDS], axis=-1)
                 out[f"{tag}/world/min_obstacles"] = world.min_obstacles
                 out[f"{tag}/world/min_robots"] = world.min_robots
         print(f"   {name}: {sc.duration:g} s x {seeds} seeds, float64 and float32", flush=True)

@@ -88,7 +88,7 @@ def _world_columns(result: Any, trial: int) -> list[list[list[str]]]:
     robots = (np.full((K, N), np.inf) if clear.pairs is None
               else model.robot_clearance(clear.pairs))
     met = [[""] * N for _ in range(K)]
-    for _, tick, robot, other, *_ in result.world.log.of_trial(trial):
+    for _, tick, robot, other, *_ in result.world.log.trial_log(trial).rows:
         if tick < K:
             met[tick][robot] = other_name(result.scenario, other)
     return [[[repr(v) for v in row] for row in values.tolist()] for values in (obstacles, robots)

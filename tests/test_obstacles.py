@@ -229,3 +229,35 @@ def test_float32_batches_keep_the_rule() -> None:
         assert x.dtype == np.float32
     clear = model.clearance(x, y)
     assert clear.obstacles.min() > -1e-5 and min(g.min() for g in clear.pairs) > -1e-5
+
+
+def test_a_contact_is_a_robot_s_consecutive_ticks_against_one_thing() -> None:
+    from types import SimpleNamespace
+
+    from flexform.analysis.contacts import (
+        ContactLog,
+        WorldRecord,
+        batch_world_metrics,
+        episodes,
+    )
+
+    log = ContactLog()
+    rows = {5: [(0, 0, 0.25, 1.0, 0.8)], 6: [(0, 0, 0.0, 1.0, 0.1), (1, 2, 0.5, 0.5, 0.5)],
+            7: [(0, 0, 0.0, 1.0, 0.0)], 8: [(0, 3, 0.0, 0.7, 0.6)], 10: [(0, 0, 0.0, 0.3, 0.3)]}
+    for tick, at_tick in rows.items():
+        log.add_rows(tick, at_tick)
+    scenario = SimpleNamespace(dt=0.01, robot_ids=("a", "b"),
+                               world=World(robot_radius=0.2, obstacles={
+                                   "wall": Wall(((0.0, 0.0), (1.0, 0.0)), 0.1),
+                                   "post": Circle((3.0, 3.0), 0.1)}))
+    result = SimpleNamespace(scenario=scenario, world=WorldRecord(
+        np.zeros((1, 2)), np.zeros((1, 2)), log))
+    got = [(e["robot"], e["with"], e["tick"], round(e["duration"], 9), e["closing"])
+           for e in episodes(result)]
+    assert got == [("a", "wall", 5, 0.03, 0.8), ("b", "robot a", 6, 0.01, 0.5),
+                   ("a", "robot b", 8, 0.01, 0.6), ("a", "wall", 10, 0.01, 0.3)]
+    assert episodes(result)[0]["t"] == pytest.approx(0.0525)
+    table = batch_world_metrics(result)
+    np.testing.assert_allclose(table["contacts"], [[3, 1]])
+    np.testing.assert_allclose(table["contact_time"], [[0.05, 0.01]])
+    np.testing.assert_allclose(table["max_closing_speed"], [[0.8, 0.5]])
