@@ -246,8 +246,9 @@ READING = [
     "pinned (no law here steers around an obstacle). This goes against the paper's claim as "
     "stated for its law: it holds for (24) on straight lines and steady circles only.",
     "- **l-ψ swings out, as the paper says.** Its rigid slot behind the leader's heading "
-    "lies outside the turn: its followers hit the corridor's outer wall, and the posts where "
-    "they are on the outside of the second bend.",
+    "lies outside the turn: its followers hit the corridor's outer wall, and beside the posts "
+    "the first follower runs into the row where the S turns from left to right (the posts are "
+    "then on the outside of the bend), and the robots behind it meet the posts too.",
     "- **A narrow passage met straight is no test of the column law.** On the doorway's "
     "straight approach every law puts the column on the leader's line, so all three pass the "
     "door; what matters is the phase change before it. When that change makes a robot cross "
