@@ -57,6 +57,10 @@ from flexform.plant.shapes import World
 #: broad-phase slack [m]: far above the rounding of float32 clearances at
 #: kilometre coordinates, far below any clearance that matters
 MARGIN = 1e-3
+#: robots x robots up to which a tick takes every pair in one (..., robots, robots)
+#: array (a run's robots: a few calls), beyond which pair by pair offset ((trials,
+#: robots): small temporaries); both give the same bits
+PAIRS_IN_ONE = 4096
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,10 @@ class Clearance:
 
     obstacles: np.ndarray | None
     pairs: list[np.ndarray] | None
+    #: (..., robots, robots): element (i, j) the pair (i, j), i < j (the rest unused),
+    #: when the run is small enough to take every pair in one array; ``pairs`` are then
+    #: its diagonals
+    matrix: np.ndarray | None = None
 
 
 class ContactModel:
@@ -98,16 +106,23 @@ class ContactModel:
         self.robots_meet = world.robot_radius > 0 and n > 1
         self.reach = float(self.dtype.type(2.0 * world.robot_radius))  #: contact distance
         self.reverted = 0  #: robots the safety net (rule 4) kept at their start, so far
+        self._upper = np.triu(np.ones((n, n), dtype=bool), 1)  # pair (i, j), i < j
 
     def clearance(self, x: np.ndarray, y: np.ndarray) -> Clearance:
         obstacles = clearance(x, y, self.prims) if len(self.prims) else None
-        pairs = None
-        if self.robots_meet:
-            pairs = []
-            for o in range(1, self.n):
-                dx = x[..., o:] - x[..., :-o]
-                dy = y[..., o:] - y[..., :-o]
-                pairs.append(np.sqrt(dx * dx + dy * dy) - self.reach)
+        if not self.robots_meet:
+            return Clearance(obstacles, None)
+        if np.size(x) * self.n <= PAIRS_IN_ONE:  # a run's robots: every pair at once
+            dx = x[..., None, :] - x[..., :, None]  # (i, j): x_j - x_i, as by offset below
+            dy = y[..., None, :] - y[..., :, None]
+            matrix = np.sqrt(dx * dx + dy * dy) - self.reach
+            pairs = [np.diagonal(matrix, o, -2, -1) for o in range(1, self.n)]
+            return Clearance(obstacles, pairs, matrix)
+        pairs = []
+        for o in range(1, self.n):
+            dx = x[..., o:] - x[..., :-o]
+            dy = y[..., o:] - y[..., :-o]
+            pairs.append(np.sqrt(dx * dx + dy * dy) - self.reach)
         return Clearance(obstacles, pairs)
 
     def robot_clearance(self, pairs: list[np.ndarray]) -> np.ndarray:
@@ -130,14 +145,7 @@ class ContactModel:
         dy = y1 - y
         step = np.sqrt(dx * dx + dy * dy)
         near_obstacle = None if clear.obstacles is None else clear.obstacles <= step + MARGIN
-        near_pair = None
-        if clear.pairs is not None:
-            # a pair can meet only within both steps; the run's longest step twice over
-            # is a looser bound, one comparison per offset
-            reach = 2.0 * step.max(axis=-1, keepdims=True) + MARGIN
-            near_pair = [gaps <= reach for gaps in clear.pairs]
-            if not any(near.any() for near in near_pair):
-                near_pair = None
+        near_pair = self._near_pairs(clear, step)
         if not ((near_obstacle is not None and near_obstacle.any()) or near_pair is not None):
             return x1, y1, None
         flat = _Flat(x, y, dx, dy, step)
@@ -150,8 +158,7 @@ class ContactModel:
         x_out[robot] = flat.x[robot] + s * flat.dx[robot]
         y_out[robot] = flat.y[robot] + s * flat.dy[robot]
         if near_pair is not None:
-            robot, other, s = self._safety_net(flat, near_pair, clear.pairs, x_out, y_out,
-                                               robot, other, s)
+            robot, other, s = self._safety_net(flat, near_pair, x_out, y_out, robot, other, s)
         contacts = self._contacts(flat, robot, other, s, x_out, y_out, dt)
         return x_out.reshape(x1.shape), y_out.reshape(y1.shape), contacts
 
@@ -165,27 +172,41 @@ class ContactModel:
         hit = s < NO_HIT
         return f[hit], self.prims.owner[row[hit]], s[hit]
 
-    def _pair_flat(self, near: list[np.ndarray], gaps: list[np.ndarray] | None = None):
-        """The flagged pairs as flat robot indices (i, j), and their gaps if given."""
+    def _near_pairs(self, clear: Clearance, step: np.ndarray):
+        """The pairs that may meet during the tick, as flat robot indices (i, j) and
+        their gaps at its start; None if none. A pair can meet only within both
+        steps; the run's longest step twice over is a looser bound, and one
+        comparison per offset (or one for the whole matrix). The exact test decides,
+        so the bound only needs to be loose, and the order of the pairs is no matter."""
+        if clear.pairs is None:
+            return None
+        reach = 2.0 * step.max(axis=-1, keepdims=True) + MARGIN
+        if clear.matrix is not None:
+            near = (clear.matrix <= reach[..., None]) & self._upper
+            if not near.any():
+                return None
+            idx = np.flatnonzero(near)
+            trial, rest = np.divmod(idx, self.n * self.n)
+            i, j = np.divmod(rest, self.n)
+            return trial * self.n + i, trial * self.n + j, clear.matrix.reshape(-1)[idx]
         fi, fj, gap = [], [], []
-        for o, flags in enumerate(near, start=1):
+        for o, gaps in enumerate(clear.pairs, start=1):
+            flags = gaps <= reach
             if not flags.any():
                 continue
             idx = np.flatnonzero(flags)
             trial, i = np.divmod(idx, self.n - o)
             fi.append(trial * self.n + i)
             fj.append(trial * self.n + i + o)
-            if gaps is not None:
-                gap.append(gaps[o - 1].reshape(-1)[idx])
+            gap.append(gaps.reshape(-1)[idx])
         if not fi:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros(0, dtype=self.dtype)
-        return np.concatenate(fi), np.concatenate(fj), (np.concatenate(gap) if gap else None)
+            return None
+        return np.concatenate(fi), np.concatenate(fj), np.concatenate(gap)
 
-    def _pair_hits(self, flat: _Flat, near: list[np.ndarray] | None):
+    def _pair_hits(self, flat: _Flat, near):
         if near is None:
             return None
-        fi, fj, _ = self._pair_flat(near)
+        fi, fj, _ = near
         robots, others, times = [], [], []
         for a, b in ((fi, fj), (fj, fi)):  # a's disc against b's swept disc
             s = self._swept_toi(flat, a, b)
@@ -201,12 +222,11 @@ class ContactModel:
         return toi_capsule(flat.x[a], flat.y[a], flat.dx[a], flat.dy[a], flat.x[b], flat.y[b],
                            ex, ey, length, self.reach)
 
-    def _safety_net(self, flat: _Flat, near: list[np.ndarray], gaps: list[np.ndarray],
-                    x_out: np.ndarray, y_out: np.ndarray, robot: np.ndarray, other: np.ndarray,
-                    s: np.ndarray):
+    def _safety_net(self, flat: _Flat, near, x_out: np.ndarray, y_out: np.ndarray,
+                    robot: np.ndarray, other: np.ndarray, s: np.ndarray):
         """Rule 4: robots of a flagged pair that ends overlapping (and closer than
         it started) keep their start positions, until no pair does."""
-        fi, fj, start = self._pair_flat(near, gaps)
+        fi, fj, start = near
         # rounding: robots that touch (gap 0) may come out a few ulps apart either way
         tol = 16.0 * np.finfo(self.dtype).eps * (1.0 + np.abs(flat.x[fi]) + np.abs(flat.y[fi]))
         for _ in range(self.n):

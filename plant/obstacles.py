@@ -106,13 +106,22 @@ def segment_clearance(px, py, ax: float, ay: float, ex: float, ey: float, L: flo
     return np.sqrt(qx * qx + qy * qy) - R
 
 
+#: points x primitives up to which clearance broadcasts over the primitives (a run's
+#: robots: few calls), beyond which it loops over them ((trials, robots): small temporaries)
+BROADCAST_MAX = 8192
+
+
 def clearance(px, py, prims: Primitives):
     """The least clearance of each point to every primitive, arrays of the points'
     shape; None without primitives.
 
     Discs of one inflated radius R are taken together: min_k |p - c_k| - R is
     sqrt(min_k |p - c_k|²) - R exactly (sqrt is monotonic and correctly
-    rounded), one root per group instead of one per disc."""
+    rounded, and so is subtracting R), one root per group instead of one per
+    disc. The same holds for the minimum over a last axis of primitives, so the
+    broadcast form (a run's few robots) gives the loop's bits."""
+    if np.size(px) * len(prims) <= BROADCAST_MAX:
+        return _clearance_broadcast(px, py, prims)
     best = None
     for R, centres in prims.circle_groups.items():
         least = None
@@ -129,6 +138,29 @@ def clearance(px, py, prims: Primitives):
     for ax, ay, ex, ey, L, R in prims.segments:
         c = segment_clearance(px, py, ax, ay, ex, ey, L, R)
         best = c if best is None else np.minimum(best, c, out=best)
+    return best
+
+
+def _clearance_broadcast(px, py, prims: Primitives):
+    """:func:`clearance` with the primitives on a last axis: a few large calls."""
+    if not len(prims):
+        return None
+    x, y = np.asarray(px)[..., None], np.asarray(py)[..., None]
+    table, nc = prims.table, prims.n_circles
+    best = None
+    if nc:
+        dx = x - table[:nc, 0]
+        dy = y - table[:nc, 1]
+        best = (np.sqrt(dx * dx + dy * dy) - table[:nc, 5]).min(axis=-1)
+    if len(prims) > nc:
+        ax, ay, ex, ey, L, R = table[nc:].T
+        dx = x - ax
+        dy = y - ay
+        t = np.minimum(np.maximum(dx * ex + dy * ey, 0.0), L)
+        qx = dx - t * ex
+        qy = dy - t * ey
+        segments = (np.sqrt(qx * qx + qy * qy) - R).min(axis=-1)
+        best = segments if best is None else np.minimum(best, segments)
     return best
 
 

@@ -182,7 +182,12 @@ def test_a_robot_at_contact_may_turn_and_move_away_but_not_push_on() -> None:
 
 
 def test_each_row_of_a_batch_gives_the_bits_of_that_run_alone() -> None:
-    """The engine's (trials, robots) arrays and the world process's (robots,) agree."""
+    """The engine's (trials, robots) arrays and the world process's (robots,) agree,
+    though a batch loops over the primitives and the pair offsets where a run
+    broadcasts over them and takes every pair at once."""
+    import flexform.plant.contact as contact
+    import flexform.plant.obstacles as obstacles
+
     rng = np.random.default_rng(4)
     trials, n = 16, 12
     batch = ContactModel(BOX, n)
@@ -191,13 +196,31 @@ def test_each_row_of_a_batch_gives_the_bits_of_that_run_alone() -> None:
     met = 0
     for _ in range(300):
         v, w = rng.uniform(0, 2, (trials, n)), rng.uniform(-3, 3, (trials, n))
-        x, y, th, hits = _swarm_step(batch, x, y, th, v, w)
+        sizes = obstacles.BROADCAST_MAX, contact.PAIRS_IN_ONE
+        obstacles.BROADCAST_MAX = contact.PAIRS_IN_ONE = -1  # the batch's way, whatever size
+        try:
+            x, y, th, hits = _swarm_step(batch, x, y, th, v, w)
+        finally:
+            obstacles.BROADCAST_MAX, contact.PAIRS_IN_ONE = sizes
         met += 0 if hits is None else len(hits)
         for b in range(trials):
+            assert n * n <= contact.PAIRS_IN_ONE  # a run's way
             runs[b] = _swarm_step(batch, *runs[b], v[b], w[b])[:3]
     assert met > 100
     for b in range(trials):
         assert x[b].tobytes() == runs[b][0].tobytes() and y[b].tobytes() == runs[b][1].tobytes()
+    # the clearances (the metrics' minima) too, to the bit, both ways of computing them
+    obstacles.BROADCAST_MAX = contact.PAIRS_IN_ONE = -1
+    try:
+        looped = batch.clearance(x, y)
+    finally:
+        obstacles.BROADCAST_MAX, contact.PAIRS_IN_ONE = sizes
+    for b in range(trials):
+        alone = batch.clearance(runs[b][0], runs[b][1])
+        assert alone.matrix is not None
+        assert looped.obstacles[b].tobytes() == alone.obstacles.tobytes()
+        for by_offset, in_one in zip(looped.pairs, alone.pairs, strict=True):
+            assert by_offset[b].tobytes() == np.ascontiguousarray(in_one).tobytes()
 
 
 def test_the_rule_does_not_depend_on_the_order_of_the_robots() -> None:
