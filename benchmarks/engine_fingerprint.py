@@ -1,6 +1,7 @@
 """The engine's results as bytes, to compare two versions of the engine.
 
     .venv/bin/python -m benchmarks.engine_fingerprint OUT.npz [--seeds 3] [--duration D]
+                                                      [--set KEY=VALUE ...]
     .venv/bin/python -m benchmarks.engine_fingerprint --compare A.npz B.npz
 
 Runs every shipped scenario (``flexform.shipped_names()``) over several seeds,
@@ -11,6 +12,8 @@ To compare two versions, run it in each checkout with that checkout's own
 venv (``cd OTHER && .venv/bin/python -m benchmarks.engine_fingerprint
 /tmp/other.npz``) and ``--compare`` the files: a change meant to leave the
 engine's results alone must give equal bytes (NaN patterns included).
+``--set control.column=route`` (any dotted scenario key, repeatable) runs every
+scenario so changed, e.g. to fingerprint route memory.
 """
 
 from __future__ import annotations
@@ -24,11 +27,14 @@ from benchmarks import _common as common
 from flexform.analysis.contacts import LOG_FIELDS
 
 
-def fingerprint(seeds: int, duration: float | None) -> dict[str, np.ndarray]:
+def fingerprint(seeds: int, duration: float | None,
+                changes: dict[str, object] | None = None) -> dict[str, np.ndarray]:
     """{name: array} of every shipped scenario's fields, counters and events."""
     out: dict[str, np.ndarray] = {}
     for name in flexform.shipped_names():
         sc = flexform.load_scenario(name)
+        if changes:
+            sc = flexform.with_values(sc, changes)
         if duration is not None and duration < sc.duration:
             sc = flexform.with_duration(sc, duration)
         for dtype in (np.float64, np.float32):
@@ -57,12 +63,32 @@ def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> list[str]:
     return bad
 
 
+def _changes(p, pairs: list[str]) -> dict[str, object]:
+    """--set KEY=VALUE pairs as {key: value}, each value read as TOML (a bare word
+    as text)."""
+    import tomllib
+
+    out = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            p.error(f"--set: {pair!r} is not KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = common.parser(__doc__)
     p.add_argument("out", nargs="?", type=Path, help="the .npz file to write")
     p.add_argument("--seeds", type=int, default=3, help="seeds per scenario (3)")
     p.add_argument("--duration", type=float,
                    help="cut every scenario to this many seconds (default: whole)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change every scenario's dotted KEY to VALUE (TOML), e.g. "
+                        "control.column=\"route\"; repeatable")
     p.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"),
                    help="compare two fingerprints (exit 1 if they differ)")
     args = common.tiny(p.parse_args(argv), seeds=1, duration=1.0)
@@ -75,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         p.error("give OUT.npz or --compare A B")
     print(common.machine())
-    arrays = fingerprint(args.seeds, args.duration)
+    arrays = fingerprint(args.seeds, args.duration, _changes(p, args.set))
     np.savez(args.out, **arrays)
     print(f"{len(arrays)} arrays written to {args.out}")
     return 0

@@ -132,30 +132,32 @@ class RouteMemory:
         rows = np.take(self._fields, self._flat(np.stack(index)), axis=1)
         return rows[:, 0] if len(index) == 1 else rows
 
-    def _passed(self, first: np.ndarray, s_q: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+    def _passed(self, first: np.ndarray, s_q: np.ndarray, spacing: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray | None]:
         """How many stored poses have s <= s_q = (the route's end) - spacing (int64,
-        *shape)."""
+        *shape), and the rows of the poses before and after (2, *shape) if known."""
         if not self._bisect:  # a byte per slot, summed: exact below 256 slots
             at_or_before = self.arc <= s_q
             return np.add.reduce(at_or_before.view(np.uint8), axis=0,
-                                 dtype=np.uint8).astype(np.int64)
+                                 dtype=np.uint8).astype(np.int64), None
         # s_q moves by a few mm a tick and stored poses are ROUTE_STEP apart: the
         # answer is the last one or next to it; each candidate is checked exactly
         count = self.count
         p = np.minimum(self._cursor, count)
-        below = (p == 0) | self._at_or_before(first, p - 1, s_q)
-        above = (p >= count) | ~self._at_or_before(first, p, s_q)
+        rows = self._flat(np.stack([first + p - 1, first + p]))
+        left, right = self._arcs.take(rows) <= s_q
+        below, above = (p == 0) | left, (p >= count) | ~right
         if not above.all():  # s_q passed a stored pose: one on
             on = ~above & ((p + 1 >= count) | ~self._at_or_before(first, p + 1, s_q))
-            p, above = np.where(on, p + 1, p), above | on
+            p, above, rows = np.where(on, p + 1, p), above | on, None
         if not below.all():  # s_q fell back behind one: one back
             back = ~below & ((p <= 1) | self._at_or_before(first, p - 2, s_q))
-            p, below = np.where(back, p - 1, p), below | back
+            p, below, rows = np.where(back, p - 1, p), below | back, None
         done = above & below
         if not done.all():
-            p = self._bisection(first, s_q, spacing, done, p)
+            p, rows = self._bisection(first, s_q, spacing, done, p), None
         self._cursor = p
-        return p
+        return p, rows
 
     def _at_or_before(self, first: np.ndarray, index: np.ndarray, s_q: np.ndarray) -> np.ndarray:
         """The stored pose ``index`` (0: the oldest) has s <= s_q."""
@@ -232,8 +234,10 @@ class RouteMemory:
         # the stored poses at or before s_q (s grows along the record, oldest first;
         # a slot without a pose has s = inf)
         first = self.head - self.count
-        passed = self._passed(first, s_q, spacing)
-        lo, hi = self._slot(first + passed - 1, first + passed).swapaxes(0, 1)
+        passed, rows = self._passed(first, s_q, spacing)
+        if rows is None:
+            rows = self._flat(np.stack([first + passed - 1, first + passed]))
+        lo, hi = np.take(self._fields, rows, axis=1).swapaxes(0, 1)
         # where spacing is 0 the point is source itself (below): nothing else matters
         at_end = spacing <= 0.0
         newest = (passed == self.count) & ~at_end
