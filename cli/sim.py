@@ -28,7 +28,7 @@ from flexform.engine.simulate import simulate
 from flexform.recording.files import write_run
 from flexform.recording.rerun_log import VIEWER_MODES, save_run
 from flexform.scenarios import MAX_SEED, Scenario, ScenarioError, load_scenario, with_duration
-from flexform.scenarios.world import world_warnings
+from flexform.scenarios.route_warnings import world_warnings
 
 #: seconds between progress lines on stderr
 PROGRESS_EVERY = 5.0

@@ -19,7 +19,7 @@ from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario, with_duration, with_values
-from flexform.scenarios.world import world_warnings
+from flexform.scenarios.route_warnings import world_warnings
 
 
 @dataclass(frozen=True)

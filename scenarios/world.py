@@ -7,9 +7,8 @@ one Record per obstacle kind, each checking its own geometry). Here:
   another robot (a rule across ``robots`` and ``world``; one line naming the
   robot's ``start``), measured with the runtime's own clearance code, and
   shapely for a start inside a polygon;
-- :func:`world_warnings`: an obstacle on the formation reference's route is
-  not an error (it is how a safety layer gets tested) but a one-line
-  warning, which ``flexform sim`` and ``up`` print;
+- an obstacle on the formation reference's route is not an error (it is how
+  a safety layer gets tested) but a one-line warning (scenarios/route_warnings.py);
 - :func:`footprint`: an obstacle's area as a shapely geometry, as the
   contact code sees it (walls buffered with round joins), for figures.
 """
@@ -35,7 +34,7 @@ def check_starts(robots: Sequence[Any], world: World) -> None:
     r = world.robot_radius
     xy = np.array([robot.start[:2] for robot in robots], dtype=float).reshape(-1, 2)
     inside = _inside_polygons(world, xy)
-    per_obstacle = [_obstacle_clearance(o, xy, r) for o in world.shapes]
+    per_obstacle = [obstacle_clearance(o, xy, r) for o in world.shapes]
     for i, robot in enumerate(robots):
         for oid, c in zip(world.ids, per_obstacle, strict=True):
             if c[i] < 0.0 or inside.get((oid, i), False):
@@ -57,7 +56,7 @@ def _xy(p: np.ndarray) -> str:
     return f"({p[0]:g}, {p[1]:g})"
 
 
-def _obstacle_clearance(obstacle: Obstacle, xy: np.ndarray, r: float) -> np.ndarray:
+def obstacle_clearance(obstacle: Obstacle, xy: np.ndarray, r: float) -> np.ndarray:
     """Each point's clearance to one obstacle, with the runtime's own code."""
     prims = primitives(World(robot_radius=r, obstacles={"o": obstacle}))
     if not len(prims):
@@ -75,26 +74,6 @@ def _inside_polygons(world: World, xy: np.ndarray) -> dict[tuple[str, int], bool
     return {(oid, i): bool(v) for oid, o in polygons
             for i, v in enumerate(shapely.contains_xy(shapely.Polygon(o.points),
                                                       xy[:, 0], xy[:, 1]))}
-
-
-def world_warnings(scenario: Any) -> list[str]:
-    """One line per obstacle that lies on the formation reference's route (a robot
-    of the world's radius driving the reference would touch it), with the first time."""
-    world = scenario.world
-    if not world.obstacles:
-        return []
-    from flexform.scenarios.reference import build_reference
-
-    ref = build_reference(scenario)
-    out = []
-    for oid, obstacle in world.obstacles.items():
-        c = _obstacle_clearance(obstacle, np.column_stack([ref.x, ref.y]), world.robot_radius)
-        hit = np.flatnonzero(c < 0.0)
-        if hit.size:
-            out.append(f"{scenario.path}: world.obstacles.{oid}: lies on the reference's route "
-                       f"(first at t = {ref.t[hit[0]]:.2f} s, clearance {c.min():.3g} m for a "
-                       f"robot of radius {world.robot_radius:g} m)")
-    return out
 
 
 def footprint(obstacle: Obstacle):

@@ -13,7 +13,7 @@ from test_scenario_validation import _DELETE, ROOT, base, write
 
 from flexform.plant.shapes import Doorway, Wall
 from flexform.scenarios import ScenarioError, load_scenario, parse_scenario, to_toml, with_values
-from flexform.scenarios.world import world_warnings
+from flexform.scenarios.route_warnings import world_warnings
 
 
 def with_world() -> dict:
