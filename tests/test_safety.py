@@ -1,0 +1,142 @@
+"""The safety filter (control/barrier.py): exact, the same bits on floats and arrays,
+silent when nothing is near, and it keeps a robot clear of what it senses."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from flexform.control.barrier import CHANGED, INFEASIBLE, PASSED, Rows, safe_command, solve
+from flexform.plant.kinematics import unicycle_step
+
+GAIN, L, V_MAX, W_MAX = 100.0, 0.05, 1.0, 3.0
+
+
+def _oracle(rows: Rows, ux: float, uy: float):
+    """Enumeration (independent of the solver): in two variables the optimum is û,
+    a projection onto one row or the vertex of two; the feasible candidate nearest
+    to û. None if none is feasible."""
+    tight = list(zip(rows.ax, rows.ay, rows.b, strict=True))
+
+    def feasible(x, y):
+        return all(p * x + q * y - c <= 1e-9 for p, q, c in tight)
+
+    cands = [(ux, uy)]
+    for p, q, c in tight:
+        e = p * ux + q * uy - c
+        cands.append((ux - e * p, uy - e * q))
+    for (p1, q1, c1), (p2, q2, c2) in itertools.combinations(tight, 2):
+        det = p1 * q2 - q1 * p2
+        if abs(det) > 1e-12:
+            cands.append(((c1 * q2 - c2 * q1) / det, (p1 * c2 - p2 * c1) / det))
+    ok = [(x, y) for x, y in cands if feasible(x, y)]
+    if not ok:
+        return None
+    return min(ok, key=lambda v: (v[0] - ux) ** 2 + (v[1] - uy) ** 2)
+
+
+def _random_rows(rng, m: int) -> Rows:
+    angles = rng.uniform(-math.pi, math.pi, m)
+    b = rng.uniform(-0.5, 1.0, m)
+    rows = Rows([math.cos(a) for a in angles], [math.sin(a) for a in angles],
+                [float(v) for v in b])
+    box = Rows([1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0], [1.0, 1.0, 1.0, 1.0])
+    return Rows(rows.ax + box.ax, rows.ay + box.ay, rows.b + box.b)
+
+
+@pytest.mark.parametrize("m", [1, 3, 10])
+def test_the_solver_finds_the_exact_optimum_and_says_when_there_is_none(m: int) -> None:
+    rng = np.random.default_rng(m)
+    infeasible = 0
+    for _ in range(400):
+        rows = _random_rows(rng, m)
+        ux, uy = (float(v) for v in rng.uniform(-1.5, 1.5, 2))
+        x, y, feasible = solve(rows, ux, uy)
+        best = _oracle(rows, ux, uy)
+        assert feasible == (best is not None), (rows, ux, uy)
+        if best is None:
+            infeasible += 1
+            continue
+        assert math.hypot(x - best[0], y - best[1]) <= 1e-9
+    assert m == 1 or infeasible > 0  # the random rows do box some in
+
+
+def _scene(rng, n: int):
+    """One robot's pose, command and n objects at 0.3-1.5 m (world frame)."""
+    x, y, th = rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-math.pi, math.pi)
+    v, w = rng.uniform(-1, 1), rng.uniform(-3, 3)
+    dist, bearing = rng.uniform(0.3, 1.5, n), rng.uniform(-math.pi, math.pi, n)
+    objects = [(x + d * math.cos(b), y + d * math.sin(b), 0.45 ** 2, 0.5 if i % 2 else 1.0)
+               for i, (d, b) in enumerate(zip(dist, bearing, strict=True))]
+    return (float(x), float(y), float(th), float(v), float(w),
+            [tuple(float(c) for c in o) for o in objects])
+
+
+def test_floats_and_a_batch_give_the_same_bits_with_unsensed_rows_masked() -> None:
+    rng = np.random.default_rng(7)
+    scenes = [_scene(rng, int(rng.integers(0, 8))) for _ in range(300)]
+    width = 8
+    cols = [np.array(c) for c in zip(*[s[:5] for s in scenes], strict=True)]
+    objects = []
+    for j in range(width):  # object j of every scene, share 0 where a scene has fewer
+        rows = [s[5][j] if j < len(s[5]) else (0.0, 0.0, 0.0, 0.0) for s in scenes]
+        objects.append(tuple(np.array(c) for c in zip(*rows, strict=True)))
+    kw = dict(gain=GAIN, projection=L, v_max=V_MAX, omega_max=W_MAX)
+    batch = safe_command(*cols, objects, **kw)
+    statuses = set()
+    for i, s in enumerate(scenes):
+        one = safe_command(*s[:5], s[5], **kw)
+        assert type(one.v) is float and type(one.omega) is float
+        assert (one.v, one.omega, one.status) == (batch.v[i], batch.omega[i], batch.status[i])
+        statuses.add(one.status)
+    assert statuses == {PASSED, CHANGED, INFEASIBLE}
+
+
+def test_with_nothing_near_the_command_passes_bit_for_bit() -> None:
+    v, w = 0.7310000000000001, -1.2345678901234567
+    far = [(10.0, 0.0, 0.45 ** 2, 1.0), (0.0, -8.0, 0.45 ** 2, 0.5)]
+    out = safe_command(0.0, 0.0, 0.3, v, w, far, gain=GAIN, projection=L, v_max=V_MAX,
+                       omega_max=W_MAX)
+    assert out == (v, w, PASSED)
+    out = safe_command(np.zeros(3), np.zeros(3), np.full(3, 0.3), np.full(3, v), np.full(3, w),
+                       [], gain=GAIN, projection=L, v_max=V_MAX, omega_max=W_MAX)
+    assert (out.v == v).all() and (out.omega == w).all() and (out.status == PASSED).all()
+
+
+def _closest_approach(filter_on: bool, share: float = 0.5) -> float:
+    """Robots driven straight ahead at 1 m/s for 10 s: robot 0 at a post, robots 1
+    and 2 at each other, head on; the least clearance (centre distance minus the
+    radii) any of them reaches. ``share``: of a robot-robot row, 0 breaks the filter."""
+    dt, r = 0.01, 0.2
+    x, y = np.array([1.5, 0.0, 3.0]), np.array([0.0, -1.0, -0.95])
+    th = np.array([math.pi / 2, 0.0, math.pi])
+    post = (1.5, 2.0)
+    least = math.inf
+    for _ in range(1000):
+        v, w = np.ones(3), np.zeros(3)
+        if filter_on:
+            for i in range(3):
+                objects = [(post[0], post[1], (r + L) ** 2, 1.0)]
+                objects += [(float(x[j]), float(y[j]), (2 * r + L) ** 2, share)
+                            for j in range(3) if j != i]
+                out = safe_command(float(x[i]), float(y[i]), float(th[i]), 1.0, 0.0, objects,
+                                   gain=GAIN, projection=L, v_max=V_MAX, omega_max=W_MAX)
+                v[i], w[i] = out.v, out.omega
+        x, y, th = unicycle_step(x, y, th, v, w, dt)
+        pairs = [math.hypot(x[i] - x[j], y[i] - y[j]) - 2 * r for i, j in ((0, 1), (0, 2), (1, 2))]
+        least = min(least, *(np.hypot(x - post[0], y - post[1]) - r), *pairs)
+    return least
+
+
+def test_robots_keep_clear_of_an_obstacle_and_of_each_other() -> None:
+    assert _closest_approach(False) < 0.0  # without it they run into the post
+    assert _closest_approach(True) >= 0.0
+
+
+def test_the_clearance_check_fails_on_a_filter_that_ignores_the_robots() -> None:
+    """The deliberate break: a filter that gives robots no share of their rows lets
+    robots 1 and 2 meet, and the check above sees it."""
+    assert _closest_approach(True, share=0.0) < 0.0
