@@ -1,9 +1,11 @@
 """``flexform agent``: one robot as its own OS process.
 
 On the data plane it subscribes to exactly one key, its upstream's state
-(or the formation reference), and it publishes its own state and command.
-It also hears its odometry, the control plane and the agents' liveliness
-tokens (to skip over lost robots). Modes:
+(or the formation reference), and it publishes its own state. Its robot's
+body is a plant (agent/plant.py): the sim-world's odometry and command keys,
+or a ROS 2 robot over rmw_zenoh (agent/ros_plant.py). It also hears the
+control plane and the agents' liveliness tokens (to skip over lost robots).
+Modes:
 
 - lockstep: at tick k it waits for exactly the upstream message the link
   model says is due by k (control/uplink.py), then computes;
@@ -13,16 +15,13 @@ tokens (to skip over lost robots). Modes:
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 
 from flexform.agent.inflight import InFlight, newest_due
+from flexform.agent.plant import Plant, PlantFactory, TickPose, WorldPlant
 from flexform.bus.codec import (
     Counters,
     FaultsMsg,
@@ -32,23 +31,15 @@ from flexform.bus.codec import (
     StatusMsg,
     try_decode,
 )
-from flexform.bus.lifecycle import run_until_signal
-from flexform.bus.node import DELETE, BusNode, Inbound, Node, update_alive
-from flexform.bus.outbound import cmd_msg, state_msg
-from flexform.bus.session import (
-    BusConfig,
-    add_bus_arguments,
-    add_time_mode_argument,
-    bus_config_from_args,
-)
+from flexform.bus.node import DELETE, BusNode, Inbound, update_alive
+from flexform.bus.outbound import state_msg
 from flexform.control.command import command, route_slots
 from flexform.control.formation import HopChain
 from flexform.control.hierarchy import Role, hop_arrays, max_depth, roles_without
 from flexform.control.uplink import Uplink
-from flexform.errors import UsageError
 from flexform.faults.links import LinkFault, LinkModel, link_keys
 from flexform.ids import REF_ID
-from flexform.scenarios import Scenario, ScenarioError, check_start_plan, load_scenario, parse_phase
+from flexform.scenarios import Scenario, ScenarioError, check_start_plan, parse_phase
 from flexform.scenarios.live import with_live_phase
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
@@ -56,33 +47,30 @@ LOCKSTEP_WAIT = 2.0
 #: delays the agent can honour from faults set at run time [s]
 RUNTIME_MAX_DELAY = 2.0
 
-
-@dataclass
-class _Pose:
-    tick: int = -1
-    t: float = 0.0
-    x: float = 0.0
-    y: float = 0.0
-    theta: float = 0.0
+#: the pose before the first tick
+NO_POSE = TickPose(-1, 0.0, 0.0, 0.0, 0.0)
 
 
 class Agent:
-    """One robot's agent process: hears its odometry and exactly one data key (its
-    upstream's state or the formation reference), keeps what it heard through the
-    receive side (control/uplink.py: the link fault model, noise, the held state), and
-    each tick publishes its own state downstream and a command to the world.
+    """One robot's agent process: hears its plant (the pose that starts each tick) and
+    exactly one data key (its upstream's state or the formation reference), keeps what
+    it heard through the receive side (control/uplink.py: the link fault model, noise,
+    the held state), and each tick publishes its own state downstream and a command to
+    its plant (the world's cmd key by default, agent/plant.py).
 
     Lockstep: the tick waits for the upstream message the link model says is due;
     realtime: it acts on the newest odometry with whatever has arrived. A lost upstream
     (its liveliness token gone) makes it re-attach further up (control/hierarchy.py)."""
 
     def __init__(self, scenario: Scenario, robot: str, node: BusNode, mode: str,
-                 seed: int | None = None) -> None:
+                 seed: int | None = None, plant: PlantFactory = WorldPlant) -> None:
         if robot not in scenario.robot_ids:
             raise ValueError(f"robot {robot!r} is not in scenario {scenario.name}")
         self.sc, self.robot, self.node, self.mode = scenario, robot, node, mode
         self.keys = node.keys
-        self.cmd_key, self.state_key = self.keys.cmd(robot), self.keys.state(robot)
+        self.state_key = self.keys.state(robot)
+        self.bus_counters = Counters()
+        self.plant: Plant = plant(node, robot, self.bus_counters)
         self.seed = scenario.seed if seed is None else seed
         self.flown = scenario  # with the live phase switches of the plan (issue 15)
         self.live_changes = 0
@@ -90,7 +78,6 @@ class Agent:
         self.uplink = Uplink((), self.depth, LinkModel(scenario.link_faults), scenario.noise,
                              self.seed, scenario.dt, min_horizon=RUNTIME_MAX_DELAY,
                              route_capacity=route_slots(scenario.phases, scenario.control))
-        self.bus_counters = Counters()
         self.alive: set[str] = set()
         self.seen: set[str] = set()  # robots whose token we have seen at some point
         self.role: Role | None = None
@@ -99,20 +86,21 @@ class Agent:
         self.phase = 0
         self.pending: dict[int, StateMsg] = {}  # lockstep: upstream messages by seq
         self.in_flight: InFlight = []  # realtime: (due, seq, msg), agent/inflight.py
-        self.pose: _Pose | OdomMsg = _Pose()  # the newest odometry
+        self.pose: TickPose | OdomMsg = NO_POSE  # the pose of the newest tick
         self.missing = 0
         self.skipped = 0  # realtime: ticks it never acted on (it fell behind the world)
         self.joined = False
         self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
         self._handlers: dict[str, Callable[[Inbound], None]] = {
-            "data": self._on_data, "odom": self._on_odom, "alive": self._on_alive,
+            "data": self._on_data, self.plant.tick_tag: self._on_tick_item,
+            "alive": self._on_alive,
             "plan": self._on_plan_item, "faults": self._on_faults_item}
 
     # ------------------------------------------------------------ set-up
     def start(self) -> None:
         k = self.keys
-        self.node.listen("odom", k.odom(self.robot))  # first: the channel the loop waits on
+        self.plant.start()  # first: its ticks are the channel the loop waits on
         self.node.subscribe("plan", k.plan())
         self.node.subscribe("faults", k.faults())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
@@ -132,7 +120,7 @@ class Agent:
         counters.update({"payloads": self.bus_counters.received, "missing": self.missing,
                          "skipped_ticks": self.skipped, "tick": max(self.pose.tick, 0),
                          "delivery_latency_us": round(mean_latency * 1e6),
-                         "live": self.live_changes})
+                         "live": self.live_changes, **self.plant.counters()})
         counters.update({k: v for k, v in self.bus_counters.as_dict().items()
                          if k.startswith("rejected")})
         role = self.role
@@ -178,12 +166,12 @@ class Agent:
         """One inbox item, by the tag of the subscription it came from."""
         self._handlers[item.tag](item)
 
-    def _on_odom(self, item: Inbound) -> None:
-        msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
-        if isinstance(msg, OdomMsg) and msg.tick > self.pose.tick:
+    def _on_tick_item(self, item: Inbound) -> None:
+        pose = self.plant.tick(item)
+        if pose is not None and pose.tick > self.pose.tick:
             if self.pose.tick >= 0:
-                self.skipped += msg.tick - self.pose.tick - 1
-            self.pose = msg  # (it has tick, t, x, y, theta)
+                self.skipped += pose.tick - self.pose.tick - 1
+            self.pose = pose
             self.on_tick()
 
     def _on_plan_item(self, item: Inbound) -> None:
@@ -251,10 +239,10 @@ class Agent:
         self.depth = max(self.depth, max_depth(flown.phases))
 
     def _drop_backlog(self) -> None:
-        """After a freeze: forget the odometry that piled up, keep the rest."""
-        items = self.node.drain()
-        odoms = [i for i in items if i.tag == "odom"]
-        self.node.requeue([i for i in items if i.tag != "odom"] + odoms[-1:])
+        """After a freeze: forget the ticks that piled up, keep the rest."""
+        items, tag = self.node.drain(), self.plant.tick_tag
+        ticks = [i for i in items if i.tag == tag]
+        self.node.requeue([i for i in items if i.tag != tag] + ticks[-1:])
 
     def _on_faults(self, msg: FaultsMsg) -> None:
         """Runtime faults: their start/end count from now (this agent's sim time)."""
@@ -304,7 +292,7 @@ class Agent:
             item = self.node.next(max(deadline - time.monotonic(), 0.0), on="data")
             if item is None:
                 break
-            if item.tag == "odom":
+            if item.tag == self.plant.tick_tag:
                 deferred.append(item)  # a later tick's odometry (the world gave up on us)
                 continue
             self._handlers[item.tag](item)
@@ -332,77 +320,32 @@ class Agent:
         # the command first: the world waits for it; the state is for the next tick.
         # The checked constructors make NaN/inf 0 and clip to the codec's bounds
         # (never crash on maths), so encode needs not decode them again.
-        self.node.publish(self.cmd_key, cmd_msg(self.robot, k, now, tr.v, tr.omega))
+        self.plant.actuate(k, tr.v, tr.omega, now)
         self.node.publish(self.state_key, state_msg(
             self.robot, k, p.t, now, p.x, p.y, p.theta, target.v, target.omega, target.x,
             target.y, target.theta, tr.e_l, tr.e_theta, tr.e_r,
             self.role.upstream if self.role else ""))
 
     def loop(self) -> None:
+        plant = self.plant
         while self.running:  # a plan's stop wakes it (bus/node.py), a signal ends it
-            item = self.node.next(None, on="odom")
-            if item is None:
-                continue
-            if self.mode == "realtime":
-                self._handle_batch(item)
-            else:
-                self.handle(item)
+            item = self.node.next(plant.watch_every, on=plant.tick_tag)
+            if item is not None:
+                if self.mode == "realtime":
+                    self._handle_batch(item)
+                else:
+                    self.handle(item)
+            plant.idle()  # (a ROS robot whose ticks or odometry stopped is stopped)
 
     def _handle_batch(self, first: Inbound) -> None:
-        """Realtime: take everything waiting, act once on the newest odometry,
-        so a robot that fell behind catches up instead of working off a backlog."""
-        items = [first, *self.node.drain()]
-        odoms = [i for i in items if i.tag == "odom"]
+        """Realtime: take everything waiting, act once on the newest tick, so a
+        robot that fell behind catches up instead of working off a backlog."""
+        items, tag = [first, *self.node.drain()], self.plant.tick_tag
+        ticks = [i for i in items if i.tag == tag]
         for item in items:
-            if item.tag != "odom":
+            if item.tag != tag:
                 self.handle(item)
-        self.bus_counters.received += max(len(odoms) - 1, 0)  # superseded by a newer tick
-        if odoms:
-            self.handle(odoms[-1])
+        self.bus_counters.received += max(len(ticks) - 1, 0)  # superseded by a newer tick
+        if ticks:
+            self.handle(ticks[-1])
 
-
-@dataclass(frozen=True)
-class AgentConfig:
-    """What ``flexform agent`` runs: one robot of a scenario on a bus."""
-
-    scenario: Path
-    robot: str
-    bus: BusConfig
-    time_mode: str = "lockstep"
-    seed: int | None = None  #: None: the scenario's
-
-
-def main(config: AgentConfig) -> int:
-    scenario = load_scenario(config.scenario)
-    if config.robot not in scenario.robot_ids:
-        raise UsageError(f"robot {config.robot!r} is not in {config.scenario} "
-                         f"(robots: {', '.join(scenario.robot_ids)})")
-    with Node(config.bus) as node:
-        agent = Agent(scenario, config.robot, node, config.time_mode, config.seed)
-        agent.start()
-        try:
-            agent.loop()
-        finally:
-            if config.time_mode == "realtime":  # what its late upstream messages follow
-                print(f"flexform agent {config.robot}: skipped {agent.skipped} of "
-                      f"{agent.pose.tick + 1} ticks", file=sys.stderr, flush=True)
-    return 0
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("agent", help="run one robot's agent process",
-                       description="One robot's agent: hears only its upstream over Zenoh, "
-                                   "tracks its formation point with the vector-field law.")
-    p.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
-    p.add_argument("--robot", required=True, metavar="ID", help="robot id (from the scenario)")
-    add_time_mode_argument(p)
-    p.add_argument("--seed", type=int, default=None, metavar="N",
-                   help="override the scenario's seed")
-    add_bus_arguments(p)
-    p.set_defaults(func=from_args)
-
-
-def from_args(args: argparse.Namespace) -> int:
-    config = AgentConfig(args.scenario, args.robot, bus_config_from_args(args), args.time_mode,
-                         args.seed)
-    return run_until_signal(lambda: main(config))

@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from flexform.agent.plant import PLANTS
 from flexform.analysis.result import EngineResult
 from flexform.bus.lifecycle import install_signal_handlers
 from flexform.bus.session import add_time_mode_argument, free_tcp_port
@@ -16,8 +17,10 @@ from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
 from flexform.cli.summary import summary
 from flexform.errors import RunInterrupted, UsageError
 from flexform.launcher.local import check_port_free, run_swarm
+from flexform.launcher.ros2 import RosSide
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
+from flexform.ros2.options import add_ros_arguments, ros_config_from_args
 from flexform.scenarios import load_scenario, with_duration, with_values
 
 
@@ -38,6 +41,7 @@ class UpConfig:
     tls: bool = False  #: with secure: mutual TLS as well
     mesh: bool = False  #: the processes are zenoh peers meshed directly, not router clients
     low_latency: str = "auto"  #: hold /dev/cpu_dma_latency at 0 while the swarm runs
+    ros: RosSide | None = None  #: ROS 2 robots (--plant ros2) instead of the sim-world
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -80,7 +84,50 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "less (uses more power): auto when this user may (root or write access "
                         "to the device; default), on (an error if it cannot), off")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_plant_arguments(p)
     p.set_defaults(func=from_args)
+
+
+def _share(text: str) -> float:
+    value = positive_float(text) if text.strip() not in ("0", "0.0") else 0.0
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"a share is 0-1, got {text}")
+    return value
+
+
+def _add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(time_mode=None)  # realtime with --plant ros2, else lockstep
+    p.add_argument("--plant", choices=PLANTS, default="world",
+                   help="the robots' bodies: the sim-world (default) or ROS 2 robots over "
+                        "rmw_zenoh at --ros-connect (real time, no world; the supervisor keeps "
+                        "time and records what the agents measure; docs/ros2.md)")
+    p.add_argument("--test-robots", action="store_true",
+                   help="with --plant ros2: start a test robot (flexform turtlebot) per robot "
+                        "on a router of their own standing in for rmw_zenohd, instead of "
+                        "reaching real ones")
+    p.add_argument("--test-odom-loss", type=_share, default=0.0, metavar="P",
+                   help="with --test-robots: each drops this share of its odometry samples")
+    p.add_argument("--test-cmd-loss", type=_share, default=0.0, metavar="P",
+                   help="with --test-robots: each drops this share of the commands it gets")
+    add_ros_arguments(p, robot_names=False)
+
+
+def _ros_side(args: argparse.Namespace) -> RosSide | None:
+    if args.plant != "ros2":
+        if args.test_robots:
+            raise UsageError("--test-robots needs --plant ros2")
+        return None
+    if args.time_mode == "lockstep":
+        raise UsageError("ROS 2 robots run in real time: --plant ros2 needs --time-mode "
+                         "realtime (the default with it)")
+    args.time_mode = "realtime"
+    try:
+        ros = ros_config_from_args(args)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return RosSide(ros.connect[0], ros.domain, ros.attachment, args.ros_cmd_type,
+                   args.test_robots, odom_loss=args.test_odom_loss,
+                   cmd_loss=args.test_cmd_loss)
 
 
 def from_args(args: argparse.Namespace) -> int:
@@ -88,9 +135,10 @@ def from_args(args: argparse.Namespace) -> int:
         raise UsageError("--tls needs --secure")
     if args.mesh and args.secure:
         raise UsageError("--mesh bypasses the router's access control: not with --secure")
-    return main(UpConfig(args.scenario, args.out, args.time_mode, args.duration, args.seed,
-                         args.swarm, args.viewer, args.quiet, args.router, args.secure,
-                         args.tls, args.mesh, args.low_latency))
+    ros = _ros_side(args)
+    return main(UpConfig(args.scenario, args.out, args.time_mode or "lockstep", args.duration,
+                         args.seed, args.swarm, args.viewer, args.quiet, args.router,
+                         args.secure, args.tls, args.mesh, args.low_latency, ros))
 
 
 def main(config: UpConfig) -> int:
@@ -122,7 +170,7 @@ def _up(config: UpConfig, started: float) -> int:
     result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
                        swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
                        secure=config.secure, tls=config.tls, mesh=config.mesh,
-                       low_latency=config.low_latency)
+                       low_latency=config.low_latency, ros=config.ros)
     wall = time.monotonic() - started
     text, ok = summary(result, config.time_mode)
     print(text)

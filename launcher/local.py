@@ -1,7 +1,9 @@
 """The local swarm: every part its own OS process, children of this one.
 
 Starts a Zenoh router, the world and one agent process per robot as
-children, runs the supervisor in this process (it owns the children, so it
+children (with ROS 2 robots, ``plant="ros2"``: no world, the agents drive the
+robots over rmw_zenoh and the supervisor keeps time; launcher/ros2.py), runs
+the supervisor in this process (it owns the children, so it
 can kill, pause and restart them on schedule), shows a live progress line,
 writes the run's outputs and a summary, and exits non-zero when the
 formation did not converge. Ctrl-C or SIGTERM stops every child and still
@@ -19,6 +21,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -33,9 +36,11 @@ from flexform.bus.session import (
     free_tcp_port,
 )
 from flexform.errors import RunFailedError, RunInterrupted, UsageError
+from flexform.launcher.ros2 import ROBOT_PREFIX, ROUTER, RosSide
 from flexform.launcher.tuning import low_latency as low_latency_request
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.scenarios import Scenario, to_toml
+from flexform.supervisor.from_agents import AgentRecordedSupervisor
 from flexform.supervisor.process import Supervisor
 
 if TYPE_CHECKING:
@@ -53,9 +58,11 @@ class LocalProcesses:
     the supervisor uses for the scenario's process faults."""
 
     def __init__(self, scenario_file: Path, endpoint: str, time_mode: str, log_dir: Path,
-                 swarm: str, keydir: KeyDir | None = None, mesh: bool = False) -> None:
+                 swarm: str, keydir: KeyDir | None = None, mesh: bool = False,
+                 ros: RosSide | None = None, scenario: Scenario | None = None) -> None:
         self.scenario_file, self.endpoint, self.time_mode = scenario_file, endpoint, time_mode
         self.log_dir, self.swarm, self.keydir, self.mesh = log_dir, swarm, keydir, mesh
+        self.ros, self.scenario = ros, scenario  # with ROS 2 robots: their side
         self.children: dict[str, subprocess.Popen] = {}
         self.killed: set[str] = set()  #: children stopped on purpose (faults, the end)
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -68,13 +75,22 @@ class LocalProcesses:
                *(["--mode", "peer"] if self.mesh else [])]
         if name == "router":
             return [*base, "router", "--listen", self.endpoint, "--swarm", self.swarm, *own]
+        if name.startswith(ROBOT_PREFIX):  # the stand-ins for ROS 2 robots
+            assert self.ros is not None and self.scenario is not None
+            return [*base, *self.ros.child_args(self.scenario, name)]
         common = [str(self.scenario_file), "--time-mode", self.time_mode, *bus]
         if name == "world":
             return [*base, "world", *common]
-        return [*base, "agent", "--robot", name, *common]
+        if name == "clock":  # the world's role with real robots: no time mode, real time
+            return [*base, "clock", str(self.scenario_file), *bus]
+        plant = self.ros.agent_args(self.scenario, name) if self.ros and self.scenario else []
+        return [*base, "agent", "--robot", name, *common, *plant]
 
     def log_path(self, name: str) -> Path:
-        return self.log_dir / f"{'agent-' + name if name not in ('router', 'world') else name}.log"
+        if name.startswith(ROBOT_PREFIX):
+            return self.log_dir / f"{RosSide.log_name(name)}.log"
+        own = name in ("router", "world", "clock")
+        return self.log_dir / f"{name if own else 'agent-' + name}.log"
 
     def spawn(self, name: str) -> None:
         log = self.log_path(name).open("ab")
@@ -90,15 +106,20 @@ class LocalProcesses:
         for name, child in self.children.items():
             code = child.poll()
             if code is not None and name not in self.killed:
-                who = f"the {name}" if name in ("router", "world") else f"agent {name}"
+                who = (f"the {name}" if name in ("router", "world", "clock") else
+                       f"the {RosSide.log_name(name)}" if name.startswith(ROBOT_PREFIX)
+                       else f"agent {name}")
                 return (f"{who} exited (status {code}): {error_line(self.log_path(name))} "
                         f"(log: {self.log_path(name)})")
         return None
 
-    def wait_for_router(self, timeout: float = 20.0) -> None:
-        """Until the router accepts connections; a router that exits first (a bad
-        config) is a one-line RunFailedError within about 0.1 s of its exit."""
-        host, _, port = self.endpoint.split("/", 1)[1].rpartition(":")
+    def wait_for_router(self, timeout: float = 20.0, endpoint: str | None = None,
+                        name: str = "router") -> None:
+        """Until the router (``name`` at ``endpoint``, default flexform's) accepts
+        connections; a router that exits first (a bad config) is a one-line
+        RunFailedError within about 0.1 s of its exit."""
+        endpoint = endpoint or self.endpoint
+        host, _, port = endpoint.split("/", 1)[1].rpartition(":")
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if (why := self.failure()) is not None:
@@ -107,8 +128,8 @@ class LocalProcesses:
                     (host.strip("[]"), int(port)), timeout=0.2):
                 return
             time.sleep(0.05)
-        raise RunFailedError(f"the router did not listen on {self.endpoint} within "
-                             f"{timeout:g} s (log: {self.log_path('router')})")
+        raise RunFailedError(f"the router did not listen on {endpoint} within "
+                             f"{timeout:g} s (log: {self.log_path(name)})")
 
     # ProcessControl
     def kill(self, target: str) -> None:
@@ -207,12 +228,24 @@ class Progress:
             print(file=sys.stderr)
 
 
+def _spawn_robots(procs: LocalProcesses, scenario: Scenario, ros: RosSide | None) -> None:
+    """The world and the agents; with ROS 2 robots the clock instead of the world, and
+    with test robots their router and bases first."""
+    procs.spawn("world" if ros is None else "clock")
+    for name in ros.children(scenario) if ros is not None else ():
+        procs.spawn(name)
+        if name == ROUTER:
+            procs.wait_for_router(endpoint=ros.connect, name=name)
+    for rid in scenario.robot_ids:
+        procs.spawn(rid)
+
+
 def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | None = None,
               quiet: bool = True, *, swarm: str = "default",
               endpoint: str | None = None, viewer: str = "none",
               live_recording: bool = False, secure: bool = False,
               tls: bool = False, mesh: bool = False,
-              low_latency: str = "auto") -> EngineResult:
+              low_latency: str = "auto", ros: RosSide | None = None) -> EngineResult:
     """Run ``scenario`` as a real swarm of processes; return what was recorded.
 
     Outputs (scenario.toml, logs/, trajectory.csv, metrics.json, figures) go
@@ -222,20 +255,33 @@ def run_swarm(scenario: Scenario, time_mode: str = "lockstep", out_dir: Path | N
     ``mesh``: the processes are zenoh peers that talk directly to each other
     (the router is there for discovery and operators) instead of clients of
     the router. ``low_latency``: whether to hold the PM QoS CPU latency request
-    at 0 while the swarm runs (launcher/tuning.py: auto, on, off).
+    at 0 while the swarm runs (launcher/tuning.py: auto, on, off). ``ros``: the
+    robots are ROS 2 robots reached over rmw_zenoh (launcher/ros2.py), real or
+    test robots; no world then, the run is in real time and the supervisor is
+    ``flexform clock`` (world/clock.py) keeps time and the supervisor records what
+    the agents measured (supervisor/from_agents.py).
     """
     if time_mode not in TIME_MODES:
         raise ValueError(f"time_mode must be one of {TIME_MODES}, got {time_mode!r}")
     if mesh and secure:
         raise UsageError("a mesh bypasses the router's access control: not with secure")
+    if ros is not None and time_mode != "realtime":
+        raise UsageError("ROS 2 robots run in real time: --plant ros2 needs realtime")
+    if ros is not None and secure:
+        raise UsageError("--secure covers the sim-world's keys only: not with --plant ros2")
+    if ros is not None:
+        try:
+            ros.namespaces(scenario)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
     with low_latency_request(low_latency):
         return _run_swarm(scenario, time_mode, out_dir, quiet, swarm, endpoint, viewer,
-                          live_recording, secure, tls, mesh)
+                          live_recording, secure, tls, mesh, ros)
 
 
 def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: bool,
                swarm: str, endpoint: str | None, viewer: str, live_recording: bool,
-               secure: bool, tls: bool, mesh: bool) -> EngineResult:
+               secure: bool, tls: bool, mesh: bool, ros: RosSide | None) -> EngineResult:
     import tempfile
 
     out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="flexform-"))
@@ -249,7 +295,10 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
     if secure:  # cryptography and the identities: only for a secure run
         from flexform.launcher.secure import prepare_run
         keydir = prepare_run(out, scenario, swarm, endpoint, tls)
-    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir, mesh)
+    if ros is not None and ros.test_robots:  # their stand-in router on a port of its own
+        ros = replace(ros, connect=f"tcp/127.0.0.1:{free_tcp_port()}")
+    procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir, mesh,
+                           ros, scenario)
     progress = Progress(quiet)
     recorder = live_recorder(scenario, out if out_dir is not None else None, viewer,
                              live_recording)
@@ -262,11 +311,10 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
         node = Node(BusConfig(mode="peer" if mesh else "client", connect=(endpoint,), swarm=swarm,
                               express=express_from_env(), config_file=own), open_timeout=20)
         try:
-            sup = Supervisor(scenario, node, procs, progress, recorder, time_mode)
+            kind = Supervisor if ros is None else AgentRecordedSupervisor
+            sup = kind(scenario, node, procs, progress, recorder, time_mode)
             sup.start()
-            procs.spawn("world")
-            for rid in scenario.robot_ids:
-                procs.spawn(rid)
+            _spawn_robots(procs, scenario, ros)
             try:
                 sup.loop()
             except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM: keep what was recorded

@@ -104,17 +104,22 @@ class Supervisor:
 
     def start(self) -> None:
         k = self.node.keys
-        # per-tick keys on channels the main thread reads (bus/node.py); it waits
-        # on the clock and takes the states and the truth that came meanwhile
-        self.node.listen("clock", k.clock())
-        self.node.listen("state", k.all_states())
-        self.node.listen("truth", k.truth())
+        self.listen_per_tick()
         self.node.subscribe("faults", k.faults())
         self.node.subscribe("request", k.request())
         self.node.watch_liveliness("alive", k.all_alive("agent"))
         self.node.watch_liveliness("world", k.all_alive("world"))
         self.node.declare_token(k.alive("supervisor", "supervisor"))
         self.announce()
+
+    def listen_per_tick(self) -> None:
+        """The per-tick keys, on channels the main thread reads (bus/node.py): it
+        waits on the world's clock and takes the states and the truth that came
+        meanwhile."""
+        k = self.node.keys
+        self.node.listen("clock", k.clock())
+        self.node.listen("state", k.all_states())
+        self.node.listen("truth", k.truth())
 
     def announce(self) -> None:
         """The plan and the fault schedule on ``ctl/plan``; every agent and world
@@ -243,8 +248,11 @@ class Supervisor:
     def _on_state(self, item: Inbound) -> None:
         rid = self._sender(item)
         msg = try_decode(item.payload, self.counters, "state", rid) if rid else None
-        if not isinstance(msg, StateMsg) or not 0 <= msg.seq < self.sc.ticks:
-            return
+        if isinstance(msg, StateMsg) and 0 <= msg.seq < self.sc.ticks:
+            self.record_state(msg)
+
+    def record_state(self, msg: StateMsg) -> None:
+        """What the recorder takes from a robot's state message of a tick."""
         i = self.index[msg.robot]
         for name in RECORDED_FROM_STATE:
             self.data[name][0, msg.seq, i] = getattr(msg, name)

@@ -34,9 +34,11 @@ LAYERS = {
     "scenarios": 3,        # the scenario format, built from the types it configures
     "analysis": 4,         # the record of a run and its metrics
     "bus": 5,              # the wire and the transport
+    "ros2": 5,             # the ROS 2 wire (rmw_zenoh): a robot's own body, beside bus/
     "agent": 6,            # the processes
     "world": 6,
     "supervisor": 6,
+    "turtlebot": 6,        # a test ROS 2 robot base
     "engine": 7,           # the tools on top
     "recording": 8,
     "launcher": 9,
@@ -46,7 +48,7 @@ LAYERS = {
     "benchmarks": 13,      # programs on top of everything; nothing imports them
 }
 #: the processes share only what lies below them
-PROCESSES = {"agent", "world", "supervisor"}
+PROCESSES = {"agent", "world", "supervisor", "turtlebot"}
 #: the pure model: no I/O, no wire, no process
 MODEL = {"plant", "faults", "control", "scenarios", "analysis"}
 #: about 400 lines: past this a module holds more than one job

@@ -1,0 +1,83 @@
+"""The ROS 2 side of a local swarm (``flexform up --plant ros2``): the agents' flags,
+and, with ``--test-robots``, the children that stand in for the robots.
+
+With real robots the agents reach them at ``connect`` (a robot's rmw_zenohd, or
+a router that bridges several). With test robots the launcher starts one bare
+zenoh router standing in for rmw_zenohd on a free loopback port, and one
+``flexform turtlebot`` per robot, each a peer of that router at its scenario
+start pose; the agents reach them through it. The data plane between the
+agents stays on flexform's own router either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flexform.ros2.options import default_namespace
+from flexform.ros2.participant import DEFAULT_ROS_ENDPOINT
+from flexform.scenarios import Scenario
+
+#: the children's names (robot ids cannot hold a ':')
+ROUTER = "ros:router"
+ROBOT_PREFIX = "ros:"
+
+
+@dataclass(frozen=True)
+class RosSide:
+    """Where the agents find their robots and, with ``test_robots``, how the
+    stand-ins behave (odometry noise as a multiple of the defaults, loss shares)."""
+
+    connect: str = DEFAULT_ROS_ENDPOINT
+    domain: int = 0
+    attachment: str = "new"
+    cmd_type: str = "TwistStamped"
+    test_robots: bool = False
+    noise: float = 1.0
+    odom_loss: float = 0.0
+    cmd_loss: float = 0.0
+    odom_timeout: float | None = None  #: the agents' safe stop (None: theirs)
+
+    def namespaces(self, scenario: Scenario) -> dict[str, str]:
+        """Each robot's ROS namespace (``/robot<id>`` until the scenario names one)."""
+        try:
+            return {rid: default_namespace(rid) for rid in scenario.robot_ids}
+        except ValueError as err:
+            raise ValueError(f"{err} (a robot id must make a ROS name)") from None
+
+    def agent_args(self, scenario: Scenario, robot: str) -> list[str]:
+        args = ["--plant", "ros2", "--ros-connect", self.connect, "--ros-domain",
+                str(self.domain), "--ros-attachment", self.attachment, "--ros-cmd-type",
+                self.cmd_type, "--ros-namespace", self.namespaces(scenario)[robot]]
+        if self.odom_timeout is not None:
+            args += ["--ros-odom-timeout", repr(self.odom_timeout)]
+        return args
+
+    def children(self, scenario: Scenario) -> list[str]:
+        """The names of the ROS-side children to start, in order ([] for real robots)."""
+        if not self.test_robots:
+            return []
+        return [ROUTER, *(ROBOT_PREFIX + rid for rid in scenario.robot_ids)]
+
+    def child_args(self, scenario: Scenario, name: str) -> list[str]:
+        """``flexform`` arguments of a ROS-side child."""
+        if name == ROUTER:
+            return ["router", "--bare", "--listen", self.connect, "--swarm", "ros"]
+        rid = name.removeprefix(ROBOT_PREFIX)
+        index = scenario.robot_ids.index(rid)
+        x, y, theta = scenario.robots[index].start
+        args = ["turtlebot", "--namespace", self.namespaces(scenario)[rid],
+                f"--start={x!r},{y!r},{theta!r}", "--cmd-type", self.cmd_type,
+                "--ros-connect", self.connect, "--ros-domain", str(self.domain),
+                "--ros-attachment", self.attachment, "--noise", repr(self.noise),
+                "--odom-loss", repr(self.odom_loss), "--cmd-loss", repr(self.cmd_loss),
+                "--seed", str(scenario.seed * 1000 + index)]
+        limits = scenario.limits
+        if limits.v_max is not None:
+            args += ["--v-max", repr(limits.v_max)]
+        if limits.omega_max is not None:
+            args += ["--omega-max", repr(limits.omega_max)]
+        return args
+
+    @staticmethod
+    def log_name(name: str) -> str:
+        return "ros-router" if name == ROUTER else f"turtlebot-{name.removeprefix(ROBOT_PREFIX)}"

@@ -1,0 +1,1 @@
+"""``flexform turtlebot``: a ROS 2 robot base on the rmw_zenoh wire (tests, no robot)."""
