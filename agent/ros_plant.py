@@ -43,7 +43,7 @@ from flexform.ros2.participant import Participant, RosConfig
 from flexform.ros2.types import ODOMETRY, POSE_STAMPED, TWIST
 
 #: a robot whose pose has been silent this long is stopped [s]
-ODOM_TIMEOUT = 0.2
+ODOM_TIMEOUT = 0.25
 #: how long the agent waits for the robot's first pose before it gives up [s]
 FIRST_POSE_WAIT = 20.0
 

@@ -105,7 +105,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "rmw_zenoh (needs --time-mode realtime; ticks from the supervisor)")
     p.add_argument("--ros-odom-timeout", type=_positive, default=None, metavar="S",
                    help="with --plant ros2: stop the robot (zero twist) when its pose has not "
-                        "come for S seconds (default 0.2)")
+                        "come for S seconds (default 0.25)")
     add_ros_arguments(p)
     add_bus_arguments(p)
     p.set_defaults(func=from_args)

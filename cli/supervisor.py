@@ -12,6 +12,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from flexform.agent.plant import PLANTS
 from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import Node
 from flexform.bus.session import (
@@ -25,6 +26,7 @@ from flexform.cli.summary import summary
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario
+from flexform.supervisor.from_agents import AgentRecordedSupervisor
 from flexform.supervisor.process import Supervisor
 
 
@@ -37,6 +39,7 @@ class SupervisorConfig:
     out: Path | None = None  #: recording folder (None: nothing written)
     viewer: str = "none"  #: one of VIEWER_MODES
     time_mode: str = "lockstep"  #: the world's (the tick a live change lands at)
+    plant: str = "world"  #: "ros2": no world; record what the agents measure
 
 
 def main(config: SupervisorConfig) -> int:
@@ -45,7 +48,8 @@ def main(config: SupervisorConfig) -> int:
     node = Node(config.bus)
     result = None
     try:
-        sup = Supervisor(scenario, node, recorder=recorder, time_mode=config.time_mode)
+        kind = AgentRecordedSupervisor if config.plant == "ros2" else Supervisor
+        sup = kind(scenario, node, recorder=recorder, time_mode=config.time_mode)
         sup.start()
         try:
             sup.loop()
@@ -78,11 +82,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
     add_time_mode_argument(p)
+    p.add_argument("--plant", choices=PLANTS, default="world",
+                   help="ros2: the robots are ROS 2 robots (flexform clock keeps time, no "
+                        "world): record the poses and commands the agents report; implies "
+                        "--time-mode realtime")
     add_bus_arguments(p)
     p.set_defaults(func=from_args)
 
 
 def from_args(args: argparse.Namespace) -> int:
+    time_mode = "realtime" if args.plant == "ros2" else args.time_mode
     config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer,
-                              args.time_mode)
+                              time_mode, args.plant)
     return run_until_signal(lambda: main(config), 130)

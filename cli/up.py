@@ -125,9 +125,9 @@ def _ros_side(args: argparse.Namespace) -> RosSide | None:
         ros = ros_config_from_args(args)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    return RosSide(ros.connect[0], ros.domain, ros.attachment, args.ros_cmd_type,
+    return RosSide(args.ros_connect, ros.domain, ros.attachment, args.ros_cmd_type,
                    args.test_robots, odom_loss=args.test_odom_loss,
-                   cmd_loss=args.test_cmd_loss)
+                   cmd_loss=args.test_cmd_loss).resolved()
 
 
 def from_args(args: argparse.Namespace) -> int:
@@ -167,6 +167,11 @@ def _up(config: UpConfig, started: float) -> int:
           f"{'held' if held else 'not held'}; operate it with: flexform drive --connect "
           f"{endpoint} --swarm {config.swarm}{identity} (or flexform formation set NAME with "
           f"the same flags)", file=sys.stderr, flush=True)
+    if config.ros is not None:
+        robots = "test robots (flexform turtlebot) on" if config.ros.test_robots else "robots at"
+        print(f"flexform up: ROS 2 {robots} {config.ros.connect}, domain {config.ros.domain}; "
+              f"namespaces /robot<id>, cmd_vel {config.ros.cmd_type}", file=sys.stderr,
+              flush=True)
     result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
                        swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,
                        secure=config.secure, tls=config.tls, mesh=config.mesh,

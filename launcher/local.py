@@ -21,7 +21,6 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -295,8 +294,8 @@ def _run_swarm(scenario: Scenario, time_mode: str, out_dir: Path | None, quiet: 
     if secure:  # cryptography and the identities: only for a secure run
         from flexform.launcher.secure import prepare_run
         keydir = prepare_run(out, scenario, swarm, endpoint, tls)
-    if ros is not None and ros.test_robots:  # their stand-in router on a port of its own
-        ros = replace(ros, connect=f"tcp/127.0.0.1:{free_tcp_port()}")
+    if ros is not None:
+        ros = ros.resolved()  # the test robots' stand-in router: a free port unless given
     procs = LocalProcesses(scenario_file, endpoint, time_mode, out / "logs", swarm, keydir, mesh,
                            ros, scenario)
     progress = Progress(quiet)

@@ -11,8 +11,9 @@ agents stays on flexform's own router either way.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from flexform.bus.session import free_tcp_port
 from flexform.ros2.options import default_namespace
 from flexform.ros2.participant import DEFAULT_ROS_ENDPOINT
 from flexform.scenarios import Scenario
@@ -25,9 +26,11 @@ ROBOT_PREFIX = "ros:"
 @dataclass(frozen=True)
 class RosSide:
     """Where the agents find their robots and, with ``test_robots``, how the
-    stand-ins behave (odometry noise as a multiple of the defaults, loss shares)."""
+    stand-ins behave (odometry noise as a multiple of the defaults, loss shares).
+    ``connect``: the robots' router (None: rmw_zenohd's default for real robots, a
+    free loopback port for the test robots' stand-in, which listens there)."""
 
-    connect: str = DEFAULT_ROS_ENDPOINT
+    connect: str | None = None
     domain: int = 0
     attachment: str = "new"
     cmd_type: str = "TwistStamped"
@@ -37,6 +40,13 @@ class RosSide:
     cmd_loss: float = 0.0
     odom_timeout: float | None = None  #: the agents' safe stop (None: theirs)
 
+    def resolved(self) -> RosSide:
+        """This side with its endpoint chosen (see ``connect``)."""
+        if self.connect is not None:
+            return self
+        connect = f"tcp/127.0.0.1:{free_tcp_port()}" if self.test_robots else DEFAULT_ROS_ENDPOINT
+        return replace(self, connect=connect)
+
     def namespaces(self, scenario: Scenario) -> dict[str, str]:
         """Each robot's ROS namespace (``/robot<id>`` until the scenario names one)."""
         try:
@@ -45,6 +55,7 @@ class RosSide:
             raise ValueError(f"{err} (a robot id must make a ROS name)") from None
 
     def agent_args(self, scenario: Scenario, robot: str) -> list[str]:
+        assert self.connect is not None, "resolved() first"
         args = ["--plant", "ros2", "--ros-connect", self.connect, "--ros-domain",
                 str(self.domain), "--ros-attachment", self.attachment, "--ros-cmd-type",
                 self.cmd_type, "--ros-namespace", self.namespaces(scenario)[robot]]
@@ -60,6 +71,7 @@ class RosSide:
 
     def child_args(self, scenario: Scenario, name: str) -> list[str]:
         """``flexform`` arguments of a ROS-side child."""
+        assert self.connect is not None, "resolved() first"
         if name == ROUTER:
             return ["router", "--bare", "--listen", self.connect, "--swarm", "ros"]
         rid = name.removeprefix(ROBOT_PREFIX)

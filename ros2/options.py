@@ -81,8 +81,9 @@ def add_ros_arguments(parser: argparse.ArgumentParser, *, robot_names: bool = Tr
     --ros-pose-topic``."""
     group = parser.add_argument_group("ROS 2 (rmw_zenoh)")
     group.add_argument(
-        "--ros-connect", default=DEFAULT_ROS_ENDPOINT, metavar="ENDPOINT",
-        help=f"the robot's zenoh router, rmw_zenohd (default {DEFAULT_ROS_ENDPOINT})")
+        "--ros-connect", default=None, metavar="ENDPOINT",
+        help=f"the robot's zenoh router, rmw_zenohd (default {DEFAULT_ROS_ENDPOINT}; with "
+             "flexform up --test-robots: where their stand-in listens, default a free port)")
     group.add_argument(
         "--ros-domain", type=_domain, default=None, metavar="N",
         help=f"ROS domain id (default: {ENV_DOMAIN}, else 0)")
@@ -107,7 +108,8 @@ def add_ros_arguments(parser: argparse.ArgumentParser, *, robot_names: bool = Tr
 
 def ros_config_from_args(args: argparse.Namespace) -> RosConfig:
     domain = args.ros_domain if args.ros_domain is not None else domain_from_env()
-    return RosConfig(connect=(args.ros_connect,), domain=domain, attachment=args.ros_attachment)
+    return RosConfig(connect=(args.ros_connect or DEFAULT_ROS_ENDPOINT,), domain=domain,
+                     attachment=args.ros_attachment)
 
 
 def robot_link_from_args(args: argparse.Namespace, robot: str) -> RobotLink:

@@ -1,7 +1,9 @@
 """The test robot's body: a differential-drive base as its ROS driver presents it.
 
-It holds the newest ``cmd_vel`` (limited to the base's speeds), stops when none
-has come for ``cmd_timeout`` (ros2_control's diff_drive_controller: 0.5 s by
+It holds the newest ``cmd_vel``, truncated to the base's command resolution (a
+TurtleBot3's node writes ``int32(v * 100)`` and ``int32(ω * 100)`` to its OpenCR
+board: 0.01 m/s, 0.01 rad/s) and limited to its speeds, stops when none has
+come for ``cmd_timeout`` (ros2_control's diff_drive_controller: 0.5 s by
 default), and integrates two poses with the exact unicycle step of
 plant/kinematics.py between events (zero-order hold, so the result does not
 depend on how often it is asked):
@@ -51,11 +53,13 @@ class Base:
     def __init__(self, start: tuple[float, float, float], now: float, *,
                  v_max: float | None = None, omega_max: float | None = None,
                  cmd_timeout: float = 0.5, noise: OdomNoise = OdomNoise(),
-                 seed: int = 0) -> None:
+                 quantum: float = 0.01, seed: int = 0) -> None:
         self.v_max, self.omega_max, self.cmd_timeout = v_max, omega_max, cmd_timeout
+        self.quantum = quantum
         self.noise = noise
         self.rng = np.random.default_rng(seed)
-        self.scale_s, self.scale_theta = 1.0 + noise.scale * self.rng.standard_normal(2)
+        self.scale_s, self.scale_theta = (1.0 + noise.scale * float(z)
+                                          for z in self.rng.standard_normal(2))
         self.truth = tuple(float(c) for c in start)
         self.odom = (0.0, 0.0, 0.0)
         self.v = self.omega = 0.0  # the command being executed
@@ -68,6 +72,9 @@ class Base:
         """A ``cmd_vel`` arrived at ``now``: run the old one until then, then this."""
         with self._lock:
             self._advance(now)
+            if self.quantum > 0:  # static_cast<int32_t>(v * 100): truncation toward zero
+                per = 1.0 / self.quantum
+                v, omega = math.trunc(v * per) / per, math.trunc(omega * per) / per
             v, omega = clip_command(float(v), float(omega), self.v_max, self.omega_max)
             self.v, self.omega, self.heard = v, omega, now
             self.commands += 1
@@ -101,7 +108,8 @@ class Base:
         self.truth = unicycle_step(*self.truth, v, omega, h)
         # the encoders' view: scale errors, and a random walk over the wheels' travel
         travel = (abs(v) + HALF_TRACK * abs(omega)) * h
-        walk_s, walk_theta = self.rng.standard_normal(2) * math.sqrt(travel)
+        root = math.sqrt(travel)
+        walk_s, walk_theta = (float(z) * root for z in self.rng.standard_normal(2))
         ds = v * h * self.scale_s + self.noise.walk_s * walk_s
         dtheta = omega * h * self.scale_theta + self.noise.walk_theta * walk_theta
         self.odom = unicycle_step(*self.odom, ds / h, dtheta / h, h)

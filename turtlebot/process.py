@@ -69,6 +69,7 @@ class TurtlebotConfig:
     omega_max: float | None = None  #: [rad/s]
     cmd_timeout: float = 0.5  #: [s]
     noise: float = 1.0  #: odometry noise, as a multiple of OdomNoise's defaults
+    quantum: float = 0.01  #: command resolution [m/s, rad/s] (a TurtleBot3's; 0: none)
     odom_loss: float = 0.0
     cmd_loss: float = 0.0
     seed: int = 0
@@ -83,7 +84,8 @@ class TestRobot:
         self.cfg, self.log = config, log
         self.base = Base(config.start, time.monotonic(), v_max=config.v_max,
                          omega_max=config.omega_max, cmd_timeout=config.cmd_timeout,
-                         noise=OdomNoise().scaled(config.noise), seed=config.seed)
+                         noise=OdomNoise().scaled(config.noise), quantum=config.quantum,
+                         seed=config.seed)
         self.rng = np.random.default_rng(config.seed + 1)
         self.wire = RosWire(load_typestore(), config.ros.attachment)
         self.muted = False
@@ -259,6 +261,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stop when no cmd_vel came for S s (default 0.5)")
     p.add_argument("--noise", type=float, default=1.0, metavar="F",
                    help="odometry error as a multiple of the defaults (0: perfect)")
+    p.add_argument("--quantum", type=float, default=0.01, metavar="Q",
+                   help="command resolution: v and omega truncated to multiples of Q, as a "
+                        "TurtleBot3 does (default 0.01; 0: none)")
     p.add_argument("--odom-loss", type=_share, default=0.0, metavar="P",
                    help="drop this share of its odometry samples")
     p.add_argument("--cmd-loss", type=_share, default=0.0, metavar="P",
@@ -276,8 +281,8 @@ def from_args(args: argparse.Namespace) -> int:
     try:
         config = TurtlebotConfig(
             args.namespace, args.start, ros_config_from_args(args), args.cmd_type, args.rate,
-            args.v_max, args.omega_max, args.cmd_timeout, args.noise, args.odom_loss,
-            args.cmd_loss, args.seed, args.pose_topic, args.duration)
+            args.v_max, args.omega_max, args.cmd_timeout, args.noise, args.quantum,
+            args.odom_loss, args.cmd_loss, args.seed, args.pose_topic, args.duration)
         check_namespace(config.namespace)
         if config.pose_topic is not None:
             check_topic(config.pose_topic)

@@ -49,8 +49,17 @@ class RosWire:
         return z_serialize(values).to_bytes()
 
     def read_attachment(self, attachment: ZBytes | None) -> tuple[int, int, bytes] | None:
-        """(seq, stamp, gid) as zenoh-cpp's deserializer reads it; None if malformed."""
+        """(seq, stamp, gid) as zenoh-cpp's deserializer reads it; None if malformed.
+
+        Bytes of the other layout are refused before zenoh-ext reads them: it would
+        take a length from them, and allocating that aborts the process (what a real
+        rmw_zenoh node does on a foreign attachment); this robot counts them instead."""
         if attachment is None:
+            return None
+        raw = attachment.to_bytes()
+        if self.layout == "keyed" and not raw.startswith(b"\x0fsequence_number"):
+            return None
+        if self.layout != "keyed" and (len(raw) < 33 or raw[16] != 16):
             return None
         try:
             if self.layout == "keyed":
