@@ -8,11 +8,13 @@ size counted from the byte after the header; a string is a uint32 length that
 counts its NUL, the bytes and the NUL.
 
 Hand-written with ``struct`` for these fixed layouts rather than through a
-general serializer: a TwistStamped costs about 1.2 µs here against rosbags'
-21.7 µs, and the agent needs not import rosbags (0.66 s) at all. rosbags is the
-reference the bytes are tested against (tests/test_ros2_wire.py), and the test
-robot (flexform turtlebot) speaks through rosbags only, so a wrong byte here fails
-the integration tests too.
+general serializer, so that the agent's bytes and the test robot's (which speaks
+through rosbags only, flexform turtlebot) come from two independent writers and a
+wrong byte here fails the integration tests too; rosbags is the reference the bytes
+are tested against (tests/test_ros2_wire.py). It is also cheaper per message
+(benchmarks/bench_ros2.py: a TwistStamped 0.47 µs against rosbags' 4.5 µs to build
+and serialize it, an Odometry read 4.6 against 8.0 µs) and keeps rosbags out of
+the agent.
 """
 
 from __future__ import annotations
@@ -117,6 +119,12 @@ class _Reader:
             raise CdrError("a value is NaN or infinite")
         return values
 
+    def skip_doubles(self, n: int) -> None:
+        """Step over ``n`` doubles not read (a covariance)."""
+        self.pos += -(self.pos - HEADER_SIZE) % 8 + 8 * n
+        if self.pos > len(self.raw):
+            raise CdrError(f"payload ends at byte {len(self.raw)}, needs {self.pos}")
+
 
 def yaw_of(qx: float, qy: float, qz: float, qw: float) -> float:
     """The heading (rotation about z) of a unit quaternion [rad]; CdrError if the
@@ -132,9 +140,9 @@ def decode_odometry(raw: bytes) -> Odometry:
     r = _Reader(raw)
     stamp, frame, child = r.stamp_ns(), r.string(), r.string()
     px, py, _pz, qx, qy, qz, qw = r.doubles(7)
-    r.doubles(36)  # pose covariance
+    r.skip_doubles(36)  # pose covariance
     vx, _vy, _vz, _wx, _wy, wz = r.doubles(6)
-    r.doubles(36)  # twist covariance
+    r.skip_doubles(36)  # twist covariance
     return Odometry(stamp, frame, child, px, py, yaw_of(qx, qy, qz, qw), vx, wz)
 
 

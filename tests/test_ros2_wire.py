@@ -256,10 +256,10 @@ def test_bad_odometry_is_refused_with_a_cdr_error():
     for bad in (good[:-1], good[:30], b"\x00\x07\x00\x00" + good[4:], b""):
         with pytest.raises(CdrError):
             decode_odometry(bad)
-    nan = bytearray(good)
-    nan[-8:] = struct.pack("<d", math.nan)
+    nan = bytes(JAZZY.serialize_cdr(_odometry(math.nan, 2, 0.5, 0.1, 0.2, 5, "odom", "base"),
+                                    ODOMETRY.name))
     with pytest.raises(CdrError, match="NaN"):
-        decode_odometry(bytes(nan))
+        decode_odometry(nan)
     with pytest.raises(CdrError, match="quaternion"):
         decode_odometry(bytes(JAZZY.serialize_cdr(_odometry(0, 0, 0, 0, 0, 0, "o", "b"),
                                                   ODOMETRY.name)).replace(
