@@ -151,3 +151,19 @@ def test_no_robot_there_is_one_clear_error(tmp_path):
         with pytest.raises(RunFailedError, match=r"nothing on /robot9/odom .*domain 0"):
             plant.start()
         plant.participant.close()
+
+
+def test_a_motion_capture_pose_topic_replaces_the_odometry(tmp_path):
+    """The pose comes from the PoseStamped topic, in the scenario's frame: not from the
+    odometry mapped by the start pose (given wrong here on purpose)."""
+    bus = MemoryBus("p")
+    with ros_router(tmp_path) as ep, ros_robot(ep, tmp_path, "--start", "1,2,0.5",
+                                               "--pose-topic", "/mocap/robot1/pose"):
+        plant = RosPlant(bus.node(), "1", Counters(), RosConfig((ep,)),
+                         RobotLink("/robot1", pose_topic="/mocap/robot1/pose"),
+                         (0.0, 0.0, 0.0), log=False)
+        plant.start()
+        pose = _tick(plant, bus, 0)
+        assert math.dist(pose[2:4], START[:2]) < 1e-6 and abs(pose.theta - START[2]) < 1e-6
+        assert plant.counters()["pose_received"] > 0
+        plant.close()

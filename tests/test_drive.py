@@ -1,0 +1,93 @@
+"""The differential-drive base (plant/drive.py): each effect on its own, against the
+closed forms, and the float path equal to the array path bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexform.errors import FieldError
+from flexform.plant.drive import PlantModel, drive_step, start_state, wheel_targets
+from flexform.plant.kinematics import unicycle_step
+from flexform.xp import FLOAT
+
+DT = 0.01
+
+
+def _run(model: PlantModel, v: float, omega: float, ticks: int, start=(0.0, 0.0, 0.0)):
+    state = start_state(*(np.array([c]) for c in start))
+    lag = model.lag_factors(DT)
+    for _ in range(ticks):
+        state = drive_step(state, np.array([v]), np.array([omega]), DT, model, lag)
+    return state
+
+
+def test_an_ideal_base_drives_the_unicycle():
+    state = _run(PlantModel(model="diff-drive"), 0.3, 0.4, 200, (1.0, -1.0, 0.2))
+    x, y, theta = 1.0, -1.0, 0.2
+    for _ in range(200):
+        x, y, theta = unicycle_step(x, y, theta, 0.3, 0.4, DT)
+    assert float(state.x[0]) == pytest.approx(x, abs=1e-12)
+    assert float(state.theta[0]) == pytest.approx(theta, abs=1e-12)
+    assert float(state.odom_x[0]) == float(state.x[0])  # and knows where it is
+
+
+def test_saturation_keeps_the_turn_radius():
+    model = PlantModel(model="diff-drive", wheel_base=0.16, wheel_speed_max=0.22)
+    left, right = wheel_targets(np.array([0.5]), np.array([1.0]), model)
+    assert max(abs(left[0]), abs(right[0])) == pytest.approx(0.22)
+    v, omega = (left + right) / 2, (right - left) / 0.16
+    assert float(v[0] / omega[0]) == pytest.approx(0.5)  # radius v/ω kept
+    slow = wheel_targets(np.array([0.1]), np.array([0.2]), model)
+    assert float(slow[0][0]) == pytest.approx(0.1 - 0.016)  # within the limit: untouched
+
+
+def test_the_motor_lag_is_first_order():
+    tau, u = 0.2, 0.4
+    state = _run(PlantModel(model="diff-drive", motor_lag=tau), u, 0.0, 50)
+    t = 50 * DT
+    assert float(state.left[0]) == pytest.approx(u * (1 - math.exp(-t / tau)), rel=1e-12)
+    # distance = the integral of the wheel speed, exactly (the tick's mean is exact)
+    assert float(state.x[0]) == pytest.approx(u * (t - tau * (1 - math.exp(-t / tau))),
+                                              rel=1e-12)
+
+
+def test_slip_moves_the_robot_less_than_its_odometry_says():
+    state = _run(PlantModel(model="diff-drive", slip_left=0.1, slip_right=0.1), 0.2, 0.0, 100)
+    assert float(state.x[0]) == pytest.approx(0.9 * 0.2, rel=1e-12)
+    assert float(state.odom_x[0]) == pytest.approx(0.2, rel=1e-12)
+    uneven = _run(PlantModel(model="diff-drive", slip_left=0.1), 0.2, 0.0, 100)
+    assert float(uneven.theta[0]) > 0.0  # the left wheel loses more: it turns left
+    assert float(uneven.odom_theta[0]) == 0.0  # and the odometry does not know
+
+
+def test_odometry_with_a_wrong_calibration_drifts():
+    state = _run(PlantModel(model="diff-drive", odom_scale=1.02, odom_wheel_base=0.17),
+                 0.2, 0.5, 100)
+    assert float(state.odom_x[0]) != pytest.approx(float(state.x[0]), abs=1e-3)
+    assert float(state.odom_theta[0]) == pytest.approx(0.5 * 1.02 * 0.16 / 0.17, rel=1e-12)
+
+
+def test_the_float_path_equals_the_array_path_bit_for_bit():
+    model = PlantModel(model="diff-drive", wheel_speed_max=0.3, motor_lag=0.1,
+                       slip_left=0.02, slip_right=0.05, odom_scale=1.01, odom_wheel_base=0.17)
+    lag = model.lag_factors(DT)
+    rng = np.random.default_rng(5)
+    arrays = start_state(*(rng.uniform(-2, 2, 64) for _ in range(3)))
+    floats = [start_state(*(float(a[i]) for a in arrays[:3])) for i in range(64)]
+    for _ in range(30):
+        v, omega = rng.uniform(-0.5, 0.5, 64), rng.uniform(-2, 2, 64)
+        arrays = drive_step(arrays, v, omega, DT, model, lag)
+        floats = [drive_step(s, float(v[i]), float(omega[i]), DT, model, lag, FLOAT)
+                  for i, s in enumerate(floats)]
+    for field in range(8):
+        assert [s[field] for s in floats] == arrays[field].tolist(), arrays._fields[field]
+
+
+def test_diff_drive_keys_with_the_unicycle_are_refused():
+    with pytest.raises(FieldError, match="motor_lag: belongs to model"):
+        PlantModel(motor_lag=0.1)
+    with pytest.raises(FieldError, match="wheel_base"):
+        PlantModel(model="diff-drive", wheel_base=0.0)
