@@ -38,9 +38,17 @@ from flexform.ros2.cdr import (
     encode_twist,
     encode_twist_stamped,
 )
+from flexform.ros2.graph import SUBSCRIPTION, qualify
 from flexform.ros2.options import RobotLink
 from flexform.ros2.participant import Participant, RosConfig
-from flexform.ros2.types import ODOMETRY, POSE_STAMPED, TWIST
+from flexform.ros2.types import (
+    COMMAND_TYPES,
+    ODOMETRY,
+    POSE_STAMPED,
+    TWIST,
+    TWIST_STAMPED,
+    RosType,
+)
 
 #: a robot whose pose has been silent this long is stopped [s]
 ODOM_TIMEOUT = 0.25
@@ -94,11 +102,27 @@ class RosPlant:
         self.node.listen("clock", self.node.keys.clock())  # first: the ticks
         link = self.link
         self.participant = p = Participant(self.ros, link.namespace, link.node)
-        self.cmd = p.publisher(link.cmd_topic, link.command_type)
         self.odom_sub = p.subscription(link.odom_topic, ODOMETRY, self._on_odom)
         self.pose_sub = (p.subscription(link.pose_topic, POSE_STAMPED, self._on_pose)
                          if link.pose_topic else None)
         self._await_first_pose()
+        self.command_type = link.command_type or self._robots_command_type()
+        self.cmd = p.publisher(link.cmd_topic, self.command_type)
+
+    def _robots_command_type(self) -> RosType:
+        """What the robot's own ``cmd_vel`` subscription takes, from its graph; a Jazzy
+        TurtleBot3's TwistStamped when the graph shows none or both."""
+        assert self.participant is not None
+        names = self.participant.endpoint_types(SUBSCRIPTION, self.link.cmd_topic)
+        known = [t for t in COMMAND_TYPES.values() if t.dds_name in names]
+        topic = qualify(self.link.namespace, self.link.cmd_topic)
+        if len(known) == 1:
+            self._say(f"{topic} takes {known[0].name} (its subscription in the ROS graph)")
+            return known[0]
+        why = "no subscription" if not known else "subscriptions of both types"
+        self._say(f"{why} on {topic} in the ROS graph: sending {TWIST_STAMPED.name} (a Jazzy "
+                  "TurtleBot3's); --ros-cmd-type Twist for a base that takes Twist")
+        return TWIST_STAMPED
 
     def _await_first_pose(self) -> None:
         deadline = time.monotonic() + self.first_wait
@@ -198,7 +222,7 @@ class RosPlant:
             self.stopped_since = None
 
     def _send(self, v: float, omega: float) -> None:
-        if self.link.command_type == TWIST:
+        if self.command_type == TWIST:
             payload = encode_twist(v, omega)
         else:
             payload = encode_twist_stamped(v, omega, time.time_ns(), self.link.frame_id)

@@ -120,6 +120,8 @@ def _ros_side(args: argparse.Namespace) -> RosSide | None:
     if args.time_mode == "lockstep":
         raise UsageError("ROS 2 robots run in real time: --plant ros2 needs --time-mode "
                          "realtime (the default with it)")
+    if args.secure:
+        raise UsageError("--secure covers the sim-world's keys only: not with --plant ros2")
     args.time_mode = "realtime"
     try:
         ros = ros_config_from_args(args)
@@ -170,7 +172,7 @@ def _up(config: UpConfig, started: float) -> int:
     if config.ros is not None:
         robots = "test robots (flexform turtlebot) on" if config.ros.test_robots else "robots at"
         print(f"flexform up: ROS 2 {robots} {config.ros.connect}, domain {config.ros.domain}; "
-              f"namespaces /robot<id>, cmd_vel {config.ros.cmd_type}", file=sys.stderr,
+              f"namespaces /robot<id>, cmd_vel type {config.ros.cmd_type}", file=sys.stderr,
               flush=True)
     result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
                        swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,

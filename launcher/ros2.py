@@ -33,7 +33,7 @@ class RosSide:
     connect: str | None = None
     domain: int = 0
     attachment: str = "new"
-    cmd_type: str = "TwistStamped"
+    cmd_type: str = "auto"  #: the agents' --ros-cmd-type
     test_robots: bool = False
     noise: float = 1.0
     odom_loss: float = 0.0
@@ -77,8 +77,9 @@ class RosSide:
         rid = name.removeprefix(ROBOT_PREFIX)
         index = scenario.robot_ids.index(rid)
         x, y, theta = scenario.robots[index].start
+        robot_type = "TwistStamped" if self.cmd_type == "auto" else self.cmd_type
         args = ["turtlebot", "--namespace", self.namespaces(scenario)[rid],
-                f"--start={x!r},{y!r},{theta!r}", "--cmd-type", self.cmd_type,
+                f"--start={x!r},{y!r},{theta!r}", "--cmd-type", robot_type,
                 "--ros-connect", self.connect, "--ros-domain", str(self.domain),
                 "--ros-attachment", self.attachment, "--noise", repr(self.noise),
                 "--odom-loss", repr(self.odom_loss), "--cmd-loss", repr(self.cmd_loss),

@@ -30,12 +30,13 @@ def default_namespace(robot: str) -> str:
 
 @dataclass(frozen=True)
 class RobotLink:
-    """One robot's ROS 2 names: where its body is, what its ``cmd_vel`` takes, and
-    where its pose comes from (``pose_topic``: a ``geometry_msgs/PoseStamped`` in the
-    scenario's frame, e.g. from motion capture; None: its odometry)."""
+    """One robot's ROS 2 names: where its body is, what its ``cmd_vel`` takes (None:
+    what the robot's own subscription says, read from its graph), and where its pose
+    comes from (``pose_topic``: a ``geometry_msgs/PoseStamped`` in the scenario's
+    frame, e.g. from motion capture; None: its odometry)."""
 
     namespace: str
-    command_type: RosType = COMMAND_TYPES["TwistStamped"]
+    command_type: RosType | None = None
     pose_topic: str | None = None
     odom_topic: str = "odom"
     cmd_topic: str = "cmd_vel"
@@ -93,9 +94,10 @@ def add_ros_arguments(parser: argparse.ArgumentParser, *, robot_names: bool = Tr
              "later, Kilted; default) or keyed (Jazzy 0.2.0-0.2.3)")
     if cmd_type:
         group.add_argument(
-            "--ros-cmd-type", choices=tuple(COMMAND_TYPES), default="TwistStamped",
-            help="the message type of the robots' cmd_vel: TwistStamped (a Jazzy TurtleBot3; "
-                 "default) or Twist")
+            "--ros-cmd-type", choices=("auto", *COMMAND_TYPES), default="auto",
+            help="the message type of the robots' cmd_vel: auto (default: the type of the "
+                 "robot's own cmd_vel subscription in its ROS graph, else TwistStamped), "
+                 "TwistStamped (a Jazzy TurtleBot3) or Twist")
     if robot_names:
         group.add_argument(
             "--ros-namespace", type=_namespace, default=None, metavar="NS",
@@ -114,4 +116,4 @@ def ros_config_from_args(args: argparse.Namespace) -> RosConfig:
 
 def robot_link_from_args(args: argparse.Namespace, robot: str) -> RobotLink:
     namespace = args.ros_namespace or default_namespace(robot)
-    return RobotLink(namespace, COMMAND_TYPES[args.ros_cmd_type], args.ros_pose_topic)
+    return RobotLink(namespace, COMMAND_TYPES.get(args.ros_cmd_type), args.ros_pose_topic)

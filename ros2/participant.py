@@ -35,6 +35,7 @@ from flexform.ros2.attachment import (
     encode_attachment,
 )
 from flexform.ros2.graph import (
+    ADMIN_SPACE,
     PUBLISHER,
     RELIABLE,
     SUBSCRIPTION,
@@ -43,6 +44,7 @@ from flexform.ros2.graph import (
     check_node_name,
     endpoint_token,
     gid_of,
+    mangle,
     node_token,
     qualify,
     topic_key,
@@ -190,6 +192,18 @@ class Participant:
                                   next(self._ids), on_sample)
             self._endpoints.append(sub)
         return sub
+
+    def endpoint_types(self, kind: str, topic: str, timeout: float = 2.0) -> set[str]:
+        """The DDS type names of the ``kind`` (``MP``, ``MS``) endpoints on ``topic``
+        that the graph's liveliness tokens show (e.g. the robot's own ``cmd_vel``
+        subscription: which of Twist and TwistStamped it takes)."""
+        fq = qualify(self.namespace, topic)
+        pattern = f"{ADMIN_SPACE}/{self.domain}/*/*/*/{kind}/*/*/*/{mangle(fq)}/*/*/*"
+        found = set()
+        for reply in self.session.liveliness().get(pattern, timeout=timeout):
+            if reply.ok is not None:
+                found.add(str(reply.ok.key_expr).split("/")[10])
+        return found
 
     def close(self) -> None:
         for endpoint in reversed(self._endpoints):

@@ -30,7 +30,7 @@ DT = 0.01
 def _plant(endpoint: str, bus: MemoryBus, attachment: str = "new",
            cmd_type: str = "TwistStamped") -> RosPlant:
     return RosPlant(bus.node(), "1", Counters(), RosConfig((endpoint,), 0, attachment),
-                    RobotLink("/robot1", COMMAND_TYPES[cmd_type]), START, log=False)
+                    RobotLink("/robot1", COMMAND_TYPES.get(cmd_type)), START, log=False)
 
 
 def _tick(plant: RosPlant, bus: MemoryBus, k: int):
@@ -112,15 +112,18 @@ def test_ticks_that_stop_stop_the_robot(tmp_path):
         plant.close()
 
 
-@pytest.mark.parametrize(("attachment", "cmd_type"), [("keyed", "Twist"),
-                                                      ("new", "Twist"),
-                                                      ("keyed", "TwistStamped")])
-def test_the_other_layouts_and_command_types(tmp_path, attachment, cmd_type):
+@pytest.mark.parametrize(("attachment", "cmd_type", "robot_takes"), [
+    ("keyed", "Twist", "Twist"), ("new", "Twist", "Twist"),
+    ("keyed", "TwistStamped", "TwistStamped"),
+    ("new", "auto", "Twist"), ("new", "auto", "TwistStamped")])
+def test_the_other_layouts_and_command_types(tmp_path, attachment, cmd_type, robot_takes):
+    """``auto``: the type the robot's own cmd_vel subscription shows in its graph."""
     bus = MemoryBus("p")
     with ros_router(tmp_path) as ep, ros_robot(ep, tmp_path, "--ros-attachment", attachment,
-                                               "--cmd-type", cmd_type) as robot:
+                                               "--cmd-type", robot_takes) as robot:
         plant = _plant(ep, bus, attachment, cmd_type)
         plant.start()
+        assert plant.command_type == COMMAND_TYPES[robot_takes]
         pose = _drive(plant, bus, range(0, 100), 0.2, 0.0)
         assert math.dist(pose[2:4], START[:2]) > 0.1
         plant.close()

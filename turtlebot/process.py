@@ -248,7 +248,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--namespace", default="/robot1", metavar="NS",
                    help="its ROS namespace (default /robot1)")
     p.add_argument("--start", type=_pose, default=(0.0, 0.0, 0.0), metavar="X,Y,THETA",
-                   help="its true start pose in the scenario's frame (default 0,0,0)")
+                   help="its true start pose in the scenario's frame (default 0,0,0; a "
+                        "negative x as --start=-1,2,0)")
     p.add_argument("--cmd-type", choices=tuple(COMMAND_TYPES), default="TwistStamped",
                    help="what its cmd_vel takes (default TwistStamped, a Jazzy TurtleBot3)")
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
