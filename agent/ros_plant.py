@@ -29,6 +29,7 @@ from flexform.agent.plant import TickPose
 from flexform.bus.codec import ClockMsg, Counters, try_decode
 from flexform.bus.node import BusNode, Inbound
 from flexform.bus.outbound import cmd_msg
+from flexform.bus.session import BusError
 from flexform.errors import RunFailedError
 from flexform.ros2.attachment import Attachment
 from flexform.ros2.cdr import (
@@ -101,7 +102,12 @@ class RosPlant:
     def start(self) -> None:
         self.node.listen("clock", self.node.keys.clock())  # first: the ticks
         link = self.link
-        self.participant = p = Participant(self.ros, link.namespace, link.node)
+        try:
+            self.participant = p = Participant(self.ros, link.namespace, link.node)
+        except BusError as err:
+            raise RunFailedError(
+                f"robot {self.robot}: its ROS 2 router at {', '.join(self.ros.connect)} cannot "
+                f"be reached: is rmw_zenohd running there, the endpoint right? ({err})") from None
         self.odom_sub = p.subscription(link.odom_topic, ODOMETRY, self._on_odom)
         self.pose_sub = (p.subscription(link.pose_topic, POSE_STAMPED, self._on_pose)
                          if link.pose_topic else None)
