@@ -36,7 +36,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from flexform.errors import FieldError
-from flexform.plant.kinematics import unicycle_step
+from flexform.plant.kinematics import clip_command, unicycle_step
 from flexform.schema import Record, number
 
 MODELS = ("unicycle", "diff-drive")
@@ -133,3 +133,38 @@ def drive_step(state: DriveState, v: np.ndarray, omega: np.ndarray, dt: float,
                                    0.5 * k * (mean_left + mean_right),
                                    k * (mean_right - mean_left) / base, dt, xp)
     return DriveState(x, y, theta, end_left, end_right, ox, oy, otheta)
+
+
+class LagFeedforward:
+    """The motor lag's compensation, on the agent's side (``[control] compensate_lag``).
+
+    The agent keeps a model of its wheels (it knows what it commanded and the lag τ)
+    and sends, each tick, the command whose wheel speeds *average* over the tick what
+    the law asked for: from ``mean = u + (w - u) c`` (the module's step 3),
+    ``u = (target - w c) / (1 - c)``, saturated as the base will saturate it. Then its
+    model moves as the wheels do, ``w <- u + (w - u) a``. While nothing else limits
+    the command, the wheels' mean is the law's, so the lag is gone from the loop;
+    the price is the larger command at every change (a lead).
+
+    Holds (left, right) estimates of one robot (floats) or of a batch (arrays).
+    """
+
+    def __init__(self, model: PlantModel, dt: float, like: np.ndarray | float = 0.0) -> None:
+        self.model = model
+        self.a, self.c = model.lag_factors(dt)
+        self.left = self.right = like * 0.0
+
+    def __call__(self, v, omega, v_max: float | None, omega_max: float | None, xp=np):
+        """The (v, ω) to send for the law's (v, ω), within ``[limits]`` as the world
+        applies them; updates the wheel model as if the base got it."""
+        left, right = wheel_targets(v, omega, self.model, xp)
+        if self.c > 0.0:
+            left = (left - self.left * self.c) / (1.0 - self.c)
+            right = (right - self.right * self.c) / (1.0 - self.c)
+        b = self.model.wheel_base
+        v_out, omega_out = clip_command(0.5 * (left + right), (right - left) / b, v_max,
+                                        omega_max)
+        left, right = wheel_targets(v_out, omega_out, self.model, xp)  # as the base sees it
+        self.left = left + (self.left - left) * self.a
+        self.right = right + (self.right - right) * self.a
+        return v_out, omega_out

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from flexform.errors import FieldError
-from flexform.plant.drive import PlantModel, drive_step, start_state, wheel_targets
+from flexform.plant.drive import (
+    LagFeedforward,
+    PlantModel,
+    drive_step,
+    start_state,
+    wheel_targets,
+)
 from flexform.plant.kinematics import unicycle_step
 from flexform.xp import FLOAT
 
@@ -91,3 +97,39 @@ def test_diff_drive_keys_with_the_unicycle_are_refused():
         PlantModel(motor_lag=0.1)
     with pytest.raises(FieldError, match="wheel_base"):
         PlantModel(model="diff-drive", wheel_base=0.0)
+
+
+def test_the_lag_feedforward_gives_the_wheels_the_laws_mean_speed():
+    """The base with the lag, driven by the compensated command, moves each tick as
+    the lag-free base driven by the law's command (while nothing saturates)."""
+    lagged = PlantModel(model="diff-drive", motor_lag=0.15)
+    ideal = PlantModel(model="diff-drive")
+    ff = LagFeedforward(lagged, DT, np.zeros(1))
+    a = start_state(*(np.zeros(1) for _ in range(3)))
+    b = a
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        v, omega = rng.uniform(-0.3, 0.3, 1), rng.uniform(-1, 1, 1)
+        a = drive_step(a, *ff(v, omega, None, None), DT, lagged, lagged.lag_factors(DT))
+        b = drive_step(b, v, omega, DT, ideal, ideal.lag_factors(DT))
+    assert float(a.x[0]) == pytest.approx(float(b.x[0]), abs=1e-9)
+    assert float(a.theta[0]) == pytest.approx(float(b.theta[0]), abs=1e-9)
+    uncompensated = start_state(*(np.zeros(1) for _ in range(3)))
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        v, omega = rng.uniform(-0.3, 0.3, 1), rng.uniform(-1, 1, 1)
+        uncompensated = drive_step(uncompensated, v, omega, DT, lagged, lagged.lag_factors(DT))
+    assert abs(float(uncompensated.x[0] - b.x[0])) > 1e-3  # the lag alone does show
+
+
+def test_the_feedforward_on_floats_equals_it_on_arrays():
+    model = PlantModel(model="diff-drive", motor_lag=0.1, wheel_speed_max=0.25)
+    arrays, floats = LagFeedforward(model, DT, np.zeros(8)), [LagFeedforward(model, DT)
+                                                               for _ in range(8)]
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        v, omega = rng.uniform(-0.3, 0.3, 8), rng.uniform(-2, 2, 8)
+        out = arrays(v, omega, 0.3, 2.0)
+        each = [f(float(v[i]), float(omega[i]), 0.3, 2.0, FLOAT) for i, f in enumerate(floats)]
+        assert [e[0] for e in each] == out[0].tolist()
+        assert [e[1] for e in each] == out[1].tolist()
