@@ -26,6 +26,8 @@ Per tick of length dt, with the command held (zero-order hold):
    own calibration (``odom_scale``: a wheel radius off; ``odom_wheel_base``: the
    base width it assumes), from the robot's start pose: this is the pose the
    agent receives. The truth (what the robot really did) is kept for the metrics.
+   ``fix_every``: every so many seconds an absolute fix (a marker, a motion-capture
+   sample, a GPS fix) puts the odometry back on the truth (:func:`localize`).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class PlantModel(Record, frozen=True):
     slip_right: Share = 0.0
     odom_scale: number(0.5, 2.0) = 1.0  #: odometry distance per rim distance
     odom_wheel_base: Length | None = None  #: the base width odometry assumes (None: true)
+    fix_every: number(0.0, 1e6, " s", above=True) | None = None  #: absolute fixes [s]
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -80,6 +83,11 @@ class PlantModel(Record, frozen=True):
             return 0.0, 0.0
         a = math.exp(-dt / self.motor_lag)
         return a, self.motor_lag / dt * (1.0 - a)
+
+
+    def fix_ticks(self, dt: float) -> int | None:
+        """Ticks between two absolute fixes (None: odometry alone)."""
+        return None if self.fix_every is None else max(round(self.fix_every / dt), 1)
 
 
 class DriveState(NamedTuple):
@@ -133,6 +141,14 @@ def drive_step(state: DriveState, v: np.ndarray, omega: np.ndarray, dt: float,
                                    0.5 * k * (mean_left + mean_right),
                                    k * (mean_right - mean_left) / base, dt, xp)
     return DriveState(x, y, theta, end_left, end_right, ox, oy, otheta)
+
+
+def localize(state: DriveState, tick: int, fix_ticks: int | None) -> DriveState:
+    """After tick ``tick``'s step: at every ``fix_ticks``-th tick an absolute fix puts
+    the odometry back on the truth."""
+    if fix_ticks is None or (tick + 1) % fix_ticks:
+        return state
+    return state._replace(odom_x=state.x, odom_y=state.y, odom_theta=state.theta)
 
 
 class LagFeedforward:

@@ -13,6 +13,7 @@ from flexform.plant.drive import (
     LagFeedforward,
     PlantModel,
     drive_step,
+    localize,
     start_state,
     wheel_targets,
 )
@@ -133,3 +134,17 @@ def test_the_feedforward_on_floats_equals_it_on_arrays():
         each = [f(float(v[i]), float(omega[i]), 0.3, 2.0, FLOAT) for i, f in enumerate(floats)]
         assert [e[0] for e in each] == out[0].tolist()
         assert [e[1] for e in each] == out[1].tolist()
+
+
+def test_an_absolute_fix_puts_the_odometry_back_on_the_truth():
+    model = PlantModel(model="diff-drive", slip_left=0.05, fix_every=0.5)
+    fix = model.fix_ticks(DT)
+    state = start_state(*(np.zeros(1) for _ in range(3)))
+    for k in range(60):
+        state = localize(drive_step(state, np.array([0.3]), np.array([0.0]), DT, model,
+                                    (0.0, 0.0)), k, fix)
+        if k == 48:
+            assert float(state.odom_x[0]) != float(state.x[0])  # drifted in between
+    assert fix == 50 and float(state.odom_theta[0]) != float(state.theta[0])
+    state = localize(state, 99, fix)
+    assert (state.odom_x, state.odom_y, state.odom_theta) == (state.x, state.y, state.theta)
