@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"238 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"272 arrays written"], False),
     "bench_ros2": ([], [r"^TwistStamped write +[\d.]+ +[\d.]+ +[\d.]+x  True",
                         r"^Odometry read .*True", r"^attachment write .*True",
                         r"import \+ typestore: [\d.]+ s"], False),
