@@ -39,8 +39,10 @@ from flexform.control.hierarchy import Role, hop_arrays, max_depth, roles_withou
 from flexform.control.uplink import Uplink
 from flexform.faults.links import LinkFault, LinkModel, link_keys
 from flexform.ids import REF_ID
+from flexform.plant.drive import LagFeedforward
 from flexform.scenarios import Scenario, ScenarioError, check_start_plan, parse_phase
 from flexform.scenarios.live import with_live_phase
+from flexform.xp import FLOAT
 
 #: how long a lockstep agent waits for a message the link model says is due [s]
 LOCKSTEP_WAIT = 2.0
@@ -92,6 +94,8 @@ class Agent:
         self.joined = False
         self.latency_sum, self.latency_n = 0.0, 0  # wall time from send to use [s]
         self.running = True
+        self.feedforward = (LagFeedforward(scenario.plant, scenario.dt)
+                            if scenario.control.compensate_lag else None)
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "data": self._on_data, self.plant.tick_tag: self._on_tick_item,
             "alive": self._on_alive,
@@ -316,6 +320,10 @@ class Agent:
     def _act(self, k: int) -> None:
         p = self.pose
         target, tr = command(self.uplink, k, self.sc.control, p.x, p.y, p.theta, self.sc.gains)
+        if self.feedforward is not None:  # the motor lag's, as the engine applies it
+            lim = self.sc.limits
+            v, omega = self.feedforward(tr.v, tr.omega, lim.v_max, lim.omega_max, FLOAT)
+            tr = tr._replace(v=v, omega=omega)
         now = time.time()
         # the command first: the world waits for it; the state is for the next tick.
         # The checked constructors make NaN/inf 0 and clip to the codec's bounds

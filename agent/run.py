@@ -22,10 +22,8 @@ from flexform.bus.session import (
 )
 from flexform.errors import UsageError
 from flexform.ros2.options import (
-    RobotLink,
     add_ros_arguments,
-    default_namespace,
-    robot_link_from_args,
+    robot_link,
     ros_config_from_args,
 )
 from flexform.ros2.participant import RosConfig
@@ -43,7 +41,9 @@ class AgentConfig:
     seed: int | None = None  #: None: the scenario's
     plant: str = "world"  #: one of agent/plant.py's PLANTS
     ros: RosConfig | None = None  #: with plant "ros2": the ROS side
-    link: RobotLink | None = None  #: with plant "ros2": the robot's ROS names
+    #: with plant "ros2": the robot's ROS names given as flags (namespace, cmd_vel type,
+    #: pose topic), None each: the scenario's ``[[robots]] ros``
+    names: tuple[str | None, str | None, str | None] = (None, None, None)
     odom_timeout: float | None = None  #: with plant "ros2": the safe stop's [s]
 
 
@@ -52,9 +52,14 @@ def plant_factory(config: AgentConfig, scenario: Scenario) -> PlantFactory:
     if config.plant == "world":
         return WorldPlant
     from flexform.agent.ros_plant import ODOM_TIMEOUT, RosPlant
-    start = next(r.start for r in scenario.robots if r.id == config.robot)
-    ros, link = config.ros or RosConfig(), config.link or RobotLink(
-        default_namespace(config.robot))
+    robot = next(r for r in scenario.robots if r.id == config.robot)
+    namespace, cmd_type, pose_topic = config.names
+    ros, start = config.ros or RosConfig(), robot.start
+    try:
+        link = robot_link(config.robot, namespace or robot.ros.namespace,
+                          cmd_type or robot.ros.cmd_type, pose_topic or robot.ros.pose_topic)
+    except ValueError as err:
+        raise UsageError(f"robot {config.robot}: {err}") from None
     timeout = config.odom_timeout or ODOM_TIMEOUT
     return lambda node, robot, counters: RosPlant(node, robot, counters, ros, link, start,
                                                   odom_timeout=timeout)
@@ -112,15 +117,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def from_args(args: argparse.Namespace) -> int:
-    ros = link = None
+    ros = None
     if args.plant == "ros2":
         if args.time_mode != "realtime":
             raise UsageError("a ROS 2 robot runs in real time: --plant ros2 needs "
                              "--time-mode realtime")
         try:
-            ros, link = ros_config_from_args(args), robot_link_from_args(args, args.robot)
+            ros = ros_config_from_args(args)
         except ValueError as err:
             raise UsageError(str(err)) from None
+    names = (args.ros_namespace, args.ros_cmd_type, args.ros_pose_topic)
     config = AgentConfig(args.scenario, args.robot, bus_config_from_args(args), args.time_mode,
-                         args.seed, args.plant, ros, link, args.ros_odom_timeout)
+                         args.seed, args.plant, ros, names, args.ros_odom_timeout)
     return run_until_signal(lambda: main(config))

@@ -172,7 +172,8 @@ def _up(config: UpConfig, started: float) -> int:
     if config.ros is not None:
         robots = "test robots (flexform turtlebot) on" if config.ros.test_robots else "robots at"
         print(f"flexform up: ROS 2 {robots} {config.ros.connect}, domain {config.ros.domain}; "
-              f"namespaces /robot<id>, cmd_vel type {config.ros.cmd_type}", file=sys.stderr,
+              f"namespaces and cmd_vel types: the scenario's [[robots]] ros, else /robot<id> "
+              f"and {config.ros.cmd_type or 'auto'}", file=sys.stderr,
               flush=True)
     result = run_swarm(scenario, config.time_mode, config.out, config.quiet,
                        swarm=config.swarm, viewer=config.viewer, endpoint=endpoint,

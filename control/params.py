@@ -91,6 +91,9 @@ class Control(Record, frozen=True):
     predict: bool = True  #: move upstream data forward over its age (delay compensation)
     column: Literal[COLUMN_MODES] = "paper"  #: one of COLUMN_MODES
     law: Literal[LAWS] = "vector-field"  #: one of LAWS
+    #: send the command that makes the motor-lagged wheels average the law's speeds
+    #: (plant/drive.py's LagFeedforward; needs [plant] model = "diff-drive")
+    compensate_lag: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()

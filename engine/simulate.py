@@ -31,6 +31,7 @@ from flexform.faults.links import LinkModel, link_keys
 from flexform.faults.process import process_schedule
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
+from flexform.plant.drive import Bodies, LagFeedforward
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario
 from flexform.scenarios.reference import build_reference
@@ -143,6 +144,12 @@ class _Engine:
         self.silent_ticks = np.zeros(N, dtype=np.int64)
         self.links: _Links | None = None
         self.trial_rows = np.arange(B)[:, None]
+        # a diff-drive base (plant/drive.py): the agents measure odometry, the truth
+        # is recorded; None: the paper's unicycle, whose pose the agents know
+        plant, dt = self.sc.plant, self.sc.dt
+        self.bodies = Bodies(plant, dt, self.x, self.y, self.theta) if plant.diff_drive else None
+        self.feedforward = (LagFeedforward(plant, dt, self.x) if self.sc.control.compensate_lag
+                            else None)
 
     def links_at(self, k: int) -> _Links:
         key = (self.sc.phase_at(k * self.sc.dt), self.procs.lost_at(k, self.sc.robot_ids))
@@ -169,13 +176,30 @@ class _Engine:
                                forget=True)
         running = True if self.all_running[k] else self.procs.running[k]
         self._deliver(k, links, running)
-        target, tracking = command(self.uplink, k, self.sc.control, self.x, self.y, self.theta,
-                                   self.sc.gains, running)
+        pose = (self.x, self.y, self.theta) if self.bodies is None else self.bodies.measured()
+        target, tracking = command(self.uplink, k, self.sc.control, *pose, self.sc.gains,
+                                   running)
+        if self.feedforward is not None:
+            tracking = self._compensate(k, tracking)
         self._command(tracking, running)
         self._record(k, target, tracking, running)
-        self._publish(k, target, running)
-        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, *self.cmd,
-                                                   self.sc.dt)
+        self._publish(k, target, running, pose)
+        if self.bodies is None:
+            self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, *self.cmd,
+                                                       self.sc.dt)
+        else:
+            self.x, self.y, self.theta = self.bodies.step(self.x, self.y, self.theta, *self.cmd)
+            self.bodies.settle(k, self.x, self.y, self.theta)
+
+    def _compensate(self, k: int, tracking):
+        """The motor lag's feed-forward, as each agent applies it to its command; a
+        restarted agent's wheel model starts from rest, as a new process's does."""
+        ff, lim = self.feedforward, self.sc.limits
+        if self.any_fresh[k]:
+            ff.left = np.where(self.procs.fresh[k], 0.0, ff.left)
+            ff.right = np.where(self.procs.fresh[k], 0.0, ff.right)
+        v, omega = ff(tracking.v, tracking.omega, lim.v_max, lim.omega_max)
+        return tracking._replace(v=v, omega=omega)
 
     def _switch_links(self, k: int, links: _Links) -> None:
         if self.links is not None and links is not self.links:
@@ -230,9 +254,11 @@ class _Engine:
                 block, data = self._rows[name]
                 data[:, k - row:k + 1] = block[:row + 1].T
 
-    def _publish(self, k: int, target: RefState, running: np.ndarray | bool) -> None:
+    def _publish(self, k: int, target: RefState, running: np.ndarray | bool,
+                 pose: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """What each robot sends downstream: its measured pose and its target's (v, ω)."""
         slot = self.outbox[k % self.horizon]
-        for i, value in enumerate((self.x, self.y, self.theta, target.v, target.omega)):
+        for i, value in enumerate((*pose, target.v, target.omega)):
             slot[i] = value
         self.sent[k % self.horizon, :self.N] = running
         self.sent[k % self.horizon, self.N] = True

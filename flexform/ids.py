@@ -92,3 +92,15 @@ RobotName = Annotated[str, Meta(pattern=NEW_ROBOT_ID_PATTERN, description=NEW_RO
 
 RobotRef = Annotated[str, Meta(description="a robot id", extra=ID)]
 """A robot named by its id; the format's rules check that the robot exists."""
+
+
+# --- ROS 2 names (rcl's validate_namespace, validate_node_name), for a robot's ROS side:
+# tokens of letters, digits and underscores that do not start with a digit
+_ROS_TOKEN = r"[A-Za-z_][A-Za-z0-9_]*"
+ROS_NAMESPACE_PATTERN = rf"\A(?:/|(?:/{_ROS_TOKEN})+)\Z"
+"""An absolute ROS 2 namespace: ``/``, ``/robot1``, ``/a/b``."""
+ROS_TOPIC_PATTERN = rf"\A/?{_ROS_TOKEN}(?:/{_ROS_TOKEN})*\Z"
+"""A ROS 2 topic name, relative (``odom``) or absolute (``/mocap/robot1/pose``)."""
+ROS_NODE_PATTERN = rf"\A{_ROS_TOKEN}\Z"
+"""A ROS 2 node name."""
+ROS_NAME_RULE = "letters, digits and _, each part not starting with a digit"

@@ -33,7 +33,7 @@ class RosSide:
     connect: str | None = None
     domain: int = 0
     attachment: str = "new"
-    cmd_type: str = "auto"  #: the agents' --ros-cmd-type
+    cmd_type: str | None = None  #: every agent's --ros-cmd-type (None: the scenario's)
     test_robots: bool = False
     noise: float = 1.0
     odom_loss: float = 0.0
@@ -48,17 +48,20 @@ class RosSide:
         return replace(self, connect=connect)
 
     def namespaces(self, scenario: Scenario) -> dict[str, str]:
-        """Each robot's ROS namespace (``/robot<id>`` until the scenario names one)."""
+        """Each robot's ROS namespace: the scenario's ``ros.namespace``, else ``/robot<id>``."""
         try:
-            return {rid: default_namespace(rid) for rid in scenario.robot_ids}
+            return {r.id: r.ros.namespace or default_namespace(r.id) for r in scenario.robots}
         except ValueError as err:
-            raise ValueError(f"{err} (a robot id must make a ROS name)") from None
+            raise ValueError(f"{err} (a robot id must make a ROS name, or give the robot "
+                             "a ros.namespace)") from None
 
     def agent_args(self, scenario: Scenario, robot: str) -> list[str]:
+        """The agent's flags (its names it reads from the scenario itself)."""
         assert self.connect is not None, "resolved() first"
         args = ["--plant", "ros2", "--ros-connect", self.connect, "--ros-domain",
-                str(self.domain), "--ros-attachment", self.attachment, "--ros-cmd-type",
-                self.cmd_type, "--ros-namespace", self.namespaces(scenario)[robot]]
+                str(self.domain), "--ros-attachment", self.attachment]
+        if self.cmd_type is not None:
+            args += ["--ros-cmd-type", self.cmd_type]
         if self.odom_timeout is not None:
             args += ["--ros-odom-timeout", repr(self.odom_timeout)]
         return args
@@ -76,14 +79,18 @@ class RosSide:
             return ["router", "--bare", "--listen", self.connect, "--swarm", "ros"]
         rid = name.removeprefix(ROBOT_PREFIX)
         index = scenario.robot_ids.index(rid)
-        x, y, theta = scenario.robots[index].start
-        robot_type = "TwistStamped" if self.cmd_type == "auto" else self.cmd_type
+        robot = scenario.robots[index]
+        x, y, theta = robot.start
+        wanted = self.cmd_type or robot.ros.cmd_type
+        robot_type = "TwistStamped" if wanted == "auto" else wanted
         args = ["turtlebot", "--namespace", self.namespaces(scenario)[rid],
                 f"--start={x!r},{y!r},{theta!r}", "--cmd-type", robot_type,
                 "--ros-connect", self.connect, "--ros-domain", str(self.domain),
                 "--ros-attachment", self.attachment, "--noise", repr(self.noise),
                 "--odom-loss", repr(self.odom_loss), "--cmd-loss", repr(self.cmd_loss),
                 "--seed", str(scenario.seed * 1000 + index)]
+        if robot.ros.pose_topic is not None:  # it stands in for the motion capture too
+            args += ["--pose-topic", robot.ros.pose_topic]
         limits = scenario.limits
         if limits.v_max is not None:
             args += ["--v-max", repr(limits.v_max)]

@@ -184,3 +184,30 @@ class LagFeedforward:
         self.left = left + (self.left - left) * self.a
         self.right = right + (self.right - right) * self.a
         return v_out, omega_out
+
+
+class Bodies:
+    """The diff-drive bases of a run between ticks, for the engine (arrays of (trials,
+    robots)) and the sim-world (robots,) alike: what the agents measure, and the step."""
+
+    def __init__(self, model: PlantModel, dt: float, x: np.ndarray, y: np.ndarray,
+                 theta: np.ndarray) -> None:
+        self.model, self.dt = model, dt
+        self.lag, self.fix = model.lag_factors(dt), model.fix_ticks(dt)
+        self.state = start_state(x, y, theta)
+
+    def measured(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The poses the agents receive: odometry (in the scenario's frame)."""
+        return self.state.odom_x, self.state.odom_y, self.state.odom_theta
+
+    def step(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray, v: np.ndarray,
+             omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The true poses after one tick from (x, y, θ) under (v, ω)."""
+        self.state = drive_step(self.state._replace(x=x, y=y, theta=theta), v, omega, self.dt,
+                                self.model, self.lag)
+        return self.state.x, self.state.y, self.state.theta
+
+    def settle(self, tick: int, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> None:
+        """The true poses the tick ended at (a contact may have cut the step; the
+        wheels' count goes on), then tick ``tick``'s absolute fix if one is due."""
+        self.state = localize(self.state._replace(x=x, y=y, theta=theta), tick, self.fix)

@@ -30,6 +30,7 @@ from flexform.analysis.metrics import (
 from flexform.engine.simulate import simulate
 from flexform.faults.noise import MeasurementNoise
 from flexform.recording.law_comparison import comparison_section
+from flexform.recording.plant_results import section as plant_section
 from flexform.recording.plots import plot_errors, plot_routes
 from flexform.scenarios import Scenario, load_scenario
 from flexform.scenarios.omega import omega_text
@@ -269,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += section
         print(f"results: {info['name']}: {info['elapsed']:.1f} s", file=sys.stderr)
     lines += comparison_section(figures)
+    lines += ["", *plant_section().splitlines()]
     out = args.docs / "results.md"
     out.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     print(f"results: wrote {out}", file=sys.stderr)

@@ -29,27 +29,30 @@ from flexform.scenarios import load_scenario, with_values
 
 SCENARIOS = ("paper-scenario1-delta", "paper-scenario2-delta-to-rectangle")
 DRIVE = {"plant.model": "diff-drive"}
-LIMIT = {"plant.wheel_speed_max": 0.6}
-SLIP = {"plant.slip_left": 0.02, "plant.slip_right": 0.04}
+LIMIT = {"plant.wheel_speed_max": 1.2}
+SLIP = {"plant.slip_left": 0.01, "plant.slip_right": 0.015}
 ODOMETRY = {"plant.odom_scale": 1.01, "plant.odom_wheel_base": 0.165}
 EVERYTHING = {**DRIVE, **LIMIT, "plant.motor_lag": 0.1, **SLIP, **ODOMETRY}
 #: (label, changes to the scenario)
 ROWS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("unicycle (the paper's (1))", {}),
     ("diff-drive, ideal (0.16 m wheel base)", DRIVE),
-    ("wheel speeds at most 0.6 m/s", {**DRIVE, **LIMIT}),
+    ("wheel speeds at most 1.2 m/s", {**DRIVE, **LIMIT}),
     ("motor lag τ = 0.05 s", {**DRIVE, "plant.motor_lag": 0.05}),
     ("motor lag τ = 0.1 s", {**DRIVE, "plant.motor_lag": 0.1}),
     ("motor lag τ = 0.2 s", {**DRIVE, "plant.motor_lag": 0.2}),
     ("τ = 0.2 s, lag feed-forward", {**DRIVE, "plant.motor_lag": 0.2,
                                      "control.compensate_lag": True}),
-    ("slip 2 % left, 4 % right", {**DRIVE, **SLIP}),
+    ("slip 1 % left, 1.5 % right", {**DRIVE, **SLIP}),
     ("odometry: wheel radius +1 %, base +3 %", {**DRIVE, **ODOMETRY}),
     ("all of the above (τ = 0.1 s)", EVERYTHING),
     ("all, lag feed-forward", {**EVERYTHING, "control.compensate_lag": True}),
     ("all, feed-forward, a position fix every 5 s", {**EVERYTHING,
                                                      "control.compensate_lag": True,
                                                      "plant.fix_every": 5.0}),
+    ("all, feed-forward, a position fix every 1 s", {**EVERYTHING,
+                                                     "control.compensate_lag": True,
+                                                     "plant.fix_every": 1.0}),
 )
 SEEDS = 8
 
@@ -103,7 +106,24 @@ def section(seeds: int = SEEDS, log=None) -> str:
             if log is not None:
                 print(f"{label} / {name}: {time.perf_counter() - started:.1f} s", file=log)
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    lines += ["", "Cells: median / worst over the seeds."]
+    lines += ["", "Cells: median / worst over the seeds. Reading the rows against the first:",
+              "",
+              "- The base alone, its wheel-speed limit (above what the steady formation needs, "
+              "reached in the transients) and a motor lag up to τ = 0.2 s barely move the "
+              "settled error at these speeds; the lag shows most in scenario 2's tight "
+              "rectangle turns. The lag's feed-forward (`[control] compensate_lag`) gives the "
+              "ideal base's numbers back.",
+              "- What breaks the formation is localization. Slip and a miscalibrated odometry "
+              "leave the agents' own view converged (e_l seen stays at the ideal's) while the "
+              "robots drift apart in truth: an uneven slip of half a per cent turns the "
+              "odometry's heading away from the truth and the true error grows with the "
+              "distance driven. No control law fixes that from odometry alone: the paper's "
+              "'robust control ... compensating for the uncertainties' needs a measurement of "
+              "the truth. An absolute position fix (`[plant] fix_every`: a marker, motion "
+              "capture at a low rate, docs/ros2.md's pose topic) bounds it: every 5 s brings "
+              "the true error to a few decimetres, every 1 s to the ideal base's in scenario "
+              "1 and within 3 cm of it in scenario 2. Between fixes the agents' view jumps at "
+              "each fix (the 'seen' column grows with the fix interval)."]
     return "\n".join(lines) + "\n"
 
 

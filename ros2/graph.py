@@ -13,6 +13,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from flexform.ids import ROS_NAMESPACE_PATTERN, ROS_NODE_PATTERN, ROS_TOPIC_PATTERN
 from flexform.ros2.types import RosType
 
 ADMIN_SPACE = "@ros2_lv"
@@ -20,23 +21,22 @@ NODE, PUBLISHER, SUBSCRIPTION = "NN", "MP", "MS"
 #: rcl's default enclave, "/", mangled; a token's join stops at an empty part
 DEFAULT_ENCLAVE = "/"
 
-# ROS 2 name rules (rcl validate_namespace, validate_node_name): tokens of letters,
-# digits and underscores that do not start with a digit
-_TOKEN = r"[A-Za-z_][A-Za-z0-9_]*"
-_NAMESPACE = re.compile(rf"/|(/{_TOKEN})+")
-_NODE_NAME = re.compile(_TOKEN)
+# ROS 2 name rules (flexform/ids.py: rcl's validate_namespace, validate_node_name)
+_NAMESPACE = re.compile(ROS_NAMESPACE_PATTERN)
+_TOPIC = re.compile(ROS_TOPIC_PATTERN)
+_NODE_NAME = re.compile(ROS_NODE_PATTERN)
 
 
 def check_namespace(namespace: str) -> str:
     """``namespace`` if it is an absolute ROS 2 namespace (``/``, ``/robot1``, ``/a/b``)."""
-    if not isinstance(namespace, str) or _NAMESPACE.fullmatch(namespace) is None:
+    if not isinstance(namespace, str) or _NAMESPACE.search(namespace) is None:
         raise ValueError(f"bad ROS 2 namespace {namespace!r}: expected /NAME or /NAME/NAME... "
                          "of letters, digits and _, each part not starting with a digit")
     return namespace
 
 
 def check_node_name(name: str) -> str:
-    if not isinstance(name, str) or _NODE_NAME.fullmatch(name) is None:
+    if not isinstance(name, str) or _NODE_NAME.search(name) is None:
         raise ValueError(f"bad ROS 2 node name {name!r}: letters, digits and _, not starting "
                          "with a digit")
     return name
@@ -44,8 +44,7 @@ def check_node_name(name: str) -> str:
 
 def check_topic(name: str) -> str:
     """``name`` if it is a ROS 2 topic name, relative (``odom``) or absolute (``/a/b``)."""
-    if not isinstance(name, str) or _NAMESPACE.fullmatch("/" + name.lstrip("/")) is None \
-            or name in ("", "/"):
+    if not isinstance(name, str) or _TOPIC.search(name) is None:
         raise ValueError(f"bad ROS 2 topic name {name!r}: NAME or /NAME/NAME... of letters, "
                          "digits and _, each part not starting with a digit")
     return name

@@ -94,18 +94,21 @@ def add_ros_arguments(parser: argparse.ArgumentParser, *, robot_names: bool = Tr
              "later, Kilted; default) or keyed (Jazzy 0.2.0-0.2.3)")
     if cmd_type:
         group.add_argument(
-            "--ros-cmd-type", choices=("auto", *COMMAND_TYPES), default="auto",
-            help="the message type of the robots' cmd_vel: auto (default: the type of the "
-                 "robot's own cmd_vel subscription in its ROS graph, else TwistStamped), "
-                 "TwistStamped (a Jazzy TurtleBot3) or Twist")
+            "--ros-cmd-type", choices=("auto", *COMMAND_TYPES), default=None,
+            help="the message type of the robots' cmd_vel (default: the scenario's "
+                 "[[robots]] ros.cmd_type, else auto): auto (the type of the robot's own "
+                 "cmd_vel subscription in its ROS graph, else TwistStamped), TwistStamped "
+                 "(a Jazzy TurtleBot3) or Twist")
     if robot_names:
         group.add_argument(
             "--ros-namespace", type=_namespace, default=None, metavar="NS",
-            help="the robot's ROS namespace (default /robot<ID>)")
+            help="the robot's ROS namespace (default: the scenario's [[robots]] "
+                 "ros.namespace, else /robot<ID>)")
         group.add_argument(
             "--ros-pose-topic", type=_topic, default=None, metavar="TOPIC",
             help="take the robot's pose from this geometry_msgs/PoseStamped topic in the "
-                 "scenario's frame (e.g. motion capture) instead of its odometry")
+                 "scenario's frame (e.g. motion capture) instead of its odometry (default: "
+                 "the scenario's [[robots]] ros.pose_topic, else none)")
 
 
 def ros_config_from_args(args: argparse.Namespace) -> RosConfig:
@@ -114,6 +117,9 @@ def ros_config_from_args(args: argparse.Namespace) -> RosConfig:
                      attachment=args.ros_attachment)
 
 
-def robot_link_from_args(args: argparse.Namespace, robot: str) -> RobotLink:
-    namespace = args.ros_namespace or default_namespace(robot)
-    return RobotLink(namespace, COMMAND_TYPES.get(args.ros_cmd_type), args.ros_pose_topic)
+def robot_link(robot: str, namespace: str | None, cmd_type: str, pose_topic: str | None
+               ) -> RobotLink:
+    """A robot's RobotLink from its names (a flag's, else the scenario's): ``namespace``
+    None is ``/robot<id>``, ``cmd_type`` "auto" what the robot's graph says."""
+    return RobotLink(namespace or default_namespace(robot), COMMAND_TYPES.get(cmd_type),
+                     pose_topic)

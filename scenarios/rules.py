@@ -28,6 +28,9 @@ def check_scenario(scenario: Scenario) -> None:
     for i, phase in enumerate(scenario.phases):
         check_subgroups(phase.subgroups, ids, f"phases[{i}].")
     _check_faults(scenario.faults, ids)
+    if scenario.control.compensate_lag and not scenario.plant.diff_drive:
+        raise FieldError("control.compensate_lag", 'needs [plant] model = "diff-drive" (a '
+                                                   "unicycle has no motors to lag)")
     for i, phase in enumerate(scenario.phases):
         end = scenario.phases[i + 1].start if i + 1 < len(scenario.phases) else scenario.duration
         _check_radius(phase, tightest_radius(scenario, phase.start, end), f"phases[{i}].")

@@ -19,7 +19,7 @@ scenarios/README.md (tests/test_scenario_validation.py compares the two).
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -30,7 +30,13 @@ from flexform.errors import UsageError
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
 from flexform.faults.process import ProcessFault
-from flexform.ids import RobotName
+from flexform.ids import (
+    ROS_NAME_RULE,
+    ROS_NAMESPACE_PATTERN,
+    ROS_TOPIC_PATTERN,
+    RobotName,
+)
+from flexform.plant.drive import PlantModel
 from flexform.scenarios.omega import Omega, omega_step
 from flexform.schema import MAX_SECONDS, Record, number, whole
 
@@ -64,9 +70,24 @@ def _one_or_more(item: Any) -> Any:
     return Annotated[tuple[item, ...], Meta(min_length=1)]
 
 
+class RobotRos(Record, frozen=True):
+    """A robot's ROS 2 side, with ``--plant ros2`` (docs/ros2.md): its namespace
+    (None: ``/robot<id>``), what its ``cmd_vel`` takes ("auto": what its own
+    subscription says in its graph), and a ``geometry_msgs/PoseStamped`` topic in
+    the scenario's frame to take its pose from (motion capture; None: odometry)."""
+
+    namespace: Annotated[str, Meta(pattern=ROS_NAMESPACE_PATTERN,
+                                   description=f"an absolute ROS 2 namespace: {ROS_NAME_RULE}")
+                         ] | None = None
+    cmd_type: Literal["auto", "TwistStamped", "Twist"] = "auto"
+    pose_topic: Annotated[str, Meta(pattern=ROS_TOPIC_PATTERN,
+                                    description=f"a ROS 2 topic: {ROS_NAME_RULE}")] | None = None
+
+
 class Robot(Record, frozen=True):
     id: RobotName
     start: Pose
+    ros: RobotRos = RobotRos()
 
 
 class Segment(Record, frozen=True, kw_only=True):
@@ -121,6 +142,7 @@ class ScenarioTable(Record, frozen=True, kw_only=True):
     limits: Limits = Limits()
     control: Control = Control()
     faults: Faults = Faults()
+    plant: PlantModel = PlantModel()
 
 
 #: the fields a Scenario reads by their old flat names: (table, field)

@@ -16,6 +16,7 @@ import signal
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from ros2_helpers import CmdListener, pids_of, summary, tokens
@@ -25,8 +26,9 @@ from swarm_helpers import SwarmRun, statuses, wait_until
 from flexform.analysis.metrics import compute_metrics
 from flexform.bus.session import free_tcp_port
 from flexform.launcher.ros2 import RosSide
-from flexform.ros2.types import ODOMETRY, TWIST_STAMPED
+from flexform.ros2.types import ODOMETRY, TWIST, TWIST_STAMPED
 from flexform.scenarios import load_scenario, with_duration
+from flexform.scenarios.types import RobotRos
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,16 +40,27 @@ def _side(**faults: float) -> RosSide:
     return RosSide(connect=f"tcp/127.0.0.1:{free_tcp_port()}", test_robots=True, **faults)
 
 
+def _named(scenario):
+    """Robot 2 in its own namespace with a Twist cmd_vel, robot 4 steered by a motion
+    capture topic (the scenario's [[robots]] ros), the others as they default."""
+    robots = list(scenario.robots)
+    robots[1] = msgspec.structs.replace(robots[1], ros=RobotRos(namespace="/tb3_2",
+                                                                cmd_type="Twist"))
+    robots[3] = msgspec.structs.replace(robots[3], ros=RobotRos(pose_topic="/mocap/r4"))
+    return scenario.replace(robots=tuple(robots))
+
+
 def test_four_ros2_robots_converge_with_loss_on_the_ros_side(tmp_path):
     side = _side(odom_loss=0.2, cmd_loss=0.1)
-    scenario = with_duration(load_scenario(SCENARIO1), 30.0)
+    scenario = _named(with_duration(load_scenario(SCENARIO1), 30.0))
     run = SwarmRun(scenario, tmp_path / "run", mode="realtime", swarm="ros", ros=side)
     seen: list[str] = []
 
     def graph_complete() -> bool:
         seen[:] = tokens(side.connect)
         agents = [e for e in map(parse_entity, seen) if e.node == "flexform_agent"]
-        return len(agents) == 12  # a node, its cmd_vel publisher and odom subscription each
+        return len(agents) == 13  # a node, its cmd_vel publisher and odom subscription
+        # each, and robot 4's motion-capture subscription
     assert wait_until(graph_complete, timeout=60, every=0.5), seen
     result = run.join()
 
@@ -63,13 +76,18 @@ def test_four_ros2_robots_converge_with_loss_on_the_ros_side(tmp_path):
     for entity in map(parse_entity, seen):  # what ros2 node list / topic list show
         if entity.node != "flexform_agent":
             continue
-        assert entity.namespace in {f"/robot{r}" for r in ROBOTS}
-        if entity.kind == "MP":
+        assert entity.namespace in {"/robot1", "/tb3_2", "/robot3", "/robot4"}
+        if entity.kind == "MP":  # robot 2's base takes Twist: the agent found it out
+            twist = TWIST if entity.namespace == "/tb3_2" else TWIST_STAMPED
             assert (entity.topic, entity.type_hash) == (
-                f"{entity.namespace}/cmd_vel", TWIST_STAMPED.type_hash)
-        elif entity.kind == "MS":
+                f"{entity.namespace}/cmd_vel", twist.type_hash)
+        elif entity.kind == "MS" and entity.topic.endswith("odom"):
             assert (entity.topic, entity.type_hash) == (
                 f"{entity.namespace}/odom", ODOMETRY.type_hash)
+        elif entity.kind == "MS":
+            assert (entity.namespace, entity.topic) == ("/robot4", "/mocap/r4")
+    assert "takes geometry_msgs/msg/Twist" in (tmp_path / "run" / "logs" /
+                                               "agent-2.log").read_text()
     for rid in ROBOTS:  # every byte the agents sent was what rmw_zenoh expects
         counts = summary(tmp_path / "run" / "logs" / f"turtlebot-{rid}.log")
         assert counts["attachment"] == counts["cdr"] == counts["gaps"] == 0, (rid, counts)

@@ -115,7 +115,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     # top level
     ("unknown top field", setter("colour", "red"),
      "colour: unknown field (allowed: control, description, dt, duration, faults, gains, "
-     "limits, name, noise, phases, reference, robots, seed)"),
+     "limits, name, noise, phases, plant, reference, robots, seed)"),
     ("duration missing", setter("duration", _DELETE), "duration: missing (a number)"),
     ("duration not a number", setter("duration", "long"), "duration: must be a number, got 'long'"),
     ("duration infinite", setter("duration", math.inf),
@@ -141,7 +141,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     ("robots empty", setter("robots", []), "robots: needs at least 1 [[robots]] table, got 0"),
     ("robot not a table", setter("robots[1]", 7), "robots[1]: must be a table, got 7"),
     ("robot unknown field", setter("robots[0].colour", "red"),
-     "robots[0].colour: unknown field (allowed: id, start)"),
+     "robots[0].colour: unknown field (allowed: id, ros, start)"),
     ("robot id invalid", setter("robots[0].id", "a b"),
      "robots[0].id: must be a robot id of 1-64 characters of [A-Za-z0-9_-], not a reserved id "
      "(agent, ref, router, supervisor, world), got 'a b'"),
@@ -289,7 +289,14 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     ("limit negative", setter("limits.v_max", -1.0),
      "limits.v_max: must be > 0 and at most 100 m/s, got -1"),
     ("control unknown field", setter("control.filter", True),
-     "control.filter: unknown field (allowed: column, law, predict)"),
+     "control.filter: unknown field (allowed: column, compensate_lag, law, predict)"),
+    ("compensate_lag on a unicycle", setter("control.compensate_lag", True),
+     'control.compensate_lag: needs [plant] model = "diff-drive" (a unicycle has no motors '
+     "to lag)"),
+    ("plant key on a unicycle", setter("plant", {"motor_lag": 0.1}),
+     'plant.motor_lag: belongs to model = "diff-drive", not "unicycle"'),
+    ("plant model unknown", setter("plant", {"model": "tracked"}),
+     "plant.model: must be \"diff-drive\" or \"unicycle\", got 'tracked'"),
     ("predict not a bool", setter("control.predict", "yes"),
      "control.predict: must be true or false, got 'yes'"),
     # faults

@@ -50,6 +50,7 @@ from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
+from flexform.plant.drive import Bodies
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario, check_start_plan, load_scenario
 
@@ -77,6 +78,10 @@ class World:
         self.index = {rid: i for i, rid in enumerate(self.ids)}
         start = np.array([r.start for r in scenario.robots], dtype=float)
         self.x, self.y, self.theta = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
+        # a diff-drive base (plant/drive.py): odometry to the agents, the truth to observers
+        plant = scenario.plant
+        self.bodies = (Bodies(plant, scenario.dt, self.x, self.y, self.theta)
+                       if plant.diff_drive else None)
         n = len(self.ids)
         self.cmd_v, self.cmd_omega = np.zeros(n), np.zeros(n)
         self.last_v, self.last_omega = np.zeros(n), np.zeros(n)
@@ -185,10 +190,12 @@ class World:
     def publish_odometry(self, k: int) -> None:
         t, now = k * self.sc.dt, time.time()
         keys = self.node.keys
+        x, y, theta = (self.x, self.y, self.theta) if self.bodies is None else \
+            self.bodies.measured()
         for i, rid in enumerate(self.ids):
             self._send(keys.odom(rid), lambda i=i, rid=rid: OdomMsg(
-                robot=rid, tick=k, t=t, stamp=now, x=float(self.x[i]), y=float(self.y[i]),
-                theta=float(self.theta[i])))
+                robot=rid, tick=k, t=t, stamp=now, x=float(x[i]), y=float(y[i]),
+                theta=float(theta[i])))
 
     def publish_truth(self, k: int) -> None:
         """For observers: the poses of tick k and the commands heard for it."""
@@ -233,8 +240,12 @@ class World:
                                    limits.omega_max)
         self.last_v, self.last_omega = v, omega
         self.fresh[:] = False
-        self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, v, omega,
-                                                   self.sc.dt)
+        if self.bodies is None:
+            self.x, self.y, self.theta = unicycle_step(self.x, self.y, self.theta, v, omega,
+                                                       self.sc.dt)
+        else:
+            self.x, self.y, self.theta = self.bodies.step(self.x, self.y, self.theta, v, omega)
+            self.bodies.settle(k, self.x, self.y, self.theta)
 
     def run_lockstep(self) -> None:
         for k in range(self.sc.ticks):

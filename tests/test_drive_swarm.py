@@ -1,0 +1,40 @@
+"""A diff-drive base in the swarm: the lockstep sim-world and agents equal the engine
+bit for bit, with every effect of plant/drive.py on and the lag's feed-forward, and
+the agents act on odometry while the truth is recorded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from swarm_helpers import SwarmRun
+
+from flexform.engine.simulate import simulate
+from flexform.scenarios import ProcessFault, load_scenario, with_values
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+EVERYTHING = {"duration": 12.0, "plant.model": "diff-drive", "plant.wheel_speed_max": 0.6,
+              "plant.motor_lag": 0.1, "plant.slip_left": 0.02, "plant.slip_right": 0.04,
+              "plant.odom_scale": 1.01, "plant.odom_wheel_base": 0.165, "plant.fix_every": 4.0,
+              "control.compensate_lag": True}
+COMPARED = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta", "e_l",
+            "e_theta")
+
+
+def test_lockstep_diff_drive_equals_the_engine(tmp_path):
+    scenario = with_values(load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml"),
+                           EVERYTHING)
+    scenario = scenario.replace(process_faults=(
+        ProcessFault(action="kill", target="3", at=5.0, duration=2.0),))
+    swarm = SwarmRun(scenario, tmp_path / "run", swarm="dd").join()
+    engine = simulate(scenario)
+    for name in COMPARED:
+        a, b = swarm.data[name][0], engine.data[name][0]
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+        assert np.nanmax(np.abs(a - b)) == 0.0, f"{name}: swarm and engine differ"
+    # the agents steer by odometry, which drifts: their pose is not the recorded truth
+    drift = np.hypot(engine.data["x"] - engine.data["target_x"],
+                     engine.data["y"] - engine.data["target_y"]) - np.abs(engine.data["e_l"])
+    assert np.nanmax(np.abs(drift)) > 1e-3
