@@ -39,7 +39,7 @@ from flexform.control.hierarchy import Role, hop_arrays, max_depth, roles_withou
 from flexform.control.uplink import Uplink
 from flexform.faults.links import LinkFault, LinkModel, link_keys
 from flexform.ids import REF_ID
-from flexform.plant.drive import LagFeedforward
+from flexform.plant.diffdrive import LagFeedforward
 from flexform.scenarios import Scenario, ScenarioError, check_start_plan, parse_phase
 from flexform.scenarios.live import with_live_phase
 from flexform.xp import FLOAT

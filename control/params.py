@@ -92,7 +92,7 @@ class Control(Record, frozen=True):
     column: Literal[COLUMN_MODES] = "paper"  #: one of COLUMN_MODES
     law: Literal[LAWS] = "vector-field"  #: one of LAWS
     #: send the command that makes the motor-lagged wheels average the law's speeds
-    #: (plant/drive.py's LagFeedforward; needs [plant] model = "diff-drive")
+    #: (plant/diffdrive.py's LagFeedforward; needs [plant] model = "diff-drive")
     compensate_lag: bool = False
 
     def __post_init__(self) -> None:

@@ -33,7 +33,7 @@ from flexform.faults.process import process_schedule
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
 from flexform.plant.contact import ContactModel
-from flexform.plant.drive import Bodies, LagFeedforward
+from flexform.plant.diffdrive import Bodies, LagFeedforward
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario
 from flexform.scenarios.reference import build_reference
@@ -152,7 +152,7 @@ class _Engine:
         self.silent_ticks = np.zeros(N, dtype=np.int64)
         self.links: _Links | None = None
         self.trial_rows = np.arange(B)[:, None]
-        # a diff-drive base (plant/drive.py): the agents measure odometry, the truth
+        # a diff-drive base (plant/diffdrive.py): the agents measure odometry, the truth
         # is recorded; None: the paper's unicycle, whose pose the agents know
         plant, dt = self.sc.plant, self.sc.dt
         self.bodies = Bodies(plant, dt, self.x, self.y, self.theta) if plant.diff_drive else None

@@ -7,7 +7,7 @@ docs/results.md, or on its own:
 
 prints the section's Markdown. Each row of :data:`ROWS` runs paper scenarios 1
 and 2 (with the paper's 2 % noise) over ``--seeds`` seeds in the engine with
-``[plant]`` and ``[control]`` changed as the row says (plant/drive.py). Two
+``[plant]`` and ``[control]`` changed as the row says (plant/diffdrive.py). Two
 errors per robot: e_l as the agents see it (their pose is odometry), and the
 true e_l, the distance from a robot's true position to the point it tracks, in
 the settled windows (analysis/metrics.py's), the worst robot of a run, median and
@@ -84,7 +84,7 @@ def section(seeds: int = SEEDS, log=None) -> str:
     """The Markdown of the section."""
     lines = ["## Past the paper: a differential-drive base", "",
              "The paper's robot is an ideal unicycle (1). `[plant] model = \"diff-drive\"` "
-             "(plant/drive.py) puts a real base between the law's (v, ω) and the motion, in "
+             "(plant/diffdrive.py) puts a real base between the law's (v, ω) and the motion, in "
              "the engine and the sim-world alike: two wheels 0.16 m apart with a rim-speed "
              "limit (the pair (v, ω) scaled together, so the turn radius holds), a first-order "
              "motor lag, wheel slip, and odometry through its own calibration, which is the "

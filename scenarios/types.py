@@ -36,7 +36,7 @@ from flexform.ids import (
     ROS_TOPIC_PATTERN,
     RobotName,
 )
-from flexform.plant.drive import PlantModel
+from flexform.plant.diffdrive import PlantModel
 from flexform.plant.shapes import World
 from flexform.scenarios.omega import Omega, omega_step
 from flexform.schema import MAX_SECONDS, Record, number, whole

@@ -1,5 +1,5 @@
 """A diff-drive base in the swarm: the lockstep sim-world and agents equal the engine
-bit for bit, with every effect of plant/drive.py on and the lag's feed-forward, and
+bit for bit, with every effect of plant/diffdrive.py on and the lag's feed-forward, and
 the agents act on odometry while the truth is recorded."""
 
 from __future__ import annotations

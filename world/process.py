@@ -52,7 +52,7 @@ from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.ids import REF_ID
 from flexform.plant.actuation import applied_command
 from flexform.plant.contact import ContactModel
-from flexform.plant.drive import Bodies
+from flexform.plant.diffdrive import Bodies
 from flexform.plant.kinematics import unicycle_step
 from flexform.scenarios import Scenario, check_start_plan, load_scenario
 
@@ -80,7 +80,7 @@ class World:
         self.index = {rid: i for i, rid in enumerate(self.ids)}
         start = np.array([r.start for r in scenario.robots], dtype=float)
         self.x, self.y, self.theta = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
-        # a diff-drive base (plant/drive.py): odometry to the agents, the truth to observers
+        # a diff-drive base (plant/diffdrive.py): odometry to the agents, the truth to observers
         plant = scenario.plant
         self.bodies = (Bodies(plant, scenario.dt, self.x, self.y, self.theta)
                        if plant.diff_drive else None)

@@ -1,4 +1,4 @@
-"""The differential-drive base (plant/drive.py): each effect on its own, against the
+"""The differential-drive base (plant/diffdrive.py): each effect on its own, against the
 closed forms, and the float path equal to the array path bit for bit."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexform.errors import FieldError
-from flexform.plant.drive import (
+from flexform.plant.diffdrive import (
     LagFeedforward,
     PlantModel,
     drive_step,
