@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"398 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"432 arrays written"], False),
     "bench_obstacles": ([], [r"engine, 16 robots, 4 trials x 20 ticks, float32",
                              r"with the corridor \(3 obstacles, \d+ primitives\): [\d.]+ M/s",
                              r"flexform plant .*: [\d,]+ robot-steps/s",
@@ -44,6 +44,9 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                              r"numpy primitives, float32: \d+ ns per robot-step"], False),
     "bench_route": ([], [r"float32 batch of 4: paper [\d.]+ M robot-steps/s, route [\d.]+ M/s: "
                          r"route costs [\d.]+x paper"], False),
+    "bench_ros2": ([], [r"^TwistStamped write +[\d.]+ +[\d.]+ +[\d.]+x  True",
+                        r"^Odometry read .*True", r"^attachment write .*True",
+                        r"import \+ typestore: [\d.]+ s"], False),
     "bench_experiment": ([], [r"1 points x 2 seeds, --jobs 1 .* trials/min",
                               r"swarm: 1 lockstep trial, 0.5 s simulated: [\d.]+ s"], True),
     "bench_executors": (["--floor"], [r"floor \(\d+ no-op batches\): --cluster local:2",
