@@ -49,6 +49,9 @@ from flexform.xp import namespace
 
 #: status of a filtered command
 PASSED, CHANGED, INFEASIBLE = 0, 1, 2
+#: the dual steps one solve may take (0-4 in practice; a constant, so that a robot's
+#: rows decide the result whatever else a batch holds)
+MAX_STEPS = 16
 #: the b of a row that can never bind (an object out of range, in the engine's batch)
 NEVER = 1e30
 
@@ -154,7 +157,7 @@ def solve(rows: Rows, ux, uy):
     active and at most one of the (at most two) active rows, so it is the
     projection of û onto k or the vertex of k with one active row, the one
     that passes the KKT test. The objective rises at every step, so it ends
-    (0-4 steps in practice, capped at the number of rows: then infeasible).
+    (0-4 steps in practice, capped at MAX_STEPS: then infeasible).
     No candidate: those rows alone have no common point, infeasible."""
     xp = namespace(ux)
     tol, par = _tolerances(ux)
@@ -165,7 +168,7 @@ def solve(rows: Rows, ux, uy):
     act2 = act1
     feasible = xp.logical_not(false)
     open_ = feasible  # still iterating
-    for _ in range(len(rows.b)):
+    for _ in range(MAX_STEPS):
         go, pk, qk, ck = _violated(rows, x, y, tol)
         go = go & open_
         if not xp.any(go):

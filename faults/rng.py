@@ -140,3 +140,5 @@ def uniform(seed, *keys) -> np.ndarray:
 CH_DROP, CH_BURST, CH_BURST_LOSS, CH_JITTER, CH_DUP, CH_REORDER = range(1, 7)
 #: measurement noise: CH_NOISE + the component's index in (x, y, θ, v, ω)
 CH_NOISE = 16
+#: range sensing noise: CH_SENSE + 0 (forward), + 1 (left)
+CH_SENSE = 32

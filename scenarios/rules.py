@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 
 from flexform.control.hierarchy import Phase, Subgroup
+from flexform.control.safety import check_safety
 from flexform.ids import REF_ID
 from flexform.scenarios.omega import omega_max_abs
 from flexform.scenarios.types import Faults, Robot, Scenario, ScenarioError, Segment
@@ -30,6 +31,7 @@ def check_scenario(scenario: Scenario) -> None:
         check_subgroups(phase.subgroups, ids, f"phases[{i}].")
     _check_faults(scenario.faults, ids)
     check_starts(scenario.robots, scenario.world)
+    check_safety(scenario.safety, scenario.world)
     if scenario.control.compensate_lag and not scenario.plant.diff_drive:
         raise FieldError("control.compensate_lag", 'needs [plant] model = "diff-drive" (a '
                                                    "unicycle has no motors to lag)")

@@ -26,6 +26,7 @@ from msgspec import Meta
 
 from flexform.control.hierarchy import Phase
 from flexform.control.params import MAX_HEADING, MAX_OMEGA, MAX_POSITION, MAX_SPEED, Control, Gains
+from flexform.control.safety import Safety
 from flexform.errors import UsageError
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
@@ -149,6 +150,7 @@ class ScenarioTable(Record, frozen=True, kw_only=True):
     faults: Faults = Faults()
     plant: PlantModel = PlantModel()
     world: World = World()
+    safety: Safety = Safety()
 
 
 #: the fields a Scenario reads by their old flat names: (table, field)

@@ -115,7 +115,7 @@ CASES: list[tuple[str, Callable[[], dict], str]] = [
     # top level
     ("unknown top field", setter("colour", "red"),
      "colour: unknown field (allowed: control, description, dt, duration, faults, gains, "
-     "limits, name, noise, phases, plant, reference, robots, seed, world)"),
+     "limits, name, noise, phases, plant, reference, robots, safety, seed, world)"),
     ("duration missing", setter("duration", _DELETE), "duration: missing (a number)"),
     ("duration not a number", setter("duration", "long"), "duration: must be a number, got 'long'"),
     ("duration infinite", setter("duration", math.inf),
