@@ -28,6 +28,7 @@ from flexform.control.command import command, route_slots
 from flexform.control.formation import HopChain, RefState
 from flexform.control.hierarchy import hop_arrays, max_depth, roles_without
 from flexform.control.uplink import Uplink
+from flexform.engine.safety import SafetyStage
 from flexform.faults.links import LinkModel, link_keys
 from flexform.faults.process import process_schedule
 from flexform.ids import REF_ID
@@ -158,6 +159,9 @@ class _Engine:
         self.bodies = Bodies(plant, dt, self.x, self.y, self.theta) if plant.diff_drive else None
         self.feedforward = (LagFeedforward(plant, dt, self.x) if self.sc.control.compensate_lag
                             else None)
+        # each robot's range sensor and safety filter (control/safety.py); None: off
+        self.safety = (SafetyStage(self.sc, self.seed_col, self.dtype)
+                       if self.sc.safety.on(self.sc.world) else None)
 
     def links_at(self, k: int) -> _Links:
         key = (self.sc.phase_at(k * self.sc.dt), self.procs.lost_at(k, self.sc.robot_ids))
@@ -173,8 +177,9 @@ class _Engine:
                 progress(k + 1, self.K)
         t = np.arange(self.K) * self.sc.dt
         world = None if self.contact is None else self.minima.record(self.contact_log)
+        counters = self.counters if self.safety is None else self.counters | self.safety.counters
         return EngineResult(self.sc, self.seed_col[:, 0].astype(np.int64), t, self.data,
-                            self.counters, self.events, world=world)
+                            counters, self.events, world=world)
 
     def step(self, k: int) -> None:
         if self.links is None or k in self._config_ticks:
@@ -188,6 +193,10 @@ class _Engine:
         pose = (self.x, self.y, self.theta) if self.bodies is None else self.bodies.measured()
         target, tracking = command(self.uplink, k, self.sc.control, *pose, self.sc.gains,
                                    running)
+        if self.safety is not None:  # after the law, before the motors' feed-forward
+            fresh = self.procs.fresh[k] if self.any_fresh[k] else None
+            tracking = self.safety(k, (self.x, self.y, self.theta), pose, tracking, running,
+                                   fresh)
         if self.feedforward is not None:
             tracking = self._compensate(k, tracking)
         self._command(tracking, running)
