@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 from flexform.agent.inflight import InFlight, newest_due
 from flexform.agent.plant import Plant, PlantFactory, TickPose, WorldPlant
+from flexform.agent.sensing import AgentSafety
 from flexform.bus.codec import (
     Counters,
     FaultsMsg,
@@ -96,6 +97,8 @@ class Agent:
         self.running = True
         self.feedforward = (LagFeedforward(scenario.plant, scenario.dt)
                             if scenario.control.compensate_lag else None)
+        # the range scans in its odometry and the safety filter after the law; None: off
+        self.safety = AgentSafety(scenario) if scenario.safety.on(scenario.world) else None
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "data": self._on_data, self.plant.tick_tag: self._on_tick_item,
             "alive": self._on_alive,
@@ -125,6 +128,8 @@ class Agent:
                          "skipped_ticks": self.skipped, "tick": max(self.pose.tick, 0),
                          "delivery_latency_us": round(mean_latency * 1e6),
                          "live": self.live_changes, **self.plant.counters()})
+        if self.safety is not None:  # sensing (not a data key: the world's, in its odometry)
+            counters.update(self.safety.status())
         counters.update({k: v for k, v in self.bus_counters.as_dict().items()
                          if k.startswith("rejected")})
         role = self.role
@@ -320,6 +325,9 @@ class Agent:
     def _act(self, k: int) -> None:
         p = self.pose
         target, tr = command(self.uplink, k, self.sc.control, p.x, p.y, p.theta, self.sc.gains)
+        if self.safety is not None:  # after the law, before the motors' feed-forward
+            self.safety.take(p)
+            tr = self.safety(p.x, p.y, p.theta, tr)
         if self.feedforward is not None:  # the motor lag's, as the engine applies it
             lim = self.sc.limits
             v, omega = self.feedforward(tr.v, tr.omega, lim.v_max, lim.omega_max, FLOAT)

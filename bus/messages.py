@@ -118,6 +118,13 @@ message's robots, what it met (an obstacle's index, or the number of obstacles
 closing speed [m/s]."""
 ContactRows = _per_robot(ContactRow)
 Flags = _per_robot(bool)
+MAX_SCAN = 1024
+"""Most objects in one robot's range scan."""
+ScanRow = tuple[Count, Position, Position]
+"""An object a robot's range sensor sees (plant/sensing.py): its slot (another
+robot's index in the scenario, or the number of robots + an obstacle primitive's
+index) and where it is in the robot's own frame, forward and left [m]."""
+ScanRows = Annotated[tuple[ScanRow, ...], Meta(max_length=MAX_SCAN)]
 
 
 PlainMap = dict[str, Any]
@@ -230,6 +237,9 @@ class OdomMsg(Message, frozen=True):
     x: Position
     y: Position
     theta: Heading
+    #: the robot's range scan of this tick (sensing, not communication: only the world
+    #: sends it); None: no scan at this tick ([safety] off, or between scans)
+    scan: ScanRows | None = None
 
 
 class CmdMsg(Message, frozen=True):

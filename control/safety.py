@@ -18,6 +18,10 @@ from flexform.xp import namespace
 
 #: the default safety radius's margin over the robot's radius [m]
 MARGIN = 0.05
+#: the per-robot counts of the filter (engine counters, an agent's status, metrics.json's
+#: ``safety``): ticks it changed the command, ticks it had to stop the robot (boxed in),
+#: deadlock events, and the sum of |ξ - ξ̂| over the ticks in µm/s
+SAFETY_COUNTERS = ("filtered", "infeasible", "deadlocks", "correction_um")
 #: a robot-robot row's share (each of the two takes half), an obstacle's
 ROBOT_SHARE, OBSTACLE_SHARE = 0.5, 1.0
 

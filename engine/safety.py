@@ -17,12 +17,9 @@ import numpy as np
 from flexform.control.barrier import CHANGED, INFEASIBLE
 from flexform.control.law import Tracking
 from flexform.control.params import MAX_OMEGA, MAX_SPEED
-from flexform.control.safety import Settings, objects_from_slots, safe_tracking
+from flexform.control.safety import SAFETY_COUNTERS, Settings, objects_from_slots, safe_tracking
 from flexform.plant.sensing import RangeSensor, to_world
 from flexform.scenarios import Scenario
-
-#: the per-robot counts of the filter, in metrics.json's ``safety`` and an agent's status
-SAFETY_COUNTERS = ("filtered", "infeasible", "deadlocks", "correction_um")
 
 
 class SafetyStage:

@@ -35,6 +35,7 @@ from flexform.bus.codec import (
 )
 from flexform.bus.keys import parse_robot_key
 from flexform.bus.node import DELETE, Inbound, Node, update_alive
+from flexform.control.safety import SAFETY_COUNTERS
 from flexform.control.uplink import COUNTERS
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, ProcessEvent, process_fault_ticks
@@ -398,7 +399,7 @@ class Supervisor:
 
     def result(self, counters: dict[str, dict[str, int]] | None = None) -> EngineResult:
         counters = counters or {}
-        names = COUNTERS
+        names = COUNTERS + (SAFETY_COUNTERS if self.sc.safety.on(self.sc.world) else ())
         table = {c: np.array([[counters.get(r, {}).get(c, 0) for r in self.ids]])
                  for c in names}
         # a run cut short keeps the ticks it reached: its files and metrics end there

@@ -114,6 +114,18 @@ def row(*rules: Rule) -> Rule:
 CONTACT = row(count, count, FRACTION, SPEED, SPEED)
 
 
+#: an object of a range scan: slot, forward, left
+SCAN = row(count, POSITION, POSITION)
+
+
+def optional(rule: Rule) -> Rule:
+    """None, or what ``rule`` accepts."""
+    def check(value: Any) -> str | set[str] | None:
+        return None if value is None else rule(value)
+    check.item = getattr(rule, "item", None)  # type: ignore[attr-defined]
+    return check
+
+
 def text(value: Any) -> str | None:
     if type(value) is not str:
         return "type"
@@ -129,7 +141,7 @@ RULES: dict[str, dict[str, Rule]] = {
     },
     "odom": {
         "robot": ident(robot=True), "tick": count, "t": TIME, "stamp": TIME,
-        "x": POSITION, "y": POSITION, "theta": HEADING,
+        "x": POSITION, "y": POSITION, "theta": HEADING, "scan": optional(items(SCAN, 1024)),
     },
     "cmd": {"robot": ident(robot=True), "tick": count, "stamp": TIME, "v": SPEED,
             "omega": OMEGA},
@@ -153,7 +165,7 @@ VALID: dict[str, dict[str, Any]] = {
               "target_theta": 0.45, "e_l": 0.11, "e_theta": 0.05, "e_r": -0.02,
               "upstream": "1"},
     "odom": {"robot": "r2", "tick": 3, "t": 0.3, "stamp": 1.75e9, "x": 1.0, "y": 2.0,
-             "theta": -3.0},
+             "theta": -3.0, "scan": [[4, 0.5, -0.25]]},
     "cmd": {"robot": "1", "tick": 3, "stamp": 1.75e9, "v": 0.4, "omega": -1.2},
     "clock": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "running": True},
     "truth": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "robots": ["1", "2"], "x": [0.0, 1.5],

@@ -1,0 +1,47 @@
+"""The safety filter in the distributed swarm: the world's scans ride in each
+odometry message, every agent filters its own command on Python floats, and a
+lockstep run equals the engine (which runs the same filter batched) bit for bit,
+with noise, upstream loss and a killed agent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from swarm_helpers import SwarmRun
+from test_swarm import _assert_same
+
+from flexform.analysis.contacts import episodes
+from flexform.control.safety import SAFETY_COUNTERS
+from flexform.engine.simulate import simulate
+from flexform.faults.links import LinkFault
+from flexform.faults.noise import MeasurementNoise
+from flexform.scenarios import Faults, ProcessFault, load_scenario, with_duration
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_lockstep_with_the_filter_equals_the_engine_with_faults(tmp_path: Path) -> None:
+    """doorway-crossing (robot 3 crosses the leader's path to its column slot), with
+    2 % noise, 30 % loss on every upstream link and robot 3's agent killed for 2 s:
+    the filter changes hundreds of commands, the same ones in both, and nobody
+    touches."""
+    scenario = with_duration(load_scenario(ROOT / "scenarios" / "doorway-crossing.toml"), 16.0)
+    scenario = scenario.replace(
+        noise=MeasurementNoise(position=0.02, velocity=0.02),
+        faults=Faults(links=(LinkFault(link="*->*", drop=0.3),),
+                      process=(ProcessFault(action="kill", target="3", at=12.0, duration=2.0),)))
+    result = SwarmRun(scenario, tmp_path / "run", swarm="safety").join()
+    engine = simulate(scenario)
+    _assert_same(result, engine)
+    # the counts of every robot's agent (robot 3's restarted process counts from its
+    # restart, the engine over the whole run)
+    for name in SAFETY_COUNTERS:
+        np.testing.assert_array_equal(result.counters[name][:, :2], engine.counters[name][:, :2],
+                                      name)
+        assert result.counters[name][0, 2] <= engine.counters[name][0, 2]
+    assert engine.counters["filtered"][0, 1] > 100 and engine.counters["filtered"][0, 2] > 100
+    assert episodes(engine) == []
+    assert result.world.log.rows == engine.world.log.rows
