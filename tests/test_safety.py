@@ -140,3 +140,23 @@ def test_the_clearance_check_fails_on_a_filter_that_ignores_the_robots() -> None
     """The deliberate break: a filter that gives robots no share of their rows lets
     robots 1 and 2 meet, and the check above sees it."""
     assert _closest_approach(True, share=0.0) < 0.0
+
+
+def test_the_engine_with_the_filter_on_and_nothing_in_range_is_bit_identical_to_off() -> None:
+    """Paper scenario 1 with the filter on but a sensor that reaches 0.3 m (the robots
+    keep metres apart): every sample equals the run without, float64 and float32."""
+    import flexform
+    base = flexform.with_duration(flexform.load_scenario("paper-scenario1-delta"), 10.0)
+    on = flexform.with_values(base, {"safety.enabled": True, "safety.radius": 0.1,
+                                     "safety.sensing_range": 0.3})
+    for dtype in (np.float64, np.float32):
+        a = flexform.simulate(base, [1, 2], dtype=dtype)
+        b = flexform.simulate(on, [1, 2], dtype=dtype)
+        for name, value in a.data.items():
+            assert value.tobytes() == b.data[name].tobytes(), name
+        assert b.counters["filtered"].sum() == 0
+    # and a sensor that reaches them does change the run (the check can fail)
+    near = flexform.with_values(on, {"safety.radius": 1.0, "safety.sensing_range": 5.0})
+    c = flexform.simulate(near, [1, 2])
+    assert c.counters["filtered"].sum() > 0
+    assert c.data["x"].tobytes() != a.data["x"].tobytes()
