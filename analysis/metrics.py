@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from flexform.analysis.contacts import world_metrics
+from flexform.analysis.safety import safety_metrics
 from flexform.analysis.shape import hop_depths, string_stability, width_in_turns
 from flexform.control.uplink import COUNTERS
 
@@ -139,7 +140,8 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
 
     Keys: scenario, seed, transient, settle_threshold, changes,
     settled_windows, robots (id -> statistics), counters (id -> counts), and
-    with a ``[world]``: world (analysis/contacts.py: clearances, contacts).
+    with a ``[world]``: world (analysis/contacts.py: clearances, contacts); with the
+    safety filter on: safety (analysis/safety.py).
     """
     t = np.asarray(result.t, dtype=float)
     end = run_end(result)
@@ -189,6 +191,9 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
     world = world_metrics(result, trial)  # contacts and clearances among obstacles
     if world is not None:
         out["world"] = world
+    safety = safety_metrics(result, trial)  # what the safety filter did ([safety])
+    if safety is not None:
+        out["safety"] = safety
     return out
 
 

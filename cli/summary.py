@@ -6,6 +6,7 @@ import math
 
 from flexform.analysis.metrics import compute_metrics
 from flexform.analysis.result import EngineResult
+from flexform.analysis.safety import safety_line
 from flexform.analysis.verdict import judge
 
 
@@ -47,6 +48,9 @@ def summary(result: EngineResult, time_mode: str) -> tuple[str, bool]:
         lines.append(line)
     if world:
         lines.append(contact_line(world))
+    safety = [m["safety"] for m in trials if "safety" in m]
+    if safety:
+        lines.append(safety_line(safety))
     lines.append(verdict.text)
     return "\n".join(lines), verdict.converged is not False
 

@@ -160,3 +160,26 @@ def test_the_engine_with_the_filter_on_and_nothing_in_range_is_bit_identical_to_
     c = flexform.simulate(near, [1, 2])
     assert c.counters["filtered"].sum() > 0
     assert c.data["x"].tobytes() != a.data["x"].tobytes()
+
+
+def test_metrics_say_what_the_filter_did() -> None:
+    """doorway-crossing, where robot 3 crosses the leader's path: metrics.json's
+    safety section is the counters' share and mean; the filter leaves no contact,
+    where the run without it has some."""
+    import flexform
+    from flexform.analysis.metrics import compute_metrics
+    scenario = flexform.with_duration(flexform.load_scenario("doorway-crossing"), 20.0)
+    run = flexform.simulate(scenario)
+    section = compute_metrics(run.result)["safety"]
+    ticks = len(run.result.t)
+    for i, rid in enumerate(scenario.robot_ids):
+        robot = section["robots"][rid]
+        changed = run.counters["filtered"][0, i] + run.counters["infeasible"][0, i]
+        assert robot["changed_share"] == changed / ticks
+        assert robot["mean_correction"] == run.counters["correction_um"][0, i] * 1e-6 / max(
+            changed, 1)
+    assert 0.0 < section["changed_share"] < 0.2 and section["mean_correction"] > 0.0
+    assert compute_metrics(run.result)["world"]["contacts"] == 0
+    off = flexform.simulate(flexform.with_values(scenario, {"safety.enabled": False}))
+    assert "safety" not in compute_metrics(off.result)
+    assert compute_metrics(off.result)["world"]["contacts"] > 0
