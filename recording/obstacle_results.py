@@ -27,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from flexform.analysis.contacts import batch_world_metrics
@@ -66,8 +67,11 @@ def _figure(size: tuple[float, float]):
 
 
 def variant(scenario: Scenario, control: Control, noise: float) -> Scenario:
+    """The laws alone: the safety filter (on by default with a [world]) is off here;
+    recording/safety_results.py measures it."""
     return scenario.replace(control=control,
-                            noise=MeasurementNoise(position=noise, velocity=noise))
+                            noise=MeasurementNoise(position=noise, velocity=noise),
+                            safety=msgspec.structs.replace(scenario.safety, enabled=False))
 
 
 def _f(value: float, fmt: str = ".3f") -> str:

@@ -187,6 +187,7 @@ def test_the_cli_warns_of_an_obstacle_on_the_route_and_runs(tmp_path):
     raw["duration"] = 12.0
     raw["reference"]["segments"] = [{"until": 12.0, "v": 0.5, "omega": 0.0}]
     raw["world"]["obstacles"]["cone"] = {"kind": "circle", "centre": [4.5, 0.0], "radius": 0.1}
+    raw["safety"] = {"enabled": False}  # the law alone drives into it
     path = write(tmp_path, raw)
     proc = subprocess.run([sys.executable, "-m", "flexform", "sim", str(path), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
@@ -194,3 +195,9 @@ def test_the_cli_warns_of_an_obstacle_on_the_route_and_runs(tmp_path):
     warning = [line for line in proc.stderr.splitlines() if "warning" in line]
     assert len(warning) == 1 and warning[0].startswith("flexform sim: warning: "), proc.stderr
     assert "contacts: " in proc.stdout and "with cone" in proc.stdout, proc.stdout
+    del raw["safety"]  # the default with a [world]: the safety filter keeps clear of it
+    proc = subprocess.run([sys.executable, "-m", "flexform", "sim", str(write(tmp_path, raw)),
+                           "--out", str(tmp_path / "out2")], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "contacts: none" in proc.stdout and "safety filter: changed" in proc.stdout
