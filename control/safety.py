@@ -117,7 +117,9 @@ class SafeCommand(NamedTuple):
     status: Any  #: control/barrier.py's PASSED, CHANGED or INFEASIBLE
     still: Any  #: ticks the robot has been held still by the filter
     deadlock: Any  #: a deadlock event this tick (the robot just became deadlocked)
-    correction: Any  #: |ξ - ξ̂| [m/s]: the change at the projection point, 0 if PASSED
+    #: |ξ - ξ̂| [m/s]: the change at the projection point (against the law's command
+    #: within the limits), 0 if PASSED
+    correction: Any
 
 
 def safe_tracking(x, y, theta, v, omega, error, objects: list, still, settings: Settings,
@@ -141,7 +143,10 @@ def safe_tracking(x, y, theta, v, omega, error, objects: list, still, settings: 
     changed = out.status != PASSED
     stuck = changed & (xp.abs(out.v) < safety.deadlock_speed) & (error > safety.deadlock_error)
     still = xp.where(stuck, still + 1, 0)
-    dv = out.v - v
-    dw = (out.omega - omega) * settings.projection
+    # the change against what the actuator would have applied (the law's command
+    # within the limits): the part of it that is the filter's
+    dv = out.v - xp.clip(v, -settings.v_max, settings.v_max)
+    dw = (out.omega - xp.clip(omega, -settings.omega_max, settings.omega_max)) * \
+        settings.projection
     correction = xp.where(changed, xp.sqrt(dv * dv + dw * dw), 0.0)
     return SafeCommand(out.v, out.omega, out.status, still, still == need, correction)

@@ -31,6 +31,7 @@ from flexform.engine.simulate import simulate
 from flexform.faults.noise import MeasurementNoise
 from flexform.recording.law_comparison import comparison_section
 from flexform.recording.obstacle_results import section as obstacle_section
+from flexform.recording.safety_results import section as safety_section
 from flexform.recording.plant_results import section as plant_section
 from flexform.recording.plots import plot_errors, plot_routes
 from flexform.scenarios import Scenario, header_comment, load_scenario
@@ -263,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += comparison_section(figures)
     lines += obstacle_section(figures)
     lines += ["", *plant_section().splitlines()]
+    lines += ["", *safety_section(figures)]
     out = args.docs / "results.md"
     out.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     print(f"results: wrote {out}", file=sys.stderr)

@@ -183,3 +183,38 @@ def test_metrics_say_what_the_filter_did() -> None:
     off = flexform.simulate(flexform.with_values(scenario, {"safety.enabled": False}))
     assert "safety" not in compute_metrics(off.result)
     assert compute_metrics(off.result)["world"]["contacts"] > 0
+
+
+def _behind_a_post(turn: float) -> tuple[int, float]:
+    """A robot driving to a goal straight behind a post (the classic CBF deadlock:
+    the filter stops it face to face with the post, with nothing to turn it). The
+    deadlock events, and how near it got to its goal [m] in 30 s."""
+    from flexform.control.safety import Safety, Settings, agent_objects, safe_tracking
+    from flexform.plant.shapes import World
+    safety = Safety(deadlock_turn=turn)
+    settings = Settings(safety, World(robot_radius=0.2), V_MAX, W_MAX)
+    dt, post, goal = 0.01, (2.0, 0.0), (4.0, 0.0)
+    x, y, th, still, events = 0.0, 0.0, 0.0, 0, 0
+    for _ in range(3000):
+        error = math.hypot(goal[0] - x, goal[1] - y)
+        heading = math.atan2(goal[1] - y, goal[0] - x) - th
+        w = 3.0 * math.atan2(math.sin(heading), math.cos(heading))
+        # the post's surface point nearest to the sensor (radius 0.1 m), a world-frame point
+        px, py = x + 0.05 * math.cos(th) - post[0], y + 0.05 * math.sin(th) - post[1]
+        d = math.hypot(px, py)
+        objects = agent_objects([(1, post[0] + 0.1 * px / d, post[1] + 0.1 * py / d)], 1,
+                                settings)
+        out = safe_tracking(x, y, th, min(1.0, error), w, error, objects, still, settings,
+                            safety, dt)
+        still, events = out.still, events + bool(out.deadlock)
+        nx, ny, nth = unicycle_step(np.array(x), np.array(y), np.array(th), out.v, out.omega, dt)
+        x, y, th = float(nx), float(ny), float(nth)
+        assert math.hypot(x - post[0], y - post[1]) >= 0.1 + 0.2  # never touches the post
+    return events, math.hypot(goal[0] - x, goal[1] - y)
+
+
+def test_a_deadlock_is_counted_and_the_right_hand_rule_resolves_it() -> None:
+    events, left = _behind_a_post(turn=0.0)
+    assert events == 1 and left > 1.5  # stuck in front of the post: one event
+    events, left = _behind_a_post(turn=1.0)
+    assert events >= 1 and left < 0.05  # turned right, went round, arrived

@@ -1,0 +1,195 @@
+"""docs/results.md, the safety section: contacts with and without the safety filter.
+
+Called by recording/paper_results.py (``scripts/make-results``) for its
+section of docs/results.md, or on its own:
+
+    .venv/bin/python -m flexform.recording.safety_results [--docs DIR] [--seeds N]
+
+prints the section's Markdown and writes its figures to DIR/figures/.
+
+Every scenario of :data:`SCENARIOS` (robots of radius 0.2 m, 2 % noise, 30 %
+of every upstream message lost) runs in the engine over :data:`SEEDS` seeds
+with the safety filter off and on ([safety], control/barrier.py); the
+contacts and clearances are analysis/contacts.py's, the filter's activity
+analysis/safety.py's. Then the paper's two scenarios, with robots given the
+same radius, show what the filter costs the formation where nothing is near.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+from flexform.analysis.metrics import compute_metrics
+from flexform.engine.simulate import simulate
+from flexform.faults.links import LinkFault
+from flexform.faults.noise import MeasurementNoise
+from flexform.recording.plots import draw_routes
+from flexform.scenarios import Scenario, load_scenario, with_values
+
+ROOT = Path(__file__).resolve().parents[1]
+#: (scenario, what it tests); each ships with 2 % noise and 30 % loss but doorway-crossing,
+#: which gets them here
+SCENARIOS = (
+    ("paper-scenario2-crossing", "paper scenario 2's shape change from start poses whose "
+                                 "paths cross"),
+    ("corridor-kill-pass", "a robot killed mid-corridor; the two behind re-attach and pass it"),
+    ("post-on-route", "a post on the formation reference's route"),
+    ("corridor-corner-lpsi", "a 90° corner taken by the rigid l-ψ law"),
+    ("doorway-crossing", "a line switching to a column through a door, one robot crossing "
+                         "the leader's path (route memory)"),
+)
+PAPER = ("paper-scenario1-delta", "paper-scenario2-delta-to-rectangle")
+FIGURES = ("corridor-corner-lpsi", "corridor-kill-pass", "post-on-route")
+SEEDS = 8
+DPI = 110
+
+
+def faulty(scenario: Scenario) -> Scenario:
+    """``scenario`` with the paper's 2 % noise and 30 % loss on every link, if it
+    has not got them already."""
+    if scenario.noise.position == 0.0:
+        scenario = scenario.replace(noise=MeasurementNoise(position=0.02, velocity=0.02))
+    if not any(f.drop > 0 for f in scenario.link_faults):
+        scenario = scenario.replace(link_faults=(*scenario.link_faults,
+                                                 LinkFault(link="*->*", drop=0.3)))
+    return scenario
+
+
+def filtered(scenario: Scenario, on: bool) -> Scenario:
+    return scenario.replace(safety=msgspec.structs.replace(scenario.safety, enabled=on))
+
+
+def measure(scenario: Scenario, seeds: int) -> dict[str, list]:
+    """Per trial: contacts, least clearances, settled max e_l and the filter's numbers."""
+    run = simulate(scenario, np.arange(seeds) + scenario.seed)
+    out: dict[str, list] = {k: [] for k in ("contacts", "obstacles", "robots", "e_l", "changed",
+                                            "correction", "infeasible", "deadlocks")}
+    for b in range(seeds):
+        m = compute_metrics(run, b)
+        robots = m["world"]["robots"].values()
+        out["contacts"].append(m["world"]["contacts"])
+        out["obstacles"].append(min((r["min_clearance_obstacles"] for r in robots
+                                     if r["min_clearance_obstacles"] is not None), default=None))
+        out["robots"].append(min(r["min_clearance_robots"] for r in robots))
+        out["e_l"].append(max((r["settled_max_e_l"] for r in m["robots"].values()
+                               if r["settled_max_e_l"] is not None), default=float("nan")))
+        safety = m.get("safety", {})
+        out["changed"].append(safety.get("changed_share", 0.0))
+        out["correction"].append(safety.get("mean_correction", 0.0))
+        out["infeasible"].append(safety.get("infeasible", 0))
+        out["deadlocks"].append(safety.get("deadlocks", 0))
+    return out
+
+
+def _least(values: list) -> str:
+    finite = [v for v in values if v is not None]
+    return f"{min(finite):.3f}" if finite else "–"
+
+
+def scenario_rows(name: str, seeds: int) -> list[str]:
+    base = faulty(load_scenario(name))
+    rows = []
+    for on in (False, True):
+        r = measure(filtered(base, on), seeds)
+        hit = sum(c > 0 for c in r["contacts"])
+        rows.append(
+            f"| {name} | {'on' if on else 'off'} | {hit} / {seeds} | "
+            f"{np.mean(r['contacts']):.2f} | {_least(r['obstacles'])} | {_least(r['robots'])} | "
+            f"{np.nanmax(r['e_l']):.3f} | {np.mean(r['changed']):.2%} | "
+            f"{np.mean(r['correction']):.3f} | {sum(r['infeasible'])} | {sum(r['deadlocks'])} |")
+    return rows
+
+
+def paper_rows(seeds: int) -> list[str]:
+    rows = []
+    for name in PAPER:
+        base = with_values(load_scenario(name), {"world.robot_radius": 0.2})
+        off = measure(filtered(base, False), seeds)
+        on = measure(filtered(base, True), seeds)
+        diff = np.nanmax(np.abs(np.array(on["e_l"]) - np.array(off["e_l"])))
+        rows.append(f"| {name} | {np.nanmax(off['e_l']):.4f} | {np.nanmax(on['e_l']):.4f} | "
+                    f"{diff:.4f} | {np.mean(on['changed']):.2%} | "
+                    f"{sum(off['contacts'])} / {sum(on['contacts'])} |")
+    return rows
+
+
+def figure(name: str, path: Path) -> Path:
+    """The scenario's routes without and with the filter (its seed)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    base = faulty(load_scenario(name))
+    fig = Figure(figsize=(10.0, 4.8), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    for ax, on in zip(axes, (False, True), strict=True):
+        draw_routes(ax, simulate(filtered(base, on)))
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_title(f"safety filter {'on' if on else 'off'}", fontsize=10)
+    axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"{name}: 2 % noise, 30 % upstream loss, seed {base.seed}; red crosses: "
+                 "contacts", fontsize=10)
+    fig.savefig(path)
+    return path
+
+
+def section(figures: Path, seeds: int = SEEDS) -> list[str]:
+    """The section's Markdown lines; its figures go to ``figures``."""
+    head = ("| scenario | filter | runs with a contact | contacts per run | least clearance "
+            "to obstacles [m] | least clearance between robots [m] | settled max e_l [m] | "
+            "ticks changed | mean \\|u - û\\| [m/s] | infeasible ticks | deadlocks |")
+    lines = [
+        "## Safety: every robot keeps clear from what it senses itself", "",
+        "Generated by `python -m flexform.recording.safety_results` (also part of "
+        "`scripts/make-results`). Each robot's range sensor (plant/sensing.py) reports the "
+        "other robots and the obstacles' nearest surface points within 2 m of its "
+        "projection point, in its own frame, with the 2 % noise; after the formation law "
+        "its safety filter (control/barrier.py: the Robotarium's unicycle barrier "
+        "certificates, a robot's half share of a robot-robot constraint, all of an obstacle "
+        "one, an exact two-variable QP) makes the least change to (v, ω) that keeps the "
+        "barriers, within the actuator limits. Robots are discs of radius 0.2 m, kept "
+        "0.25 m round (the default `[safety] radius`); projection distance 0.05 m, γ = 100. "
+        f"Every scenario runs with 2 % noise and 30 % of every upstream message lost, over "
+        f"{seeds} seeds from its own, in the engine (which equals the lockstep swarm bit for "
+        "bit, tests/test_safety_swarm.py).", "",
+        head, "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, _ in SCENARIOS:
+        lines += scenario_rows(name, seeds)
+        print(f"safety results: {name}", file=sys.stderr, flush=True)
+    lines += ["", "What each tests: " + "; ".join(f"{n}: {what}" for n, what in SCENARIOS) + ".",
+              "", "Settled max e_l: the worst robot's over the settled windows (analysis/"
+              "metrics.py), worst of the seeds; a robot stuck against what it met never "
+              "settles. Ticks changed: the share of robot-ticks at which the filter changed "
+              "the law's command; |u - û|: that change at the projection point, its mean "
+              "over those ticks.", ""]
+    lines += ["### What the formation pays where nothing is near", "",
+              "The paper's two scenarios with robots of radius 0.2 m (and the filter on), "
+              f"against the same without it, {seeds} seeds each:", "",
+              "| scenario | settled max e_l, off [m] | on [m] | largest difference over the "
+              "seeds [m] | ticks changed | contacts off / on |", "|---|---|---|---|---|---|"]
+    lines += paper_rows(seeds)
+    lines += [""]
+    for name in FIGURES:
+        path = figure(name, figures / f"safety-{name}.png")
+        lines += [f"![{name} without and with the safety filter](figures/{path.name})", ""]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="The safety section of docs/results.md.")
+    p.add_argument("--docs", type=Path, default=ROOT / "docs", help="docs directory")
+    p.add_argument("--seeds", type=int, default=SEEDS, help=f"seeds per case (default {SEEDS})")
+    args = p.parse_args(argv)
+    figures = args.docs / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    print("\n".join(section(figures, args.seeds)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
