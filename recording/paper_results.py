@@ -31,9 +31,9 @@ from flexform.engine.simulate import simulate
 from flexform.faults.noise import MeasurementNoise
 from flexform.recording.law_comparison import comparison_section
 from flexform.recording.obstacle_results import section as obstacle_section
-from flexform.recording.safety_results import section as safety_section
 from flexform.recording.plant_results import section as plant_section
 from flexform.recording.plots import plot_errors, plot_routes
+from flexform.recording.safety_results import section as safety_section
 from flexform.scenarios import Scenario, header_comment, load_scenario
 from flexform.scenarios.omega import omega_text
 
