@@ -10,11 +10,13 @@ Python floats, the code the engine runs on arrays.
 
 from __future__ import annotations
 
+import math
+
 from flexform.control.barrier import CHANGED, INFEASIBLE
 from flexform.control.law import Tracking
 from flexform.control.params import MAX_OMEGA, MAX_SPEED
 from flexform.control.safety import SAFETY_COUNTERS, Settings, agent_objects, safe_tracking
-from flexform.plant.sensing import to_world
+from flexform.plant.sensing import to_world_cs
 from flexform.scenarios import Scenario
 
 
@@ -39,7 +41,9 @@ class AgentSafety:
         if scan is None:
             return
         x, y, theta = pose.x, pose.y, pose.theta  # type: ignore[attr-defined]
-        points = [(slot, *to_world(x, y, theta, forward, left)) for slot, forward, left in scan]
+        c, s = math.cos(theta), math.sin(theta)  # (numpy's, bit for bit: flexform/xp.py)
+        points = [(slot, *to_world_cs(x, y, c, s, forward, left))
+                  for slot, forward, left in scan]
         self.objects = agent_objects(points, self.n, self.settings)
         self.scans += 1
 

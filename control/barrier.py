@@ -79,11 +79,17 @@ def _tolerances(value: Any) -> tuple[float, float]:
     return 1e-12, 1e-12
 
 
-def barrier_rows(px, py, objects: list, gain: float) -> Rows:
+def barrier_rows(px, py, objects: list, gain: float, reach: float = NEVER) -> Rows:
     """The normalised rows of -2 (p - q)·ξ <= s γ (|p - q|² - D²)³ for each object
     ``(qx, qy, D², s)`` (s: the object's share; a row's b is :data:`NEVER` where
-    s = 0, an object not sensed). Divided by |2 (p - q)|, so the slack is a speed."""
+    s = 0, an object not sensed). Divided by |2 (p - q)|, so the slack is a speed.
+
+    A row with b >= ``reach`` (the largest |ξ| within the actuator box) cannot
+    bind any command the actuator can apply: it is left out (its b is NEVER in
+    a batch; one robot's list skips it), which leaves the optimum as it is and
+    makes the usual row, an object a metre away, cost nothing in the solve."""
     xp = namespace(px)
+    one = xp is not np
     ax, ay, b = [], [], []
     for qx, qy, d2, share in objects:
         dx = px - qx
@@ -92,10 +98,14 @@ def barrier_rows(px, py, objects: list, gain: float) -> Rows:
         h = r2 - d2
         apart = r2 > 0.0  # a point at the projection point itself: no direction
         inv = 1.0 / xp.sqrt(xp.where(apart, r2, 1.0))
+        bound = share * gain * h * h * h * (0.5 * inv)
+        slack = bound >= reach
+        if one and share > 0.0 and apart and slack:
+            continue  # (one robot: the row is not there at all)
         ax.append(-dx * inv)
         ay.append(-dy * inv)
-        bound = share * gain * h * h * h * (0.5 * inv)
-        b.append(xp.where(share > 0.0, xp.where(apart, bound, -1.0), NEVER))
+        b.append(xp.where((share > 0.0) & xp.logical_not(apart & slack),
+                          xp.where(apart, bound, -1.0), NEVER))
     return Rows(ax, ay, b)
 
 
@@ -216,7 +226,9 @@ def safe_command(x, y, theta, v, omega, objects: list, *, gain: float, projectio
     py = y + projection * s
     ux = c * v - projection * s * omega
     uy = s * v + projection * c * omega
-    barriers = barrier_rows(px, py, objects, gain)
+    # the largest |ξ| the actuator box allows: rows beyond it cannot bind
+    reach = xp.sqrt(v_max * v_max + (projection * omega_max) * (projection * omega_max))
+    barriers = barrier_rows(px, py, objects, gain, float(reach))
     tol, _ = _tolerances(ux)
     active = _worst(barriers, ux, uy) > tol
     if not xp.any(active):  # nothing near (the usual tick): the command as it came

@@ -120,5 +120,9 @@ class RangeSensor:
 def to_world(x, y, theta, forward, left):
     """A point seen at (forward, left) by a robot at (x, y, θ), in the world frame."""
     xp = namespace(x, forward)
-    c, s = xp.cos(theta), xp.sin(theta)
+    return to_world_cs(x, y, xp.cos(theta), xp.sin(theta), forward, left)
+
+
+def to_world_cs(x, y, c, s, forward, left):
+    """:func:`to_world` with cos θ and sin θ given (one robot's scan: once, not per point)."""
     return x + c * forward - s * left, y + s * forward + c * left

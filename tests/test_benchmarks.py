@@ -36,7 +36,11 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"432 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"656 arrays written"], False),
+    "bench_safety": (["--no-p4"], [r"FILTER, 10 objects \+ box, nothing binds .*: median [\d.]+ us",
+                                   r"TICK, .* without the filter [\d.]+ us; .* one binding .*"
+                                   r"[\d.]+ us: \+-?[\d.]+ us; none binding",
+                                   r"ENGINE, chain of 4, 64 trials"], False),
     "bench_obstacles": ([], [r"engine, 16 robots, 4 trials x 20 ticks, float32",
                              r"with the corridor \(3 obstacles, \d+ primitives\): [\d.]+ M/s",
                              r"flexform plant .*: [\d,]+ robot-steps/s",
