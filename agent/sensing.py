@@ -28,7 +28,8 @@ class AgentSafety:
         self.safety, self.dt = scenario.safety, scenario.dt
         self.settings = Settings(scenario.safety, scenario.world,
                                  MAX_SPEED if lim.v_max is None else lim.v_max,
-                                 MAX_OMEGA if lim.omega_max is None else lim.omega_max)
+                                 MAX_OMEGA if lim.omega_max is None else lim.omega_max,
+                                 scenario.dt)
         self.n = len(scenario.robots)
         self.objects: list[tuple[float, float, float, float]] = []
         self.still = 0
@@ -49,7 +50,7 @@ class AgentSafety:
 
     def __call__(self, x: float, y: float, theta: float, tracking: Tracking) -> Tracking:
         out = safe_tracking(x, y, theta, tracking.v, tracking.omega, tracking.e_l, self.objects,
-                            self.still, self.settings, self.safety, self.dt)
+                            self.still, self.settings, self.safety)
         self.still = out.still
         if self.objects:
             c = self.counters

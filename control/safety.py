@@ -74,17 +74,21 @@ def check_safety(safety: Safety, world: Any) -> None:
 class Settings:
     """The filter's numbers for one scenario (once, not per tick)."""
 
-    def __init__(self, safety: Safety, world: Any, v_max: float, omega_max: float) -> None:
+    def __init__(self, safety: Safety, world: Any, v_max: float, omega_max: float,
+                 dt: float = 0.01) -> None:
         r, ahead = safety.body(world), safety.projection
         self.gain, self.projection = safety.gain, ahead
         self.v_max, self.omega_max = v_max, omega_max
         #: D² of a sensed robot's centre and of an obstacle's surface point, D inflated by l
         self.robot_d2 = (2.0 * r + ahead) * (2.0 * r + ahead)
         self.obstacle_d2 = (r + ahead) * (r + ahead)
+        #: ticks held still that make a deadlock
+        self.deadlock_ticks = max(1, round(safety.deadlock_time / dt))
+        self._kwargs = {"gain": self.gain, "projection": self.projection, "v_max": v_max,
+                        "omega_max": omega_max}
 
     def kwargs(self) -> dict[str, float]:
-        return {"gain": self.gain, "projection": self.projection, "v_max": self.v_max,
-                "omega_max": self.omega_max}
+        return self._kwargs
 
 
 def agent_objects(points: list[tuple[int, float, float]], n_robots: int,
@@ -123,7 +127,7 @@ class SafeCommand(NamedTuple):
 
 
 def safe_tracking(x, y, theta, v, omega, error, objects: list, still, settings: Settings,
-                  safety: Safety, dt: float) -> SafeCommand:
+                  safety: Safety) -> SafeCommand:
     """The law's (v, ω) for a robot at (x, y, θ) with formation error ``error``
     among ``objects``, filtered, and the deadlock rule's count ``still``.
 
@@ -136,11 +140,13 @@ def safe_tracking(x, y, theta, v, omega, error, objects: list, still, settings: 
     it ends when the robot moves again. Nothing near (the usual tick): the
     command passes unchanged, bit for bit."""
     xp = namespace(x, v)
-    need = max(1, round(safety.deadlock_time / dt))
-    deadlocked = still >= need
-    turned = xp.where(deadlocked, omega - safety.deadlock_turn, omega)
+    need = settings.deadlock_ticks
+    turned = xp.where(still >= need, omega - safety.deadlock_turn, omega)
     out = safe_command(x, y, theta, v, turned, objects, **settings.kwargs())
     changed = out.status != PASSED
+    if not xp.any(changed):  # the usual tick: nothing changed, nobody still
+        zero = 0 * still
+        return SafeCommand(out.v, out.omega, out.status, zero, zero > 0, 0.0 * x)
     stuck = changed & (xp.abs(out.v) < safety.deadlock_speed) & (error > safety.deadlock_error)
     still = xp.where(stuck, still + 1, 0)
     # the change against what the actuator would have applied (the law's command

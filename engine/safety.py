@@ -34,7 +34,7 @@ class SafetyStage:
                                   projection=s.projection, noise=sc.noise.position, dtype=dtype)
         lim = sc.limits
         self.settings = Settings(s, sc.world, MAX_SPEED if lim.v_max is None else lim.v_max,
-                                 MAX_OMEGA if lim.omega_max is None else lim.omega_max)
+                                 MAX_OMEGA if lim.omega_max is None else lim.omega_max, sc.dt)
         self.every = s.scan_every(sc.dt)
         shape = (len(seed_col), self.n, self.sensor.slots)
         self.qx = np.zeros(shape, dtype=dtype)
@@ -55,7 +55,7 @@ class SafetyStage:
         objects = objects_from_slots(self.qx, self.qy, self.seen, self.n, self.settings)
         x, y, theta = pose
         out = safe_tracking(x, y, theta, tracking.v, tracking.omega, tracking.e_l, objects,
-                            self.still, self.settings, self.safety, self.sc.dt)
+                            self.still, self.settings, self.safety)
         self.still = out.still
         if objects:
             self._count(out, running)

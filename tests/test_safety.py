@@ -192,7 +192,7 @@ def _behind_a_post(turn: float) -> tuple[int, float]:
     from flexform.control.safety import Safety, Settings, agent_objects, safe_tracking
     from flexform.plant.shapes import World
     safety = Safety(deadlock_turn=turn)
-    settings = Settings(safety, World(robot_radius=0.2), V_MAX, W_MAX)
+    settings = Settings(safety, World(robot_radius=0.2), V_MAX, W_MAX, 0.01)
     dt, post, goal = 0.01, (2.0, 0.0), (4.0, 0.0)
     x, y, th, still, events = 0.0, 0.0, 0.0, 0, 0
     for _ in range(3000):
@@ -205,7 +205,7 @@ def _behind_a_post(turn: float) -> tuple[int, float]:
         objects = agent_objects([(1, post[0] + 0.1 * px / d, post[1] + 0.1 * py / d)], 1,
                                 settings)
         out = safe_tracking(x, y, th, min(1.0, error), w, error, objects, still, settings,
-                            safety, dt)
+                            safety)
         still, events = out.still, events + bool(out.deadlock)
         nx, ny, nth = unicycle_step(np.array(x), np.array(y), np.array(th), out.v, out.omega, dt)
         x, y, th = float(nx), float(ny), float(nth)
