@@ -151,6 +151,8 @@ def compute_metrics(result: Any, trial: int = 0, *, transient: float = TRANSIENT
             "settled_max_e_theta": _none_if_nan(_max(e_th[settled])),
             "settle_times": [_none_if_nan(_settle_time(t, e_l, a, b))
                              for a, b in _intervals(changes, end)],
+            # how many samples were recorded (a swarm's recorder may miss some)
+            "recorded_states": int(np.count_nonzero(~np.isnan(e_l))),
         }
     if _has_poses(result):  # width in turns and string stability (analysis/shape.py)
         for rid, width in width_in_turns(result, trial, transient=transient).items():

@@ -30,6 +30,7 @@ COMMANDS = {
     "drive": "flexform.cli.drive",
     "experiment": "flexform.cli.experiment",
     "view": "flexform.cli.view",
+    "chaos": "flexform.cli.chaos",
 }
 
 

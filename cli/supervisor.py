@@ -22,9 +22,11 @@ from flexform.bus.session import (
 )
 from flexform.cli.args import output_dir
 from flexform.cli.summary import summary
+from flexform.errors import UsageError
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario
+from flexform.supervisor.journal import JOURNAL_FILE, Journal, replay
 from flexform.supervisor.process import Supervisor
 
 
@@ -37,15 +39,18 @@ class SupervisorConfig:
     out: Path | None = None  #: recording folder (None: nothing written)
     viewer: str = "none"  #: one of VIEWER_MODES
     time_mode: str = "lockstep"  #: the world's (the tick a live change lands at)
+    journal: bool = False  #: keep out/supervisor.journal, and resume from it (a restart)
 
 
 def main(config: SupervisorConfig) -> int:
     scenario, out_dir = load_scenario(config.scenario), config.out
     recorder = live_recorder(scenario, out_dir, config.viewer)
     node = Node(config.bus)
-    result = None
+    result, sup = None, None
     try:
         sup = Supervisor(scenario, node, recorder=recorder, time_mode=config.time_mode)
+        if config.journal and out_dir is not None:
+            resume_journal(sup, out_dir)
         sup.start()
         try:
             sup.loop()
@@ -55,6 +60,8 @@ def main(config: SupervisorConfig) -> int:
             result = sup.result(counters)
     finally:
         node.close()
+        if sup is not None and sup.journal is not None:
+            sup.journal.close()
         if result is not None:
             finish_recording(result, out_dir, recorder)
         elif recorder is not None:
@@ -64,6 +71,16 @@ def main(config: SupervisorConfig) -> int:
     text, ok = summary(result, config.time_mode)
     print(text, flush=True)
     return 0 if ok else 1
+
+
+def resume_journal(sup: Supervisor, out_dir: Path) -> None:
+    """Replay what earlier lives of this run's supervisor recorded, then journal on."""
+    path = Path(out_dir) / JOURNAL_FILE
+    count = replay(path, sup.handle)
+    if count:
+        print(f"flexform supervisor: resumed {count} recorded samples from {path}",
+              file=sys.stderr, flush=True)
+    sup.journal = Journal(path)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -77,12 +94,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
+    p.add_argument("--journal", action="store_true",
+                   help="journal every recorded sample to DIR/supervisor.journal as it comes "
+                        "and, started again on the same --out, resume the recording from it "
+                        "(a supervisor that crashed loses nothing it had recorded)")
     add_time_mode_argument(p)
     add_bus_arguments(p)
     p.set_defaults(func=from_args)
 
 
 def from_args(args: argparse.Namespace) -> int:
+    if args.journal and args.out is None:
+        raise UsageError("--journal needs --out DIR (the journal is DIR/supervisor.journal)")
     config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer,
-                              args.time_mode)
+                              args.time_mode, args.journal)
     return run_until_signal(lambda: main(config), 130)

@@ -39,6 +39,7 @@ from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, ProcessEvent, process_fault_ticks
 from flexform.scenarios import Scenario, ScenarioError, start_plan_args
 from flexform.supervisor.faults import BusProcessControl, ProcessControl
+from flexform.supervisor.journal import Journal
 from flexform.supervisor.live import LiveControl
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
@@ -90,6 +91,7 @@ class Supervisor:
         self._schedule = self._process_schedule()
         self.plan = start_plan_args(scenario)
         self._resume_at: dict[int, list[str]] = {}
+        self.journal: Journal | None = None  #: supervisor/journal.py, where one is kept
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "clock": self._on_clock_item, "state": self._on_state,
             "truth": self._on_truth_item, "alive": self._on_alive, "world": self._on_world,
@@ -127,11 +129,15 @@ class Supervisor:
         handler = self._handlers.get(item.tag)
         if handler is not None:
             handler(item)
+            if self.journal is not None:  # recorded: on disk before the next tick
+                self.journal.add(item)
 
     def _on_clock_item(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "clock")
         if isinstance(msg, ClockMsg):
             self._on_clock(msg)
+        if self.journal is not None:
+            self.journal.flush()
 
     def _on_truth_item(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "truth")
@@ -274,6 +280,8 @@ class Supervisor:
             return
         if msg.tick <= self.tick:
             return
+        if self.ref_sent < 0 < msg.tick and self.live.time_mode == "realtime":
+            self.ref_sent = msg.tick - 1  # a supervisor started mid-run: from now on
         self.tick = msg.tick
         # One tick ahead: the world needs reference k before it steps tick k, so
         # publishing k + 1 now keeps the supervisor off the lockstep critical path.

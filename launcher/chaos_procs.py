@@ -1,0 +1,191 @@
+"""The processes of a chaos soak: every one a child the nemesis can kill, pause and
+start again, the supervisor and the routers too.
+
+In ``flexform up`` the supervisor runs in the launcher's process; in a soak it
+is a child like the others (``flexform supervisor --journal``), so that
+killing it is a real crash. What a user expects of a supervisor restart, and
+what it does: the swarm keeps flying without it (the world keeps time, the
+leader holds the reference it had, safe stop is the world's), the new one
+joins at the current tick, and the recording survives, because every sample
+the supervisor records is in its journal first (supervisor/journal.py) and a
+new supervisor replays the journal before it listens.
+
+Two layouts: :class:`LocalLayout` (every process on this host, one router)
+and the multihost testbed's (launcher/chaos_hosts.py), which start the same
+programs inside network namespaces.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+from flexform.launcher.local import _die_with_parent
+
+PY = [sys.executable, "-P", "-m", "flexform"]
+
+
+class Layout(Protocol):
+    """Where and how each named process of a soak runs."""
+
+    log_dir: Path
+
+    def names(self) -> list[str]: ...
+    def argv(self, name: str) -> list[str]: ...
+
+
+@dataclass
+class LocalLayout:
+    """One router on 127.0.0.1, the world, the supervisor and every agent its client."""
+
+    scenario: Path
+    endpoint: str
+    swarm: str
+    robots: tuple[str, ...]
+    run_dir: Path
+    log_dir: Path = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.log_dir = self.run_dir / "logs"
+
+    def names(self) -> list[str]:
+        return ["router", "world", "supervisor", *self.robots]
+
+    def argv(self, name: str) -> list[str]:
+        bus = ["--connect", self.endpoint, "--swarm", self.swarm]
+        sc = [str(self.scenario), "--time-mode", "realtime"]
+        if name == "router":
+            return [*PY, "router", "--listen", self.endpoint, "--swarm", self.swarm]
+        if name == "world":
+            return [*PY, "world", *sc, *bus]
+        if name == "supervisor":
+            return [*PY, "supervisor", *sc, "--out", str(self.run_dir), "--journal", *bus]
+        return [*PY, "agent", *sc, "--robot", name, *bus]
+
+
+def log_name(name: str) -> str:
+    return f"{name}.log" if not name[:1].isdigit() else f"agent-{name}.log"
+
+
+@dataclass
+class Incarnation:
+    """One life of a named process: its pid, when it started, its memory samples."""
+
+    pid: int
+    started: float  #: time.monotonic()
+    rss: list[tuple[float, float]] = field(default_factory=list)  #: (monotonic, MB)
+
+
+class Children:
+    """The soak's processes by name: start, SIGKILL, SIGTERM, SIGSTOP/SIGCONT, reap.
+
+    ``expected`` is what the nemesis wants: a process not expected to run (killed,
+    waiting for its restart) is never reported as failed."""
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.lives: dict[str, list[Incarnation]] = {}
+        self.expected: dict[str, bool] = {}
+        self.paused: set[str] = set()
+        layout.log_dir.mkdir(parents=True, exist_ok=True)
+
+    def log_path(self, name: str) -> Path:
+        return self.layout.log_dir / log_name(name)
+
+    def start(self, name: str) -> None:
+        with self.log_path(name).open("ab") as log:
+            proc = subprocess.Popen(self.layout.argv(name), stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        self.procs[name] = proc
+        self.lives.setdefault(name, []).append(Incarnation(proc.pid, time.monotonic()))
+        self.expected[name] = True
+        self.paused.discard(name)
+
+    def running(self, name: str) -> bool:
+        proc = self.procs.get(name)
+        return proc is not None and proc.poll() is None
+
+    def kill(self, name: str, sig: int = signal.SIGKILL, grace: float = 10.0) -> int | None:
+        """Signal ``name`` and reap it (SIGKILL after ``grace`` for a softer signal);
+        its exit status, None if it was not running."""
+        self.expected[name] = False
+        proc = self.procs.get(name)
+        if proc is None or proc.poll() is not None:
+            return None
+        if sig != signal.SIGKILL:
+            proc.send_signal(signal.SIGCONT)
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        self.paused.discard(name)
+        return proc.returncode
+
+    def pause(self, name: str) -> bool:
+        if not self.running(name) or name in self.paused:
+            return False
+        self.procs[name].send_signal(signal.SIGSTOP)
+        self.paused.add(name)
+        return True
+
+    def resume(self, name: str) -> None:
+        if name in self.paused and self.running(name):
+            self.procs[name].send_signal(signal.SIGCONT)
+        self.paused.discard(name)
+
+    def unexpected_exits(self) -> list[tuple[str, int]]:
+        """Processes expected to run that have exited: (name, status)."""
+        out = []
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None and self.expected.get(name):
+                out.append((name, code))
+                self.expected[name] = False  # reported once
+        return out
+
+    def sample_memory(self) -> None:
+        now = time.monotonic()
+        for name, proc in self.procs.items():
+            if proc.poll() is None and name not in self.paused:
+                mb = rss_mb(proc.pid)
+                if mb is not None:
+                    self.lives[name][-1].rss.append((now, mb))
+
+    def stop_all(self, grace: float = 10.0) -> dict[str, int | None]:
+        """SIGCONT + SIGTERM everyone, wait, SIGKILL what is left; exit statuses."""
+        for name in self.procs:
+            self.expected[name] = False
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.terminate()
+        deadline = time.monotonic() + grace
+        codes: dict[str, int | None] = {}
+        for name, proc in self.procs.items():
+            try:
+                codes[name] = proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                codes[name] = None  # needed SIGKILL
+        return codes
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory of ``pid`` [MB], from /proc (None if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError):
+        return None
+    return None
