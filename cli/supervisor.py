@@ -26,7 +26,7 @@ from flexform.errors import UsageError
 from flexform.recording.live import finish_recording, live_recorder
 from flexform.recording.rerun_log import VIEWER_MODES
 from flexform.scenarios import load_scenario
-from flexform.supervisor.journal import JOURNAL_FILE, Journal, replay
+from flexform.supervisor.journal import JOURNAL_DIR, Journal, restore
 from flexform.supervisor.process import Supervisor
 
 
@@ -39,7 +39,7 @@ class SupervisorConfig:
     out: Path | None = None  #: recording folder (None: nothing written)
     viewer: str = "none"  #: one of VIEWER_MODES
     time_mode: str = "lockstep"  #: the world's (the tick a live change lands at)
-    journal: bool = False  #: keep out/supervisor.journal, and resume from it (a restart)
+    journal: bool = False  #: keep out/journal/, and resume from it (a restart)
 
 
 def main(config: SupervisorConfig) -> int:
@@ -74,13 +74,13 @@ def main(config: SupervisorConfig) -> int:
 
 
 def resume_journal(sup: Supervisor, out_dir: Path) -> None:
-    """Replay what earlier lives of this run's supervisor recorded, then journal on."""
-    path = Path(out_dir) / JOURNAL_FILE
-    count = replay(path, sup.handle)
-    if count:
-        print(f"flexform supervisor: resumed {count} recorded samples from {path}",
-              file=sys.stderr, flush=True)
-    sup.journal = Journal(path)
+    """Load what earlier lives of this run's supervisor recorded, then journal on."""
+    folder = Path(out_dir) / JOURNAL_DIR
+    ticks, count = restore(folder, sup.data, sup.handle)
+    if ticks or count:
+        print(f"flexform supervisor: resumed the recording from {folder}: {ticks} ticks in "
+              f"segments, {count} samples replayed", file=sys.stderr, flush=True)
+    sup.journal = Journal(folder)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -95,7 +95,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stream the run live to a Rerun viewer (default: none, the file "
                         "run.rrd is written at the end)")
     p.add_argument("--journal", action="store_true",
-                   help="journal every recorded sample to DIR/supervisor.journal as it comes "
+                   help="journal every recorded sample to DIR/journal/ as it comes "
                         "and, started again on the same --out, resume the recording from it "
                         "(a supervisor that crashed loses nothing it had recorded)")
     add_time_mode_argument(p)
@@ -105,7 +105,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def from_args(args: argparse.Namespace) -> int:
     if args.journal and args.out is None:
-        raise UsageError("--journal needs --out DIR (the journal is DIR/supervisor.journal)")
+        raise UsageError("--journal needs --out DIR (the journal is DIR/journal/)")
     config = SupervisorConfig(args.scenario, bus_config_from_args(args), args.out, args.viewer,
                               args.time_mode, args.journal)
     return run_until_signal(lambda: main(config), 130)

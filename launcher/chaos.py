@@ -251,7 +251,7 @@ class Soak:
                  codes: dict[str, int | None]) -> int:
         lines = live_lines(live, nemesis, self.schedule)
         ctx = {"children": children, "bounds": self.bounds, "orphans": orphans(children),
-               "codes": codes}
+               "codes": codes, "swarm": self.bus.swarm}
         lines += [check(self.run_dir, ctx) for check in FINAL_CHECKS.values()]
         verdict = "\n".join(line.text() for line in lines) + "\n"
         (self.run_dir / "verdict.txt").write_text(verdict, encoding="utf-8")
@@ -302,14 +302,14 @@ def orphans(children: Children) -> list[tuple[str, int]]:
                 continue
             except PermissionError:
                 pass
-            if Path(f"/proc/{life.pid}/cmdline").exists() and _is_ours(life.pid, children):
+            if _is_ours(life.pid):
                 left.append((name, life.pid))
     return left
 
 
-def _is_ours(pid: int, children: Children) -> bool:
+def _is_ours(pid: int) -> bool:
     try:
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return False
-    return b"flexform" in cmdline and os.fsencode(str(children.layout.log_dir.parent)) in cmdline
+    return b"flexform" in cmdline

@@ -1,10 +1,10 @@
 """Did the run's files keep every sample the supervisor recorded?
 
-Three counts that must agree, per robot: the distinct state samples in the
+Three counts that must agree, per robot: the state samples in the
 supervisor's journal (supervisor/journal.py: everything each of its lives
-recorded), the rows of trajectory.csv with a recorded e_l, and metrics.json's
-``recorded_states``; and the ticks with a recorded pose (the world's truth)
-in the journal and in trajectory.csv.
+recorded, loaded as a new supervisor would), the rows of trajectory.csv with
+a recorded e_l, and metrics.json's ``recorded_states``; and the ticks with a
+recorded pose (the world's truth) in the journal and in trajectory.csv.
 """
 
 from __future__ import annotations
@@ -13,24 +13,22 @@ import csv
 import json
 from pathlib import Path
 
-from flexform.bus.codec import StateMsg, TruthMsg, decode
-from flexform.supervisor.journal import JOURNAL_FILE, frames
+import numpy as np
+
+from flexform.bus.memory import MemoryBus
+from flexform.scenarios import load_scenario
+from flexform.supervisor.journal import JOURNAL_DIR, restore
+from flexform.supervisor.process import Supervisor
 
 
-def journal_counts(path: Path, ticks: int) -> tuple[dict[str, int], int]:
-    """(distinct state samples by robot, distinct truth ticks) of ticks [0, ticks)."""
-    states: dict[str, set[int]] = {}
-    truth: set[int] = set()
-    for item in frames(path):
-        try:
-            msg = decode(item.payload, item.tag)
-        except ValueError:
-            continue
-        if isinstance(msg, StateMsg) and 0 <= msg.seq < ticks:
-            states.setdefault(msg.robot, set()).add(msg.seq)
-        elif isinstance(msg, TruthMsg) and 0 <= msg.tick < ticks:
-            truth.add(msg.tick)
-    return {r: len(s) for r, s in states.items()}, len(truth)
+def journal_counts(run: Path, swarm: str, ticks: int) -> tuple[dict[str, int], int]:
+    """(state samples by robot, ticks with a pose) the journal holds in [0, ticks)."""
+    scenario = load_scenario(run / "scenario.toml")
+    sup = Supervisor(scenario, MemoryBus(swarm).node(), time_mode="realtime")
+    restore(run / JOURNAL_DIR, sup.data, sup.handle)
+    e_l, x = sup.data["e_l"][0, :ticks], sup.data["x"][0, :ticks, 0]
+    states = {rid: int(np.count_nonzero(~np.isnan(e_l[:, i]))) for i, rid in enumerate(sup.ids)}
+    return states, int(np.count_nonzero(~np.isnan(x)))
 
 
 def trajectory_counts(path: Path) -> tuple[dict[str, int], dict[str, int], int]:
@@ -47,8 +45,8 @@ def trajectory_counts(path: Path) -> tuple[dict[str, int], dict[str, int], int]:
     return states, poses, len(ticks)
 
 
-def compare_records(run: Path) -> tuple[bool, str]:
-    journal, trajectory = run / JOURNAL_FILE, run / "trajectory.csv"
+def compare_records(run: Path, swarm: str) -> tuple[bool, str]:
+    trajectory = run / "trajectory.csv"
     if not trajectory.exists():
         return False, "no trajectory.csv: the supervisor wrote no files"
     rows, poses, ticks = trajectory_counts(trajectory)
@@ -57,14 +55,13 @@ def compare_records(run: Path) -> tuple[bool, str]:
     except (OSError, ValueError) as err:
         return False, f"metrics.json unreadable: {err}"
     recorded = {r: m.get("recorded_states") for r, m in metrics["robots"].items()}
-    states, truth = journal_counts(journal, ticks)
+    states, truth = journal_counts(run, swarm, ticks)
     bad = [f"robot {r}: journal {states.get(r, 0)}, trajectory {rows.get(r, 0)}, "
            f"metrics {recorded.get(r)}" for r in rows
            if not states.get(r, 0) == rows[r] == recorded.get(r)]
     bad += [f"robot {r}: poses {n} in trajectory, {truth} truth ticks in journal"
             for r, n in poses.items() if n != truth]
-    total = sum(rows.values())
     if bad:
         return False, "; ".join(bad[:4])
-    return True, (f"{total} state samples and {truth} of {ticks} ticks' poses: journal = "
-                  "trajectory.csv = metrics.json")
+    return True, (f"{sum(rows.values())} state samples and {truth} of {ticks} ticks' poses: "
+                  "journal = trajectory.csv = metrics.json")

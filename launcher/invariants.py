@@ -218,7 +218,7 @@ def check_memory(run: Path, ctx: dict[str, Any]) -> Line:
 def check_records(run: Path, ctx: dict[str, Any]) -> Line:
     """The journal's samples == trajectory.csv's == metrics.json's counts."""
     from flexform.launcher.chaos_records import compare_records
-    ok, detail = compare_records(run)
+    ok, detail = compare_records(run, ctx["swarm"])
     return Line(ok, "records", detail)
 
 

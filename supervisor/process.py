@@ -137,7 +137,7 @@ class Supervisor:
         if isinstance(msg, ClockMsg):
             self._on_clock(msg)
         if self.journal is not None:
-            self.journal.flush()
+            self.journal.tick(self.tick, self.data)
 
     def _on_truth_item(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "truth")

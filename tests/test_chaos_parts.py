@@ -1,0 +1,167 @@
+"""The chaos soak's parts without a swarm: the schedule, the supervisor's journal,
+a supervisor that joins a realtime run mid-way, the invariants' judgement."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexform.bus.codec import ClockMsg, StateMsg, TruthMsg, decode, encode
+from flexform.bus.memory import MemoryBus
+from flexform.bus.node import PUT, Inbound
+from flexform.launcher.chaos_schedule import (
+    HOST_KINDS,
+    LINK_KINDS,
+    PROCESS_KINDS,
+    Episodes,
+    Schedule,
+    make_schedule,
+)
+from flexform.launcher.invariants import FAILURE, memory_slopes, Bounds
+from flexform.launcher.chaos_procs import Incarnation
+from flexform.scenarios import load_scenario, with_duration
+from flexform.supervisor import journal as jr
+from flexform.supervisor.process import Supervisor
+
+ROBOTS = tuple(str(i) for i in range(1, 9))
+
+
+def test_the_same_seed_gives_the_same_schedule_and_it_round_trips() -> None:
+    a = make_schedule(7, 1800.0, ROBOTS)
+    assert a == make_schedule(7, 1800.0, ROBOTS)
+    assert a.faults != make_schedule(8, 1800.0, ROBOTS).faults
+    assert Schedule.from_json(a.to_json()) == a
+    assert len(a.faults) >= 300  # the 30-minute soak's target
+    assert set(a.kinds()) == set(PROCESS_KINDS) | set(LINK_KINDS)
+
+
+def test_faults_overlap_inside_their_windows_and_every_heal_is_quiet() -> None:
+    ep = Episodes()
+    s = make_schedule(3, 600.0, ROBOTS, hosts=("h1", "h2"), episodes=ep)
+    assert {f.kind for f in s.faults} & set(HOST_KINDS)
+    for heal in s.heals:
+        start = heal - ep.faulting
+        window = [f for f in s.faults if start <= f.at < heal]
+        assert len(window) == ep.per_episode
+        assert all(f.end <= heal + 1e-9 for f in window)  # healed by the window's end
+        assert not [f for f in s.faults if heal <= f.at < heal + ep.quiet]
+    assert s.heals[-1] + ep.quiet <= s.seconds
+    overlapping = sum(1 for f in s.faults for g in s.faults
+                      if f is not g and f.at <= g.at < f.end)
+    assert overlapping > 0
+
+
+def _state(rid: str, seq: int, swarm: str = "j") -> Inbound:
+    msg = StateMsg(robot=rid, seq=seq, t=seq * 0.01, stamp=0.0, x=1.0, y=2.0, theta=0.0,
+                   ref_v=0.5, ref_omega=0.0, target_x=1.0, target_y=2.0, target_theta=0.0,
+                   e_l=0.001 * seq, e_theta=0.0, e_r=0.0, upstream="ref")
+    return Inbound("state", f"flexform/{swarm}/robot/{rid}/state", encode(msg), PUT, 0.0)
+
+
+def _truth(tick: int, ids: tuple[str, ...]) -> Inbound:
+    n = len(ids)
+    msg = TruthMsg(tick=tick, t=tick * 0.01, stamp=0.0, robots=ids, x=(float(tick),) * n,
+                   y=(0.0,) * n, theta=(0.0,) * n, v=(0.1,) * n, omega=(0.0,) * n,
+                   commanded=(True,) * n)
+    return Inbound("truth", "flexform/j/world/truth", encode(msg), PUT, 0.0)
+
+
+def _supervisor(ticks: int = 2000) -> Supervisor:
+    sc = with_duration(load_scenario("paper-scenario1-delta"), ticks * 0.01)
+    return Supervisor(sc, MemoryBus("j").node(), time_mode="realtime")
+
+
+def test_a_restarted_supervisor_gets_back_everything_the_journal_holds(tmp_path, monkeypatch):
+    monkeypatch.setattr(jr, "SEGMENT", 300)  # segments and frames files both in play
+    monkeypatch.setattr(jr, "LAG", 20)
+    first = _supervisor()
+    first.journal = jr.Journal(tmp_path)
+    for k in range(1500):
+        for rid in first.ids:
+            first.handle(_state(rid, k))
+        first.handle(_truth(k, first.ids))
+        first.journal.tick(k, first.data)
+    first.handle(_state("2", 1500))  # in the buffer, never flushed: a SIGKILL loses it
+    assert len(list(tmp_path.glob("segment-*.npz"))) == 4
+    assert len(list(tmp_path.glob("frames-*.bin"))) == 2  # older ones went with segments
+    again = _supervisor()
+    ticks, replayed = jr.restore(tmp_path, again.data, again.handle)
+    assert ticks == 1200 and 0 < replayed < 1500 * 5
+    for name in ("x", "e_l", "v"):
+        np.testing.assert_array_equal(again.data[name][0, :1500], first.data[name][0, :1500])
+    assert np.isnan(again.data["e_l"][0, 1500:]).all()
+
+
+def test_a_torn_frame_of_a_crashed_supervisor_is_cut_before_appending(tmp_path) -> None:
+    journal = jr.Journal(tmp_path)
+    journal.add(_state("1", 0))
+    journal.flush()
+    journal.close()
+    path = next(tmp_path.glob("frames-*.bin"))
+    with path.open("ab") as f:
+        f.write(b"s\x10\x00")  # half a header: a write cut short
+    again = jr.Journal(tmp_path)
+    again.add(_state("1", 1))
+    again.close()
+    assert [decode(i.payload, "state").seq for i in jr.frames(tmp_path)] == [0, 1]
+
+
+CRASHER = """
+import sys, time
+from flexform.supervisor.journal import Journal
+from flexform.bus.node import Inbound, PUT
+j = Journal(sys.argv[1])
+k = 0
+while True:
+    j.add(Inbound("state", "k", k.to_bytes(4, "little"), PUT, 0.0))
+    j.flush()
+    print(k, flush=True)
+    k += 1
+"""
+
+
+def test_samples_flushed_before_a_sigkill_are_all_in_the_journal(tmp_path) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", CRASHER, str(tmp_path)],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    last = -1
+    while last < 5000:
+        last = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    got = [int.from_bytes(i.payload, "little") for i in jr.frames(tmp_path)]
+    assert got[: last + 1] == list(range(last + 1))  # every one it said it had written
+
+
+def test_a_supervisor_that_joins_a_realtime_run_publishes_from_the_clock_on() -> None:
+    sup = _supervisor()
+    bus = sup.node.bus
+    clock = ClockMsg(tick=1500, t=15.0, stamp=0.0, running=True)
+    sup.handle(Inbound("clock", "flexform/j/ctl/clock", encode(clock), PUT, 0.0))
+    refs = [decode(p, "state").seq for k, p in bus.published if k.endswith("/ref/state")
+            or k == bus.keys.reference()]
+    assert refs == [1500, 1501]  # not every reference since tick 0 in one burst
+
+
+def test_the_log_check_finds_tracebacks_and_panics() -> None:
+    assert FAILURE.search("Traceback (most recent call last):")
+    assert FAILURE.search("thread 'net-0' panicked at /x/resource.rs:491:9:")
+    assert not FAILURE.search("flexform agent 3: skipped 12 of 9000 ticks")
+
+
+def test_a_growing_process_is_judged_by_its_slope_and_a_short_life_is_not() -> None:
+    class Kids:
+        lives = {"world": [Incarnation(1, 0.0, [(t, 50.0 + t / 3600 * 5) for t in
+                                                 range(0, 1800, 10)])],
+                 "3": [Incarnation(2, 0.0, [(t, 50.0 + t) for t in range(0, 300, 10)])]}
+    slopes = memory_slopes(Kids(), Bounds())
+    assert slopes.keys() == {"world"}
+    assert slopes["world"] == pytest.approx(5.0)
