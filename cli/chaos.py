@@ -34,6 +34,7 @@ class ChaosConfig:
     episodes: Episodes = field(default_factory=Episodes)
     bounds: Bounds = field(default_factory=Bounds)
     quiet: bool = False
+    witness: str | None = None  #: the robot never process-faulted (None: the last; "none")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -62,6 +63,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--per-episode", type=whole(1), default=Episodes.per_episode, metavar="N",
                    help=f"faults started in each {Episodes.faulting:g} s fault window "
                         f"(default {Episodes.per_episode})")
+    p.add_argument("--witness", default=None, metavar="ID",
+                   help="a robot whose agent is never killed, paused or restarted (it meets "
+                        "every other fault), so one agent's memory is judged over the whole "
+                        "soak (default: the last robot; 'none' to fault every agent)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=from_args)
 
@@ -70,7 +75,7 @@ def from_args(args: argparse.Namespace) -> int:
     out = args.out or output_dir(f"runs/chaos-{args.seed}")
     config = ChaosConfig(args.scenario, out, args.minutes, args.seed, args.hosts,
                          args.schedule, replace(Episodes(), per_episode=args.per_episode),
-                         quiet=args.quiet)
+                         quiet=args.quiet, witness=args.witness)
     install_signal_handlers()
     return main(config)
 
@@ -92,8 +97,11 @@ def load_schedule(config: ChaosConfig, robots: tuple[str, ...],
             raise UsageError(f"--schedule {config.schedule}: its robots {schedule.robots} are "
                              f"not the scenario's {robots}")
         return schedule
+    witness = None if config.witness == "none" else (config.witness or robots[-1])
+    if witness is not None and witness not in robots:
+        raise UsageError(f"--witness {witness}: not a robot of the scenario ({robots})")
     schedule = make_schedule(config.seed, config.minutes * 60.0, robots, routers, hosts,
-                             config.episodes)
+                             config.episodes, witness)
     if not schedule.faults:
         raise UsageError(f"--minutes {config.minutes:g}: too short for one fault window "
                          f"(warm-up {config.episodes.warmup:g} s + "

@@ -94,6 +94,7 @@ class Schedule:
     seed: int
     seconds: float
     robots: tuple[str, ...]
+    witness: str | None
     routers: tuple[str, ...]
     hosts: tuple[str, ...]
     episodes: Episodes
@@ -113,7 +114,8 @@ class Schedule:
     def from_json(text: str) -> Schedule:
         raw: dict[str, Any] = json.loads(text)
         return Schedule(seed=int(raw["seed"]), seconds=float(raw["seconds"]),
-                        robots=tuple(raw["robots"]), routers=tuple(raw["routers"]),
+                        robots=tuple(raw["robots"]), witness=raw.get("witness"),
+                        routers=tuple(raw["routers"]),
                         hosts=tuple(raw["hosts"]), episodes=Episodes(**raw["episodes"]),
                         faults=tuple(Fault(**f) for f in raw["faults"]),
                         heals=tuple(raw["heals"]))
@@ -125,13 +127,16 @@ class Schedule:
 
 def make_schedule(seed: int, seconds: float, robots: tuple[str, ...],
                   routers: tuple[str, ...] = ("router",), hosts: tuple[str, ...] = (),
-                  episodes: Episodes | None = None) -> Schedule:
+                  episodes: Episodes | None = None, witness: str | None = None) -> Schedule:
     """The faults of a soak of ``seconds``, a pure function of its arguments.
 
     Each fault window starts ``per_episode`` faults at uniform random times,
     each ending within the window (so they overlap, in any order); the last
     window leaves a quiet window before the end. ``hosts``: robot hosts of the
     multihost testbed, whose partitions and kernel loss join the kinds.
+    ``witness``: a robot whose agent is never killed, paused or restarted (it
+    meets every other fault), so that one agent's memory is judged over the
+    whole soak; its links are faulted like any.
     """
     ep = episodes or Episodes()
     rng = random.Random(seed)
@@ -141,21 +146,24 @@ def make_schedule(seed: int, seconds: float, robots: tuple[str, ...],
     heals: list[float] = []
     start = ep.warmup
     while start + ep.faulting + ep.quiet <= seconds:
+        faulted = tuple(r for r in robots if r != witness) or robots
         window = [_draw(rng, rng.choices(kinds, kind_weights)[0], start, ep.faulting,
-                        robots, routers, hosts) for _ in range(ep.per_episode)]
+                        robots, routers, hosts, faulted) for _ in range(ep.per_episode)]
         faults.extend(sorted(window, key=lambda f: f.at))
         heals.append(start + ep.faulting)
         start += ep.faulting + ep.quiet
-    return Schedule(seed, seconds, tuple(robots), tuple(routers), tuple(hosts), ep,
+    return Schedule(seed, seconds, tuple(robots), witness, tuple(routers), tuple(hosts), ep,
                     tuple(faults), tuple(heals))
 
 
 def _draw(rng: random.Random, kind: str, start: float, window: float,
-          robots: tuple[str, ...], routers: tuple[str, ...], hosts: tuple[str, ...]) -> Fault:
+          robots: tuple[str, ...], routers: tuple[str, ...], hosts: tuple[str, ...],
+          faulted: tuple[str, ...]) -> Fault:
     low, high = DURATIONS[kind]
     duration = round(rng.uniform(low, min(high, window * 0.8)), 2)
     at = round(start + rng.uniform(0.0, window - duration), 2)
-    target, params = _target(rng, kind, robots, routers, hosts)
+    target, params = _target(rng, kind, faulted if kind.startswith("agent_") else robots,
+                             routers, hosts)
     return Fault(at, kind, target, duration, params)
 
 

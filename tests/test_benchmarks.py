@@ -55,6 +55,9 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                             r"by role \[us per robot-tick\]: agents -?\d+, world",
                             r"floor \(no work, same pattern\): late [\d.]+%",
                             r"tick without a bus"], True),
+    "bench_capacity": ([], [r"100 Hz, N = +2: skipped +[\d.]+ % of ticks, late +[\d.]+ % of "
+                            r"commands -> (holds|does NOT hold) \(load",
+                            r"\| 100 Hz \| 0.01 \| \d+ robots \|"], True),
     "bench_agent_start": ([], [r"start-up to liveliness token median [\d.]+ s .*RSS median "
                                r"\d+ MB"], True),
     "bench_secure": ([], [r"tls +p50 +\d+ us", r"secure +loop +[\d.]+ s"], True),

@@ -3,13 +3,13 @@ a supervisor that joins a realtime run mid-way, the invariants' judgement."""
 
 from __future__ import annotations
 
-import json
+import itertools
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,6 +17,7 @@ import pytest
 from flexform.bus.codec import ClockMsg, StateMsg, TruthMsg, decode, encode
 from flexform.bus.memory import MemoryBus
 from flexform.bus.node import PUT, Inbound
+from flexform.launcher.chaos_procs import Incarnation
 from flexform.launcher.chaos_schedule import (
     HOST_KINDS,
     LINK_KINDS,
@@ -25,8 +26,7 @@ from flexform.launcher.chaos_schedule import (
     Schedule,
     make_schedule,
 )
-from flexform.launcher.invariants import FAILURE, memory_slopes, Bounds
-from flexform.launcher.chaos_procs import Incarnation
+from flexform.launcher.invariants import FAILURE, Bounds, memory_slopes
 from flexform.scenarios import load_scenario, with_duration
 from flexform.supervisor import journal as jr
 from flexform.supervisor.process import Supervisor
@@ -158,10 +158,37 @@ def test_the_log_check_finds_tracebacks_and_panics() -> None:
 
 
 def test_a_growing_process_is_judged_by_its_slope_and_a_short_life_is_not() -> None:
-    class Kids:
-        lives = {"world": [Incarnation(1, 0.0, [(t, 50.0 + t / 3600 * 5) for t in
-                                                 range(0, 1800, 10)])],
-                 "3": [Incarnation(2, 0.0, [(t, 50.0 + t) for t in range(0, 300, 10)])]}
-    slopes = memory_slopes(Kids(), Bounds())
+    lives = {"world": [Incarnation(1, 0.0, [(t, 50.0 + t / 3600 * 5) for t in
+                                             range(0, 1800, 10)])],
+             "3": [Incarnation(2, 0.0, [(t, 50.0 + t) for t in range(0, 300, 10)])]}
+    slopes = memory_slopes(SimpleNamespace(lives=lives), Bounds())
     assert slopes.keys() == {"world"}
     assert slopes["world"] == pytest.approx(5.0)
+
+
+def test_an_overloaded_realtime_world_keeps_time_and_counts_the_ticks_it_skips() -> None:
+    from flexform.world.process import World
+    sc = with_duration(load_scenario("paper-scenario1-delta"), 1.0)
+    bus = MemoryBus("w")
+    world = World(sc, bus.node(), "realtime")
+    world.start()
+    publish, stalled = world.publish, []
+
+    def stall_once(k: int, running: bool = True) -> None:
+        if k == 10 and not stalled:
+            stalled.append(k)
+            time.sleep(0.3)  # the machine could not run the world for 30 ticks
+        publish(k, running)
+
+    world.publish = stall_once
+    started = time.monotonic()
+    world.run_realtime()
+    wall = time.monotonic() - started
+    ticks = [decode(p, "clock").tick for k, p in bus.published if k == bus.keys.clock()]
+    assert wall < 1.2, wall  # sim time stayed wall time: not 1 s + the stall
+    assert ticks[-1] == 100  # the end, on time
+    gaps = [b - a for a, b in itertools.pairwise(ticks)]
+    assert 25 <= max(gaps) <= 40, gaps  # the ticks of the stall were not published ...
+    # ... and every tick not published is counted (a loaded machine adds its own)
+    assert world.skipped_ticks == sum(g - 1 for g in gaps) == 100 - len(ticks) + 1
+    assert world.status().counters["skipped_ticks"] == world.skipped_ticks

@@ -10,7 +10,9 @@ after the next tick's odometry.
 - lockstep: tick k = publish clock and odometry, wait for the command of
   every live agent and for the supervisor's reference of tick k (the
   supervisor paces faults and recording), then step. Bounded waits.
-- realtime: step every dt of wall time with the newest commands.
+- realtime: step every dt of wall time with the newest commands; a tick it
+  cannot make in time is stepped but not published (keep_time: it keeps time,
+  skips ticks and counts them).
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ class World:
         self.agent_ticks = 0  # realtime: (live agent, tick) pairs
         self.late_commands = 0  # of those, commands that missed their tick
         self.late_ticks = 0  # realtime: ticks whose odometry went out half a tick late or more
+        self.skipped_ticks = 0  # realtime: ticks stepped but not published, to keep time
         self.unpublishable = 0  # odometry or truth the codec could not carry
         self._held_truth: dict[str, object] | None = None  # see hold_truth
         self.running = True
@@ -112,7 +115,7 @@ class World:
     def status(self) -> StatusMsg:
         counters = {**self.counters.as_dict(), "agent_ticks": self.agent_ticks,
                     "late_commands": self.late_commands, "late_ticks": self.late_ticks,
-                    "unpublishable": self.unpublishable}
+                    "skipped_ticks": self.skipped_ticks, "unpublishable": self.unpublishable}
         return StatusMsg(robot="world", role="world", data_keys=(), counters=counters, phase=0,
                          upstream="")
 
@@ -274,9 +277,11 @@ class World:
 
     def run_realtime(self) -> None:
         start = time.monotonic()
-        for k in range(self.sc.ticks):
-            if not self.running:
-                return
+        k = 0
+        while k < self.sc.ticks and self.running:
+            k = self.keep_time(k, start)
+            if k >= self.sc.ticks:
+                break
             self.late_ticks += time.monotonic() - (start + k * self.sc.dt) >= self.sc.dt / 2
             self.publish(k)
             self.flush_truth()  # tick k - 1's, after the odometry
@@ -288,8 +293,26 @@ class World:
             self._count_late(k)
             self.hold_truth(k)
             self.step(k)
-        self.flush_truth()
-        self.publish(self.sc.ticks, running=False)
+            k += 1
+        if self.running:
+            self.flush_truth()
+            self.publish(self.sc.ticks, running=False)
+
+    # ------------------------------------------------------------ overload policy
+    def keep_time(self, k: int, start: float) -> int:
+        """Realtime overload policy: keep time, skip ticks, count them. When the
+        wall clock is already past tick k + 1's start (the machine could not keep
+        up: a stall, a loaded CPU), the robots still move through the ticks in
+        between (the physics steps on the commands held, safe stop included) but
+        no odometry, clock or truth goes out for them, so sim time stays wall
+        time. Returns the tick to publish next; skipped ones are counted
+        (``skipped_ticks`` in the status and the last log line); the agents see
+        the gap in the odometry's tick and the recording has no sample there."""
+        due = min(int((time.monotonic() - start) / self.sc.dt), self.sc.ticks)
+        for j in range(k, due):
+            self.step(j)
+        self.skipped_ticks += max(due - k, 0)
+        return max(due, k)
 
     def _count_late(self, k: int) -> None:
         """Realtime: a live agent whose command for tick k missed its tick is late."""
@@ -325,7 +348,8 @@ def main(config: WorldConfig) -> int:
             share = world.late_commands / max(world.agent_ticks, 1)
             print(f"flexform world: realtime late commands {world.late_commands} of "
                   f"{world.agent_ticks} ({share:.2%}); {world.late_ticks} of {world.sc.ticks} "
-                  "ticks started half a tick late or more", file=sys.stderr, flush=True)
+                  f"ticks started half a tick late or more; {world.skipped_ticks} skipped to "
+                  "keep time", file=sys.stderr, flush=True)
         # hold on until the supervisor says stop, so late listeners get the end
         deadline = time.monotonic() + 5.0
         while world.running and time.monotonic() < deadline:
