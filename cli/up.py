@@ -15,6 +15,7 @@ from flexform.bus.session import add_time_mode_argument, free_tcp_port
 from flexform.cli.args import local_endpoint, output_dir, positive_float, whole
 from flexform.cli.summary import summary
 from flexform.errors import RunInterrupted, UsageError
+from flexform.launcher.capacity import capacity_warning
 from flexform.launcher.local import check_port_free, run_swarm
 from flexform.launcher.tuning import LOW_LATENCY_MODES, wants_hold
 from flexform.recording.rerun_log import VIEWER_MODES
@@ -113,6 +114,8 @@ def _up(config: UpConfig, started: float) -> int:
     proto = "tls" if config.tls else "tcp"
     endpoint = config.router or f"{proto}/127.0.0.1:{free_tcp_port()}"
     check_port_free(endpoint)  # before anything is printed or started
+    if (too_many := capacity_warning(scenario, config.time_mode)) is not None:
+        print(f"flexform up: warning: {too_many}", file=sys.stderr, flush=True)
     held = wants_hold(config.low_latency)
     identity = f" --config {config.out / 'keys' / 'operator.json5'}" if config.secure else ""
     print(f"flexform up: swarm {config.swarm} on {endpoint}; low CPU latency "

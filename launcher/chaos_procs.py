@@ -160,22 +160,26 @@ class Children:
                     self.lives[name][-1].rss.append((now, mb))
 
     def stop_all(self, grace: float = 10.0) -> dict[str, int | None]:
-        """SIGCONT + SIGTERM everyone, wait, SIGKILL what is left; exit statuses."""
+        """SIGCONT + SIGTERM everyone, the routers last (launcher/local.py's
+        teardown_order), SIGKILL what is left after ``grace``; exit statuses
+        (None: it needed the SIGKILL)."""
         for name in self.procs:
             self.expected[name] = False
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGCONT)
-                proc.terminate()
-        deadline = time.monotonic() + grace
         codes: dict[str, int | None] = {}
-        for name, proc in self.procs.items():
-            try:
-                codes[name] = proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-                codes[name] = None  # needed SIGKILL
+        for routers in (False, True):
+            group = {n: p for n, p in self.procs.items() if n.startswith("router") == routers}
+            for proc in group.values():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGCONT)
+                    proc.terminate()
+            deadline = time.monotonic() + grace
+            for name, proc in group.items():
+                try:
+                    codes[name] = proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+                    codes[name] = None
         return codes
 
 

@@ -133,19 +133,33 @@ class LocalProcesses:
             child.send_signal(signal.SIGCONT)
 
     def stop_all(self, grace: float = 5.0) -> None:
-        """SIGCONT + SIGTERM everyone, wait, then SIGKILL what is left."""
+        """SIGCONT + SIGTERM everyone, wait, then SIGKILL what is left; the router
+        last, once its clients are gone (teardown_order)."""
         self.killed.update(self.children)
-        for child in self.children.values():
-            if child.poll() is None:
-                child.send_signal(signal.SIGCONT)
-                child.terminate()
-        deadline = time.monotonic() + grace
-        for child in self.children.values():
-            try:
-                child.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
+        for group in teardown_order(self.children):
+            terminate_all(group, grace)
+
+
+def teardown_order(children: dict[str, subprocess.Popen]) -> list[list[subprocess.Popen]]:
+    """The clients first, then the router(s): a zenoh router that closes while its
+    clients close their sessions races their undeclarations against its own
+    (docs/reliability.md: the router-teardown panic)."""
+    routers = [c for name, c in children.items() if name.startswith("router")]
+    return [[c for name, c in children.items() if not name.startswith("router")], routers]
+
+
+def terminate_all(children: list[subprocess.Popen], grace: float) -> None:
+    for child in children:
+        if child.poll() is None:
+            child.send_signal(signal.SIGCONT)
+            child.terminate()
+    deadline = time.monotonic() + grace
+    for child in children:
+        try:
+            child.wait(timeout=max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
 
 
 #: the last line of a traceback, or a CLI's one-line error

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -192,3 +193,74 @@ def test_an_overloaded_realtime_world_keeps_time_and_counts_the_ticks_it_skips()
     # ... and every tick not published is counted (a loaded machine adds its own)
     assert world.skipped_ticks == sum(g - 1 for g in gaps) == 100 - len(ticks) + 1
     assert world.status().counters["skipped_ticks"] == world.skipped_ticks
+
+
+def test_a_local_swarm_stops_its_router_only_after_every_client() -> None:
+    from flexform.launcher.local import LocalProcesses
+    calls: list[tuple[str, str]] = []
+
+    class Child:
+        def __init__(self, name: str) -> None:
+            self.name, self.code = name, None
+
+        def poll(self) -> int | None:
+            return self.code
+
+        def send_signal(self, sig: int) -> None:
+            pass
+
+        def terminate(self) -> None:
+            calls.append(("term", self.name))
+
+        def wait(self, timeout: float | None = None) -> int:
+            calls.append(("gone", self.name))
+            self.code = 0
+            return 0
+
+    procs = LocalProcesses.__new__(LocalProcesses)
+    procs.children = {n: Child(n) for n in ("router", "world", "1", "2")}
+    procs.killed = set()
+    procs.stop_all()
+    router_term = calls.index(("term", "router"))
+    assert all(calls.index(("gone", n)) < router_term for n in ("world", "1", "2")), calls
+
+
+class _Watch:
+    """What the live checks read of the observer, set by hand."""
+
+    def __init__(self) -> None:
+        self.tokens: set[str] = {"agent/1", "agent/2", "world/world", "supervisor/supervisor"}
+        self.status: dict[str, tuple[float, dict[str, int]]] = {}
+        self.clock_tick, self.dt, self.operator_at, self.worst = 1000, 0.01, 0.0, 0.05
+
+    def answered(self, name: str, since: float) -> dict[str, int] | None:
+        entry = self.status.get(name)
+        return entry[1] if entry and entry[0] >= since else None
+
+    def state_fresh(self, robot: str, within: float) -> bool:
+        return f"agent/{robot}" in self.tokens
+
+    def settled_e_l(self, window: float, now: float | None = None) -> float:
+        return self.worst
+
+
+def test_the_live_checks_time_a_return_and_flag_one_that_never_comes() -> None:
+    from flexform.launcher.invariants import LiveChecks
+    kids = SimpleNamespace(unexpected_exits=lambda: [], expected={}, paused=set(),
+                           log_path=lambda name: Path("/nonexistent"))
+    live = LiveChecks(Bounds(back=5.0, reconverge=8.0), ("1", "2"), ("router",))
+    watch = _Watch()
+    now = time.monotonic()
+    watch.tokens -= {"agent/1", "agent/2"}
+    live.fault_ended("1", "agent_kill", now)
+    live.fault_ended("2", "agent_pause", now)
+    watch.tokens.add("agent/1")  # 1 comes back and answers at the clock's tick
+    watch.status["1"] = (now + 0.5, {"tick": 1000})
+    live.check(watch, kids, now + 1.0)
+    assert live.back_times == {"agent_kill": [1.0]} and not live.violations
+    live.check(watch, kids, now + 6.0)  # 2 never did
+    assert len(live.violations) == 1 and "agent_pause 2: not back" in live.violations[0]
+    watch.worst = 0.9  # and a formation that does not reconverge after a heal
+    live.heal(now)
+    live.check(watch, kids, now + 9.0)
+    assert "settled e_l 0.900 m > 0.3 m" in live.violations[-1]

@@ -172,8 +172,17 @@ def test_realtime_run_converges(tmp_path):
     # realtime: the wall clock jitters on a loaded 2-core machine, and a robot
     # may skip ticks; so looser than lockstep: 0.3 m, 0.3 rad in the settled window
     _converged(result, tol_l=0.3, tol_th=0.3)
-    recorded = ~np.isnan(result.data["e_l"][0])
-    assert recorded.mean() > 0.9, f"only {recorded.mean():.0%} of the samples recorded"
+    # what must hold however loaded the machine is (not how many ticks made it in
+    # time: the world skips ticks to keep time, an agent skips those it fell behind
+    # on): no link fault, so nothing dropped, duplicated or rejected; every robot
+    # heard its upstream; no state for a tick whose pose the world did not publish
+    counters = result.counters
+    for name in ("dropped", "duplicated"):
+        assert not counters[name].any(), (name, counters[name])
+    assert (counters["received"] > 0).all(), counters["received"]
+    poses = ~np.isnan(result.data["x"][0, :, 0])
+    states = ~np.isnan(result.data["e_l"][0])
+    assert poses.any() and not (states & ~poses[:, None]).any()
 
 
 def test_killed_agent_is_safe_stopped_then_rejoins(tmp_path):
