@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the schedule's seed (default 0): the same seed, the same faults")
     p.add_argument("--hosts", action="store_true",
                    help="run on the multihost testbed (root; network namespaces, nft)")
+    p.add_argument("--proto", choices=("tcp", "udp"), default="tcp",
+                   help="with --hosts: the robot hosts' routers reach the base's over tcp "
+                        "(default) or udp")
     p.add_argument("--schedule", type=Path, default=None, metavar="FILE",
                    help="replay a run's schedule.json (--minutes and --seed then come from it)")
     p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
@@ -51,6 +54,7 @@ def from_args(args: argparse.Namespace) -> int:
     out = args.out or output_dir(f"runs/chaos-{args.seed}")
     config = ChaosConfig(args.scenario, out, args.minutes, args.seed, args.hosts,
                          args.schedule, replace(Episodes(), per_episode=args.per_episode),
-                         quiet=args.quiet, witness=args.witness)
+                         quiet=args.quiet, witness=args.witness,
+                         proto=args.proto)
     install_signal_handlers()
     return main(config)

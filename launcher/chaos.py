@@ -72,6 +72,7 @@ class Nemesis:
     done: list[Executed] = field(default_factory=list)
     records: dict[int, Executed] = field(default_factory=dict)
     _published: float = 0.0
+    _revision: int = 0
 
     def events(self) -> list[tuple[float, int, str]]:
         """(time, fault index, "start" | "end"), in order; at the same time starts
@@ -147,10 +148,12 @@ class Nemesis:
         if not force and (not self.links or now - self._published < REPUBLISH_EVERY):
             return
         self._published = now
+        if force:  # a new set: a new revision (sent again unchanged: the same one)
+            self._revision = int(time.time() * 1e3)
         specs = tuple(link_fault_spec(f, f.end - t) for f in self.links.values())
         try:
             self.watch.node.publish(self.watch.node.keys.faults(),
-                                    FaultsMsg(revision=int(time.time() * 1e3), links=specs))
+                                    FaultsMsg(revision=self._revision, links=specs))
         except Exception as err:  # a router down: the next republish carries them
             print(f"flexform chaos: link faults not published ({err})", file=sys.stderr)
 

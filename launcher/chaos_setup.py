@@ -33,6 +33,7 @@ class ChaosConfig:
     bounds: Bounds = field(default_factory=Bounds)
     quiet: bool = False
     witness: str | None = None  #: the robot never process-faulted (None: the last; "none")
+    proto: str = "tcp"  #: --hosts: how robot hosts' routers reach the base's (tcp | udp)
 
 
 def soak_scenario(scenario: Scenario, seconds: float) -> Scenario:
@@ -121,7 +122,7 @@ def soak_on_hosts(config: ChaosConfig, base: Scenario, out: Path) -> int:
     robot_hosts = split_robots(base.robot_ids)
     root_ns = os.open("/proc/self/ns/net", os.O_RDONLY)
     with Testbed(list(robot_hosts), sysctls=host_sysctls()) as tb:
-        files = zenoh_files(tb, out, "tcp")
+        files = zenoh_files(tb, out, config.proto)
         swarm = f"chaos{os.getpid()}"
         layout = HostsLayout(tb, files, out / "scenario.toml", swarm, robot_hosts, out)
         schedule = load_schedule(config, base.robot_ids, layout.routers(), tuple(robot_hosts))

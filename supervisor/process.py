@@ -92,6 +92,7 @@ class Supervisor:
         self.plan = start_plan_args(scenario)
         self._resume_at: dict[int, list[str]] = {}
         self.journal: Journal | None = None  #: supervisor/journal.py, where one is kept
+        self._faults_revision = -1
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "clock": self._on_clock_item, "state": self._on_state,
             "truth": self._on_truth_item, "alive": self._on_alive, "world": self._on_world,
@@ -155,7 +156,8 @@ class Supervisor:
 
     def _on_faults(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "faults")
-        if isinstance(msg, FaultsMsg):
+        if isinstance(msg, FaultsMsg) and msg.revision != self._faults_revision:
+            self._faults_revision = msg.revision  # (sent again unchanged: one event)
             self.event(max(self.tick, 0) * self.sc.dt, "faults",
                        f"revision {msg.revision}: {list(msg.links)}")
 

@@ -37,3 +37,16 @@ def test_a_two_minute_soak_holds_every_invariant(tmp_path: Path) -> None:
     kinds = {e["kind"] for e in report["executed"]}
     assert kinds == set(PROCESS_KINDS) | set(LINK_KINDS)  # seed 12 draws every kind
     assert (out / "trajectory.csv").exists() and (out / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--minutes", "0.5"], "too short for one fault window"),
+    (["--schedule", "README.md"], "not a schedule"),
+    (["--witness", "99"], "not a robot of the scenario"),
+])
+def test_a_soak_that_cannot_run_says_why_in_one_line(tmp_path: Path, args, says) -> None:
+    done = subprocess.run([sys.executable, "-m", "flexform", "chaos", "chaos-8", *args,
+                           "--out", str(tmp_path / "x"), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert says in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
