@@ -141,6 +141,11 @@ class Nemesis:
                        if f.kind == "host_loss"), default=0)
         self.hosts.apply(host, partition, percent)
 
+    def faulted(self) -> set[str]:
+        """The processes and hosts a fault holds now."""
+        return ({t for t, held in self.holds.items() if held}
+                | {f.target for f in self.host_faults.values()})
+
     def publish_links(self, t: float, force: bool = False) -> None:
         """Every active runtime link fault on ``ctl/faults`` (a revision replaces the
         last): on each change, and again every REPUBLISH_EVERY s for new agents."""
@@ -228,6 +233,8 @@ class Soak:
             if now - sampled >= MEMORY_EVERY:
                 sampled = now
                 nemesis.children.sample_memory()
+                nemesis.live.check_present(nemesis.watch, nemesis.children, now,
+                                           nemesis.faulted())
             if now - shown >= 5.0:
                 shown = now
                 self._progress(nemesis, t)
@@ -278,12 +285,13 @@ def live_lines(live: LiveChecks, nemesis: Nemesis | None, schedule: Schedule) ->
     out = [Line(complete, "schedule", f"{len(done)} of {len(schedule.faults)} faults carried "
                 f"out: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))]
     backs = [t for ts in live.back_times.values() for t in ts]
-    alive = [v for v in live.violations if "exited on its own" in v]
+    alive = [v for v in live.violations if "exited on its own" in v or "present:" in v]
     back = [v for v in live.violations if "not back" in v]
     conv = [v for v in live.violations if "heal at" in v]
     other = [v for v in live.violations if v not in alive + back + conv]
-    out.append(Line(not alive and not other, "alive", "no process exited on its own" if not
-                    alive + other else "; ".join((alive + other)[:5])))
+    out.append(Line(not alive and not other, "alive", "every process not faulted ran, with its "
+                    "token and its status answering" if not alive + other
+                    else "; ".join((alive + other)[:5])))
     out.append(Line(not back, "back", (f"{len(backs)} returns, slowest {max(backs, default=0):.1f}"
                                        f" s (bound {live.bounds.back:g} s)") if not back
                     else f"{len(back)}: " + "; ".join(back[:5])))

@@ -61,8 +61,8 @@ class Episodes:
 
     warmup: float = 30.0
     faulting: float = 12.0
-    quiet: float = 24.0
-    per_episode: int = 7  #: faults started in each fault window
+    quiet: float = 30.0
+    per_episode: int = 8  #: faults started in each fault window
 
 
 @dataclass(frozen=True)

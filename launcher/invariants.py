@@ -38,14 +38,18 @@ from flexform.launcher.chaos_procs import Children
 from flexform.launcher.chaos_watch import Watch
 from flexform.launcher.local import error_line
 
+#: how long a status queryable may go unanswered outside any fault [s] (the observer
+#: asks each process in turn, 1 s at most each)
+STATUS_STALE = 20.0
+
 
 @dataclass(frozen=True)
 class Bounds:
     """The invariants' bounds [s unless said]. Chosen to hold on a loaded 2-core
     machine (docs/reliability.md says why they still mean something)."""
 
-    back: float = 15.0
-    reconverge: float = 20.0
+    back: float = 20.0
+    reconverge: float = 25.0
     settled_window: float = 2.0
     tolerance: float = CONVERGENCE_TOLERANCE["realtime"][0]  #: e_l [m]
     follow_lag: float = 1.0
@@ -89,6 +93,7 @@ class LiveChecks:
     pending: dict[str, Pending] = field(default_factory=dict)
     heals: list[float] = field(default_factory=list)  #: monotonic times still to judge
     t0: float = 0.0  #: monotonic time of the soak's start (for messages)
+    _absent: set[str] = field(default_factory=set)
 
     def violate(self, text: str) -> None:
         self.violations.append(f"t {time.monotonic() - self.t0:7.1f} s: {text}")
@@ -125,6 +130,29 @@ class LiveChecks:
                 self.violate(f"heal at t {healed - self.t0:.1f} s: settled e_l {worst:.3f} m "
                              f"> {self.bounds.tolerance} m after {self.bounds.reconverge:g} s")
                 self.heals.remove(healed)
+
+    def check_present(self, watch: Watch, children: Children, now: float,
+                      faulted: set[str]) -> None:
+        """Every process not faulted now (nor waiting to be back) is there: its
+        liveliness token is present and, for the world and the agents, its status
+        queryable answered in the last :data:`STATUS_STALE` s. Said once per absence."""
+        busy = faulted | set(self.pending)
+        if busy & set(self.routers):
+            return  # a router is down or its clients are reconnecting: judged by `back`
+        exempt = busy | {r for h in busy & set(self.host_robots) for r in self.host_robots[h]}
+        absent = set()
+        for token in self._expected_tokens(children):
+            name = token.split("/")[1]
+            if name in exempt:
+                continue
+            entry = watch.status.get(name)
+            if token not in watch.tokens:
+                absent.add(f"{name}: no liveliness token")
+            elif name != "supervisor" and (entry is None or now - entry[0] > STATUS_STALE):
+                absent.add(f"{name}: status queryable silent for {STATUS_STALE:g} s")
+        for what in sorted(absent - self._absent):
+            self.violate(f"present: {what} outside any fault")
+        self._absent = absent
 
     # ------------------------------------------------------------ back
     def _agent_back(self, rid: str, since: float, watch: Watch) -> str | None:

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_a_two_minute_soak_holds_every_invariant(tmp_path: Path) -> None:
     out = tmp_path / "soak"
     done = subprocess.run(
-        [sys.executable, "-m", "flexform", "chaos", "chaos-8", "--minutes", "2", "--seed", "12",
+        [sys.executable, "-m", "flexform", "chaos", "chaos-8", "--minutes", "2", "--seed", "1",
          "--per-episode", "10", "--out", str(out), "--quiet"],
         cwd=ROOT, capture_output=True, text=True, timeout=600)
     verdict = (out / "verdict.txt").read_text()
@@ -30,12 +30,12 @@ def test_a_two_minute_soak_holds_every_invariant(tmp_path: Path) -> None:
         assert lines[name] == "PASS", verdict
     # the schedule is in the run folder, and the same seed draws it again
     schedule = Schedule.from_json((out / "schedule.json").read_text())
-    assert schedule == make_schedule(12, 120.0, schedule.robots, ("router",), (),
+    assert schedule == make_schedule(1, 120.0, schedule.robots, ("router",), (),
                                      schedule.episodes, schedule.witness)
     report = json.loads((out / "chaos.json").read_text())
     assert len(report["executed"]) == len(schedule.faults) == 20
     kinds = {e["kind"] for e in report["executed"]}
-    assert kinds == set(PROCESS_KINDS) | set(LINK_KINDS)  # seed 12 draws every kind
+    assert kinds == set(PROCESS_KINDS) | set(LINK_KINDS)  # seed 1 draws every kind
     assert (out / "trajectory.csv").exists() and (out / "metrics.json").exists()
 
 

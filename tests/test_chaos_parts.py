@@ -264,3 +264,37 @@ def test_the_live_checks_time_a_return_and_flag_one_that_never_comes() -> None:
     live.heal(now)
     live.check(watch, kids, now + 9.0)
     assert "settled e_l 0.900 m > 0.3 m" in live.violations[-1]
+
+
+def test_flexform_up_warns_in_one_line_when_a_realtime_swarm_exceeds_the_machine(
+        monkeypatch) -> None:
+    from flexform.launcher import capacity as cap
+    monkeypatch.setattr(cap, "MEASURED", {100: 6, 50: 12, 20: 30})
+    monkeypatch.setattr(cap.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(cap.os, "getloadavg", lambda: (1.0, 1.0, 1.0))
+    eight = load_scenario("chaos-8")  # 8 robots at 100 Hz
+    line = cap.capacity_warning(eight, "realtime")
+    assert line is not None and "\n" not in line and "8 robots at 100 Hz" in line
+    assert "about 6 on 2 CPUs" in line
+    assert cap.capacity_warning(eight, "lockstep") is None  # exact at any size
+    assert cap.capacity_warning(eight.replace(dt=0.02), "realtime") is None  # 50 Hz: 12
+    assert cap.capacity(0.01, cpus=4, load=1.0) == 12  # twice the cores
+    assert cap.capacity(0.01, cpus=2, load=4.0) == 3  # half the CPU taken by others
+
+
+def test_a_process_that_is_there_but_silent_outside_any_fault_is_a_violation() -> None:
+    from flexform.launcher.invariants import LiveChecks
+    kids = SimpleNamespace(expected={"world": True, "1": True, "2": True}, paused=set())
+    live = LiveChecks(Bounds(), ("1", "2"), ("router",))
+    watch, now = _Watch(), time.monotonic()
+    watch.status = {"world": (now, {}), "1": (now, {}), "2": (now - 60, {})}
+    live.check_present(watch, kids, now, faulted={"router"})  # a router down: not judged
+    assert not live.violations
+    live.check_present(watch, kids, now, faulted=set())
+    assert len(live.violations) == 1
+    assert "2: status queryable silent" in live.violations[0]
+    live.check_present(watch, kids, now + 5, faulted=set())  # the same absence: once
+    assert len(live.violations) == 1
+    watch.tokens.discard("agent/1")
+    live.check_present(watch, kids, now + 5, faulted={"1"})  # 1 is being faulted: fine
+    assert len(live.violations) == 1
