@@ -19,16 +19,19 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 from flexform.bus.codec import FaultsMsg
 from flexform.bus.session import BusConfig
+from flexform.errors import RunFailedError
 from flexform.launcher.chaos_procs import Children, Layout
 from flexform.launcher.chaos_schedule import LINK_KINDS, Fault, Schedule, link_fault_spec
 from flexform.launcher.chaos_watch import Watch
 from flexform.launcher.invariants import FINAL_CHECKS, Bounds, Line, LiveChecks
+from flexform.launcher.local import error_line
 
 #: how often the active runtime link faults are published again (a restarted agent
 #: hears them within this) [s]
@@ -177,11 +180,13 @@ class Soak:
     host_robots: dict[str, tuple[str, ...]] = field(default_factory=dict)
     quiet: bool = False
 
-    def run(self, wait_router: Any) -> int:
+    def run(self, wait_router: Callable[[Children], None]) -> int:
+        """Start the swarm, soak it, stop it; write the verdict; 0 if every invariant held."""
         children = Children(self.layout)
         live = LiveChecks(self.bounds, self.schedule.robots, self.schedule.routers,
                           self.host_robots)
-        watch = None
+        watch: Watch | None = None
+        nemesis: Nemesis | None = None
         try:
             for name in self.schedule.routers:
                 children.start(name)
@@ -190,27 +195,28 @@ class Soak:
             for name in self.layout.names():
                 if name not in self.schedule.routers:
                     children.start(name)
-            t0 = self._wait_for_tick0(watch, children)
-            live.t0 = t0
+            live.t0 = self._wait_for_tick0(watch, children)
             nemesis = Nemesis(self.schedule, children, watch, live, self.hosts)
-            self._soak(nemesis, t0)
+            self._soak(nemesis, live.t0)
             self._wait_for_supervisor(children, watch)
-        except KeyboardInterrupt:
-            live.violate("interrupted (Ctrl-C): the soak did not finish")
-            nemesis = locals().get("nemesis")
+        except (KeyboardInterrupt, SystemExit):  # Ctrl-C, SIGTERM: stop all, still judge
+            live.violate("interrupted: the soak did not finish")
         finally:
             if watch is not None:
                 watch.close()
             codes = children.stop_all()
-        return self._verdict(children, live, locals().get("nemesis"), codes)
+        return self._verdict(children, live, nemesis, codes)
 
     def _wait_for_tick0(self, watch: Watch, children: Children) -> float:
         deadline = time.monotonic() + 120.0
         while watch.clock_tick < 0:
             if time.monotonic() > deadline:
-                raise RuntimeError("the swarm did not start within 120 s (see logs/)")
+                raise RunFailedError(f"the swarm did not start within 120 s (logs: "
+                                     f"{self.layout.log_dir})")
             if exits := children.unexpected_exits():
-                raise RuntimeError(f"{exits[0][0]} exited at start-up (status {exits[0][1]})")
+                name, code = exits[0]
+                raise RunFailedError(f"{name} exited at start-up (status {code}): "
+                                     f"{error_line(children.log_path(name))}")
             watch.pump(0.1)
         return watch.clock_at - watch.clock_tick * self.dt
 

@@ -298,3 +298,10 @@ def test_a_process_that_is_there_but_silent_outside_any_fault_is_a_violation() -
     watch.tokens.discard("agent/1")
     live.check_present(watch, kids, now + 5, faulted={"1"})  # 1 is being faulted: fine
     assert len(live.violations) == 1
+
+
+def test_the_hosts_soak_splits_robots_over_three_hosts_in_hierarchy_order() -> None:
+    from flexform.launcher.chaos_hosts import split_robots
+    assert split_robots(ROBOTS) == {"h1": ("1", "2", "3"), "h2": ("4", "5", "6"),
+                                    "h3": ("7", "8")}
+    assert split_robots(("1", "2")) == {"h1": ("1",), "h2": ("2",)}
