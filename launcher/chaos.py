@@ -179,6 +179,7 @@ class Soak:
     hosts: HostFaults | None = None
     host_robots: dict[str, tuple[str, ...]] = field(default_factory=dict)
     quiet: bool = False
+    loads: list[float] = field(default_factory=list)  #: the load average, every 5 s
 
     def run(self, wait_router: Callable[[Children], None]) -> int:
         """Start the swarm, soak it, stop it; write the verdict; 0 if every invariant held."""
@@ -239,6 +240,7 @@ class Soak:
             if now - sampled >= MEMORY_EVERY:
                 sampled = now
                 nemesis.children.sample_memory()
+                self.loads.append(round(os.getloadavg()[0], 2))
                 nemesis.live.check_present(nemesis.watch, nemesis.children, now,
                                            nemesis.faulted())
             if now - shown >= 5.0:
@@ -275,6 +277,9 @@ class Soak:
                   "executed": [asdict(e) for e in (nemesis.done if nemesis else [])],
                   "back_times": live.back_times, "reconverge_times": live.reconverge_times,
                   "violations": live.violations, "exit_codes": codes,
+                  "load": {"min": min(self.loads, default=None),
+                           "max": max(self.loads, default=None),
+                           "mean": round(sum(self.loads) / max(len(self.loads), 1), 2)},
                   "memory": {n: [{"pid": life.pid, "rss": life.rss} for life in lives]
                              for n, lives in children.lives.items()}}
         (self.run_dir / "chaos.json").write_text(json.dumps(report, indent=1) + "\n")

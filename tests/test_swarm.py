@@ -164,7 +164,7 @@ def test_injected_latency_shows_in_delivery_latency(tmp_path):
     run.join()
     # a loaded machine adds its scheduling delays to both robots alike: the
     # injected 0.25 s is what robot 2's link has on top of robot 3's
-    assert 0.25 <= latency["2"], latency
+    assert latency["2"] >= 0.25, latency
     assert 0.2 <= latency["2"] - latency["3"] <= 0.3, latency
 
 
