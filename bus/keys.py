@@ -116,6 +116,10 @@ class Keys:
         """Wildcard over every robot's state key."""
         return f"{self.root}/robot/*/state"
 
+    def all_statuses(self) -> str:
+        """Wildcard over every status queryable (the agents' and the world's)."""
+        return f"{self.root}/robot/*/status"
+
     def all_odoms(self) -> str:
         """Wildcard over every robot's odometry key."""
         return f"{self.root}/robot/*/odom"

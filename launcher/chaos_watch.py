@@ -101,29 +101,22 @@ class Watch:
         return entry[1] if entry is not None and entry[0] >= since else None
 
     def _ask_loop(self) -> None:
-        names = ["world", *self.robots]
+        """Ask every status queryable at once (one wildcard query, so a process
+        that is down costs no round a timeout of its own), every 0.5 s."""
+        wildcard = self.node.keys.all_statuses()
         while not self._stop.wait(0.5):
-            for name in names:
-                if self._stop.is_set():
-                    return
-                asked = time.monotonic()
-                counters = self._ask(name)
-                if counters is not None:
-                    self.status[name] = (asked, counters)
-
-    def _ask(self, name: str) -> dict[str, int] | None:
-        try:
-            payloads = self.node.query(self.node.keys.status(name), timeout=1.0)
-        except Exception:  # a session between routers: the next round asks again
-            return None
-        for payload in payloads:
+            asked = time.monotonic()
             try:
-                msg = decode(payload, "status", name)
-            except ValueError:
+                payloads = self.node.query(wildcard, timeout=1.0)
+            except Exception:  # a session between routers: the next round asks again
                 continue
-            if isinstance(msg, StatusMsg):
-                return dict(msg.counters)
-        return None
+            for payload in payloads:
+                try:
+                    msg = decode(payload, "status")
+                except ValueError:
+                    continue
+                if isinstance(msg, StatusMsg):
+                    self.status[msg.robot] = (asked, dict(msg.counters))
 
     def close(self) -> None:
         self._stop.set()

@@ -176,8 +176,12 @@ class LiveChecks:
         if target == "supervisor":
             return ("no token" if "supervisor/supervisor" not in watch.tokens
                     else "no operator status")
-        gone = sorted(self._expected_tokens(children) - watch.tokens)
-        return f"tokens missing: {', '.join(gone) or 'none'}"
+        expected = self._expected_tokens(children)
+        gone = sorted(expected - watch.tokens)
+        silent = sorted(t for t in expected if not t.startswith("supervisor/")
+                        and watch.answered(t.split("/")[1], entry.since) is None)
+        return (f"tokens missing: {', '.join(gone) or 'none'}; status silent: "
+                f"{', '.join(silent) or 'none'}")
 
     def _expected_tokens(self, children: Children) -> set[str]:
         tokens = set()
@@ -196,8 +200,11 @@ class LiveChecks:
             return self._agent_back(target, entry.since, watch) is None
         if target == "supervisor":
             return "supervisor/supervisor" in watch.tokens and watch.operator_at > entry.since
-        if target in self.routers:
-            return self._expected_tokens(children) <= watch.tokens
+        if target in self.routers:  # every client reconnected: its token, its status
+            expected = self._expected_tokens(children)
+            return expected <= watch.tokens and all(
+                watch.answered(t.split("/")[1], entry.since) is not None
+                for t in expected if not t.startswith("supervisor/"))
         if target in self.host_robots:  # a host's partition or loss has ended
             return all(self._agent_back(r, entry.since, watch) is None
                        for r in self.host_robots[target])
