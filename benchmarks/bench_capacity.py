@@ -1,7 +1,7 @@
 """CAP: the largest realtime swarm this machine holds at 100, 50 and 20 Hz.
 
-    .venv/bin/python -m benchmarks.bench_capacity [--rates 100,50,20]
-                                                  [--sizes 4,8,12,16,24,32,48,64] [--duration 10]
+    .venv/bin/python -m benchmarks.bench_capacity [--rates 100,50,20] [--duration 10]
+                                  [--sizes 4,8,12,16,24,32,48,64] [--mesh] [--low-latency]
 
 For each tick rate (the scenario's dt = 1 / rate), swarms of growing size (a
 chain of subgroups of 4, as P4's) run realtime as real processes
@@ -27,13 +27,14 @@ from benchmarks import _common as common
 MAX_SKIPPED, MAX_LATE = 1.0, 5.0
 
 
-def measure(n: int, rate: int, duration: float) -> dict[str, float]:
+def measure(n: int, rate: int, duration: float,
+            settings: common.SwarmSettings) -> dict[str, float]:
     """One realtime run of ``n`` robots at ``rate`` Hz: skipped ticks and late commands [%]."""
     scenario = common.chain_scenario(n, duration).replace(dt=1.0 / rate)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         flexform.run_swarm(scenario, out, time_mode="realtime", quiet=True,
-                           swarm=f"cap{n}r{rate}", low_latency="off")
+                           swarm=f"cap{n}r{rate}", **settings.options)
         log = (out / "logs" / "world.log").read_text(errors="replace")
     late = re.search(r"late commands \d+ of \d+ \(([\d.]+)%\)", log)
     skipped = re.search(r"(\d+) skipped to keep time", log)
@@ -43,11 +44,12 @@ def measure(n: int, rate: int, duration: float) -> dict[str, float]:
             "load": common.load()}
 
 
-def capacity(rate: int, sizes: list[int], duration: float) -> int:
+def capacity(rate: int, sizes: list[int], duration: float,
+             settings: common.SwarmSettings) -> int:
     held = 0
     for n in sizes:
         try:
-            got = measure(n, rate, duration)
+            got = measure(n, rate, duration, settings)
         except Exception as err:  # a size that cannot even start does not hold
             print(f"   {rate:3d} Hz, N = {n:3d}: failed: {err}", flush=True)
             break
@@ -66,12 +68,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rates", default="100,50,20", help="tick rates [Hz] (100,50,20)")
     p.add_argument("--sizes", default="4,8,12,16,24,32,48,64", help="swarm sizes to try")
     p.add_argument("--duration", type=float, default=10.0, help="seconds per run (10)")
+    common.add_swarm_arguments(p)
     args = common.tiny(p.parse_args(argv), rates="100", sizes="2", duration=2.0)
-    print(f"CAP: largest realtime swarm held ({common.machine()}; a size holds with <= "
-          f"{MAX_SKIPPED:g} % ticks skipped and <= {MAX_LATE:g} % commands late)")
+    settings = common.swarm_settings(args)
+    print(f"CAP: largest realtime swarm held ({common.machine()}; {settings.describe()}; a "
+          f"size holds with <= {MAX_SKIPPED:g} % ticks skipped and <= {MAX_LATE:g} % "
+          "commands late)")
     rates = [int(r) for r in args.rates.split(",")]
     sizes = [int(n) for n in args.sizes.split(",")]
-    table = {rate: capacity(rate, sizes, args.duration) for rate in rates}
+    with settings.held():
+        table = {rate: capacity(rate, sizes, args.duration, settings) for rate in rates}
     print("| rate | dt [s] | largest swarm held |")
     print("|---|---|---|")
     for rate, n in table.items():
