@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"432 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"466 arrays written"], False),
     "bench_obstacles": ([], [r"engine, 16 robots, 4 trials x 20 ticks, float32",
                              r"with the corridor \(3 obstacles, \d+ primitives\): [\d.]+ M/s",
                              r"flexform plant .*: [\d,]+ robot-steps/s",
@@ -65,6 +65,9 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                             r"by role \[us per robot-tick\]: agents -?\d+, world",
                             r"floor \(no work, same pattern\): late [\d.]+%",
                             r"tick without a bus"], True),
+    "bench_capacity": ([], [r"100 Hz, N = +2: skipped +[\d.]+ % of ticks, late +[\d.]+ % of "
+                            r"commands -> (holds|does NOT hold) \(load",
+                            r"\| 100 Hz \| 0.01 \| \d+ robots \|"], True),
     "bench_agent_start": ([], [r"start-up to liveliness token median [\d.]+ s .*RSS median "
                                r"\d+ MB"], True),
     "bench_secure": ([], [r"tls +p50 +\d+ us", r"secure +loop +[\d.]+ s"], True),
