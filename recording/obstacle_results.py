@@ -33,7 +33,7 @@ from flexform.analysis.contacts import batch_world_metrics
 from flexform.analysis.metrics import batch_metrics
 from flexform.engine.simulate import simulate
 from flexform.faults.noise import MeasurementNoise
-from flexform.recording.plots import draw_routes
+from flexform.recording.plots import declutter_labels, draw_routes
 from flexform.scenarios import Control, Scenario, header_comment, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,6 +139,7 @@ def figure(scenario: Scenario, path: Path) -> Path:
     axes[0].legend(fontsize=7, loc="best")
     fig.suptitle(f"{scenario.name}: {NOISE[-1]:.0%} noise, seed {scenario.seed}; red crosses: "
                  "contacts", fontsize=10)
+    declutter_labels(fig)
     fig.savefig(path)
     return path
 

@@ -49,11 +49,105 @@ def _legend(ax: Any, n: int, **kwargs: Any) -> None:
         ax.legend(fontsize=8, **kwargs)
 
 
-def _colours(n: int) -> list:
+#: a member's shade of its leader's hue: > 0 towards white, < 0 towards black
+MEMBER_SHADES = (0.45, -0.4, 0.7, -0.6, 0.25, -0.2)
+
+
+def robot_colours(scenario: Any, ids: tuple[str, ...]) -> list[tuple[float, ...]]:
+    """A colour per robot, in the colour of its subgroup (the first phase's): a hue
+    per subgroup (tab10 up to 10 subgroups, else spread over turbo in the order the
+    scenario lists them, i.e. down the column), the leader in the full hue, its
+    members in lighter and darker shades of it (MEMBER_SHADES)."""
     from matplotlib import colormaps
 
-    cmap = colormaps["tab10"]
-    return [cmap(i % 10) for i in range(n)]
+    groups = scenario.phases[0].subgroups
+    if len(groups) <= 10:
+        hues = [colormaps["tab10"](g) for g in range(len(groups))]
+    else:
+        hues = list(colormaps["turbo"](np.linspace(0.04, 0.96, len(groups))))
+    colour: dict[str, tuple[float, ...]] = {}
+    for group, hue in zip(groups, hues, strict=True):
+        base = np.asarray(hue[:3])
+        colour[group.leader] = (*base, 1.0)
+        members = [m.robot for m in group.members]
+        for j, rid in enumerate(members):  # lighter, darker, then further out
+            f = MEMBER_SHADES[j % len(MEMBER_SHADES)]
+            shade = base * (1 + f) if f < 0 else base + (1 - base) * f
+            colour[rid] = (*np.clip(shade, 0, 1), 1.0)
+    return [colour.get(rid, (0.5, 0.5, 0.5, 1.0)) for rid in ids]
+
+
+def robot_styles(scenario: Any, ids: tuple[str, ...]) -> list[str]:
+    """A line style per robot: a subgroup leader solid, its members dashed, dotted,
+    dash-dotted in turn (so shades of one hue stay apart where routes overlap)."""
+    style: dict[str, str] = {}
+    for group in scenario.phases[0].subgroups:
+        style[group.leader] = "-"
+        for j, m in enumerate(group.members):
+            style[m.robot] = ("--", ":", "-.")[j % 3]
+    return [style.get(rid, "-") for rid in ids]
+
+
+#: the gid of a robot's label (declutter_labels finds them by it)
+ROBOT_LABEL = "robot-label"
+#: where a robot's label may go, tried in turn [points from the route's end]
+LABEL_OFFSETS = ((0, 10), (0, -10), (14, 0), (-14, 0), (12, 12), (-12, -12), (12, -12),
+                 (-12, 12), (0, 22), (0, -22), (26, 0), (-26, 0))
+
+
+def _label_ends(ax: Any, ids: tuple[str, ...], x: np.ndarray, y: np.ndarray,
+                colours: list) -> None:
+    """Each robot's id at the end of its route, in its colour (moved off each
+    other by :func:`declutter_labels` once the figure's layout is known)."""
+    for i, rid in enumerate(ids):
+        finite = np.flatnonzero(~(np.isnan(x[:, i]) | np.isnan(y[:, i])))
+        if finite.size:
+            _label(ax, rid, (x[finite[-1], i], y[finite[-1], i]), colours[i])
+
+
+def _label(ax: Any, text: str, at: tuple[float, float], colour: tuple[float, ...]) -> None:
+    ink = (*(np.asarray(colour[:3]) * 0.7), 1.0)  # light hues darkened to read
+    label = ax.annotate(text, at, textcoords="offset points", xytext=LABEL_OFFSETS[0],
+                        ha="center", va="center", fontsize=7, fontweight="bold", color=ink,
+                        zorder=6, gid=ROBOT_LABEL,
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": colour,
+                              "lw": 0.6, "alpha": 0.9})
+    label.set_in_layout(False)  # labels never move the axes, so their places hold
+
+
+def declutter_labels(fig: Any) -> None:
+    """Put each robot label at the first place of LABEL_OFFSETS where it covers no
+    label placed before it (the first place if none is free). Call last, before
+    saving: it lays the figure out once to know where the labels fall."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        placed: list[Any] = []
+        labels = [t for t in ax.texts if t.get_gid() == ROBOT_LABEL]
+        for i, label in enumerate(labels):  # above and below in turn, then around
+            for offset in LABEL_OFFSETS[i % 2:] + LABEL_OFFSETS[:i % 2]:
+                label.xyann = offset
+                box = label.get_window_extent(renderer).padded(3)
+                if not any(box.overlaps(other) for other in placed):
+                    break
+            else:
+                label.xyann = LABEL_OFFSETS[0]
+                box = label.get_window_extent(renderer).padded(3)
+            placed.append(box)
+
+
+def _marker_size(x: np.ndarray, y: np.ndarray, span: float) -> float:
+    """A heading triangle's size: 2.5 % of the view, but under half the closest
+    start distance of two robots, so the triangles of a long column do not overlap."""
+    size = 0.025 * span
+    start = np.column_stack([x[0], y[0]])
+    start = start[~np.isnan(start).any(axis=1)]
+    if len(start) > 1:
+        d = np.hypot(*(start[:, None, :] - start[None, :, :]).transpose(2, 0, 1))
+        closest = float(np.min(d[np.triu_indices(len(start), 1)]))
+        if closest > 0:
+            size = min(size, 0.4 * closest)
+    return size
 
 
 def shape_instants(t: np.ndarray, changes: list[float], n: int = SHAPE_INSTANTS) -> list[int]:
@@ -101,6 +195,7 @@ def plot_routes(result: Any, path: str | Path, trial: int = 0) -> Path:
     draw_routes(ax, result, trial)
     ax.set_title(f"{result.scenario.name}: routes (seed {int(result.seeds[trial])})")
     _legend(ax, len(result.ids), loc="best")
+    declutter_labels(fig)
     fig.savefig(path)
     return path
 
@@ -116,12 +211,12 @@ def draw_routes(ax: Any, result: Any, trial: int = 0) -> None:
     ref = build_reference(result.scenario)
     t = np.asarray(result.t, dtype=float)
     ax.plot(ref.x[:t.size], ref.y[:t.size], "k--", lw=1.0, label="reference")
-    colours = _colours(len(ids))
+    colours, styles = robot_colours(result.scenario, ids), robot_styles(result.scenario, ids)
     index = {rid: i for i, rid in enumerate(ids)}
     for i, rid in enumerate(ids):
-        ax.plot(x[:, i], y[:, i], color=colours[i], lw=1.2, label=f"robot {rid}")
+        ax.plot(x[:, i], y[:, i], color=colours[i], ls=styles[i], lw=1.2, label=f"robot {rid}")
     span = np.nanmax([np.nanmax(x) - np.nanmin(x), np.nanmax(y) - np.nanmin(y), 1.0])
-    size = 0.025 * span
+    size = _marker_size(x, y, span)
     world = result.scenario.world
     if world.robot_radius > 0:  # the heading triangle inside the robot's disc
         size = world.robot_radius
@@ -142,6 +237,7 @@ def draw_routes(ax: Any, result: Any, trial: int = 0) -> None:
         ax.plot(ref.x[k], ref.y[k], "k+", ms=6)
         ax.annotate(f"{t[k]:.0f} s", (ref.x[k], ref.y[k]), textcoords="offset points",
                     xytext=(4, 4), fontsize=7, color="0.2")
+    _label_ends(ax, ids, x, y, colours)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -160,10 +256,10 @@ def plot_errors(result: Any, path: str | Path, trial: int = 0,
     windows = run_windows(result, transient)
     fig = _figure(ERRORS_SIZE)
     ax_l, ax_th = fig.subplots(2, 1, sharex=True)
-    colours = _colours(len(ids))
+    colours, styles = robot_colours(result.scenario, ids), robot_styles(result.scenario, ids)
     for i, rid in enumerate(ids):
-        ax_l.plot(t, e_l[:, i], color=colours[i], lw=1.0, label=f"robot {rid}")
-        ax_th.plot(t, e_th[:, i], color=colours[i], lw=1.0, label=f"robot {rid}")
+        ax_l.plot(t, e_l[:, i], color=colours[i], ls=styles[i], lw=1.0, label=f"robot {rid}")
+        ax_th.plot(t, e_th[:, i], color=colours[i], ls=styles[i], lw=1.0, label=f"robot {rid}")
     for ax in (ax_l, ax_th):
         for c in changes:
             ax.axvline(c, color="0.3", ls="--", lw=0.8)
