@@ -22,7 +22,7 @@ S1 = ROOT / "scenarios" / "paper-scenario1-delta.toml"
 S2 = ROOT / "scenarios" / "paper-scenario2-delta-to-rectangle.toml"
 ROBOT_KEYS = {"max_e_l", "rms_e_l", "max_e_theta", "rms_e_theta", "settled_max_e_l",
               "settled_max_e_theta", "settle_times", "turn_width_mean", "turn_width_max",
-              "turn_samples", "hop_depth"}
+              "turn_samples", "hop_depth", "recorded_states"}
 
 
 def run_cli(*args: str) -> int:
