@@ -11,7 +11,6 @@ records the run into the same outputs as ``flexform sim``.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -24,9 +23,7 @@ from flexform.bus.codec import (
     ClockMsg,
     Counters,
     FaultsMsg,
-    OperatorMsg,
     PlanMsg,
-    RequestMsg,
     StateMsg,
     StatusMsg,
     TruthMsg,
@@ -39,26 +36,24 @@ from flexform.control.safety import SAFETY_COUNTERS
 from flexform.control.uplink import COUNTERS
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, ProcessEvent, process_fault_ticks
-from flexform.scenarios import Scenario, ScenarioError, start_plan_args
+from flexform.scenarios import Scenario, start_plan_args
 from flexform.supervisor.faults import BusProcessControl, ProcessControl
+from flexform.supervisor.journal import Journal
 from flexform.supervisor.live import LiveControl
+from flexform.supervisor.operator import OperatorDesk
 
 #: what the recorder takes from a robot's state message (the pose comes from the truth)
 RECORDED_FROM_STATE = ("target_x", "target_y", "target_theta", "e_l", "e_theta", "e_r")
-#: how often the supervisor publishes its operator status on ``ctl/operator`` [s]
-STATUS_EVERY = 0.1
-#: answers kept to repeat to a request sent again
-ANSWERS_KEPT = 256
 
 
-class Supervisor:
+class Supervisor(OperatorDesk):
     """The virtual leader, the fault schedule and the recorder of one run.
 
     Driven by the world's clock (``ctl/clock``): at each tick it publishes the
     reference one tick ahead and carries out the process faults due. It
     observes every robot's state and the world's truth into the arrays of an
     :class:`~flexform.analysis.result.EngineResult`. It owns the reference and the
-    formation while the run goes on: operator requests on ``ctl/request``
+    formation while the run goes on (supervisor/operator.py): operator requests on ``ctl/request``
     (drive keys, phase switches) are applied through a
     :class:`~supervisor.live.LiveControl`, answered on ``ctl/operator``, and
     announced to every process in the start plan.
@@ -93,6 +88,8 @@ class Supervisor:
         self._schedule = self._process_schedule()
         self.plan = start_plan_args(scenario)
         self._resume_at: dict[int, list[str]] = {}
+        self.journal: Journal | None = None  #: supervisor/journal.py, where one is kept
+        self._faults_revision = -1
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "clock": self._on_clock_item, "state": self._on_state,
             "truth": self._on_truth_item, "alive": self._on_alive, "world": self._on_world,
@@ -135,11 +132,15 @@ class Supervisor:
         handler = self._handlers.get(item.tag)
         if handler is not None:
             handler(item)
+            if self.journal is not None:  # recorded: on disk before the next tick
+                self.journal.add(item)
 
     def _on_clock_item(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "clock")
         if isinstance(msg, ClockMsg):
             self._on_clock(msg)
+        if self.journal is not None:
+            self.journal.tick(self.tick, self.data)
 
     def _on_truth_item(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "truth")
@@ -157,92 +158,10 @@ class Supervisor:
 
     def _on_faults(self, item: Inbound) -> None:
         msg = try_decode(item.payload, self.counters, "faults")
-        if isinstance(msg, FaultsMsg):
+        if isinstance(msg, FaultsMsg) and msg.revision != self._faults_revision:
+            self._faults_revision = msg.revision  # (sent again unchanged: one event)
             self.event(max(self.tick, 0) * self.sc.dt, "faults",
                        f"revision {msg.revision}: {list(msg.links)}")
-
-    # ------------------------------------------------------------ operator
-    def _on_request(self, item: Inbound) -> None:
-        msg = try_decode(item.payload, self.counters, "request")
-        if not isinstance(msg, RequestMsg):
-            return
-        if msg.id in self._answered:  # sent again: the same answer, nothing applied twice
-            self._reply(msg.id, *self._answered[msg.id])
-            return
-        tick = self.live.landing_tick(max(self.tick, 0), self.ref_sent)
-        try:
-            if msg.command == "drive":
-                text = self._drive(str(msg.args.get("action")), self.ref_sent + 1)
-                tick = self.ref_sent + 1
-            elif msg.command == "formation":
-                text = self._switch(msg.args, tick)
-            else:
-                text, tick = "", self.ref_sent
-            answer = (True, text, tick)
-        except (ScenarioError, ValueError) as err:
-            answer = (False, str(err).splitlines()[0], tick)
-        self._answered[msg.id] = answer
-        if len(self._answered) > ANSWERS_KEPT:
-            del self._answered[next(iter(self._answered))]
-        self._reply(msg.id, *answer)
-
-    def _drive(self, action: str, tick: int) -> str:
-        v, omega = self.live.drive(action, tick)
-        text = f"drive {action}: target v {v:+.2f} m/s, omega {omega:+.2f} rad/s from tick {tick}"
-        self.live_event(tick, text)
-        return text
-
-    def _switch(self, args: dict[str, Any], tick: int) -> str:
-        phase = self.live.phase_request(args, tick)
-        before = self.live.flown.phases[self.live.flown.phase_at(tick * self.sc.dt)].name
-        self.live.switch(tick, phase)
-        self.announce()
-        if self.live.time_mode == "lockstep":
-            self._await_tick = tick - 1  # odometry of `tick` waits for this reference
-        text = f"formation {before} -> {phase.name} at tick {tick}"
-        self.live_event(tick, text)
-        return text
-
-    def live_event(self, tick: int, text: str) -> None:
-        """A live change: a Rerun event, and a line in the run's log (stderr)."""
-        t = tick * self.sc.dt
-        self.event(t, "live", text)
-        print(f"flexform supervisor: t {t:.2f} s: live {text}", file=sys.stderr, flush=True)
-
-    def _reply(self, request_id: int, ok: bool, text: str, at_tick: int) -> None:
-        tick, worst = max(self.tick, 0), int(np.argmax(np.abs(self.worst_e_l)))
-        self.node.publish(self.node.keys.operator(), OperatorMsg(
-            id=request_id, ok=ok, text=text[:256], tick=tick, t=tick * self.sc.dt,
-            worst_e_l=float(min(abs(self.worst_e_l[worst]), 1e6)), worst_robot=self.ids[worst],
-            alive=len(self.alive), robots=len(self.ids), at_tick=max(at_tick, 0),
-            **self.live.view(tick, self.ref_sent)))
-
-    def _publish_status(self) -> None:
-        now = time.monotonic()
-        if now - self._status_at >= STATUS_EVERY:
-            self._status_at = now
-            self._reply(0, True, "", self.ref_sent)
-
-    def _await_switch(self) -> None:
-        """Lockstep: before the reference of the tick before a switch goes out
-        (the world publishes the switch tick's odometry only after it), wait
-        until every live agent says it holds every live change, so all change
-        upstream at that tick."""
-        tick, self._await_tick = (self._await_tick or 0) + 1, None
-        wanted = len(self.live.changes)
-        started = time.monotonic()
-        waiting = set(self.alive)
-        while waiting and time.monotonic() < started + PROCESS_WAIT:
-            waiting = {rid for rid in waiting
-                       if self._agent_status(rid, 0.5).get("live", -1) < wanted}
-        waited = f"{(time.monotonic() - started) * 1e3:.0f} ms"
-        if waiting:  # it learns the switch from the next plan, late
-            print(f"flexform supervisor: tick {tick}: agent(s) {', '.join(sorted(waiting))} did "
-                  f"not confirm the switch within {waited}; going on", file=sys.stderr,
-                  flush=True)
-        else:
-            print(f"flexform supervisor: tick {tick}: every agent has the switch (waited "
-                  f"{waited})", file=sys.stderr, flush=True)
 
     def _sender(self, item: Inbound) -> str | None:
         parsed = parse_robot_key(item.key, self.node.keys.swarm)
@@ -288,6 +207,8 @@ class Supervisor:
             return
         if msg.tick <= self.tick:
             return
+        if self.ref_sent < 0 < msg.tick and self.live.time_mode == "realtime":
+            self.ref_sent = msg.tick - 1  # a supervisor started mid-run: from now on
         self.tick = msg.tick
         # One tick ahead: the world needs reference k before it steps tick k, so
         # publishing k + 1 now keeps the supervisor off the lockstep critical path.

@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"656 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"690 arrays written"], False),
     "bench_safety": (["--no-p4"], [r"FILTER, 10 objects \+ box, nothing binds .*: median [\d.]+ us",
                                    r"TICK, .* without the filter [\d.]+ us; .* one binding .*"
                                    r"[\d.]+ us: \+-?[\d.]+ us; none binding",
@@ -69,6 +69,9 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                             r"by role \[us per robot-tick\]: agents -?\d+, world",
                             r"floor \(no work, same pattern\): late [\d.]+%",
                             r"tick without a bus"], True),
+    "bench_capacity": ([], [r"100 Hz, N = +2: skipped +[\d.]+ % of ticks, late +[\d.]+ % of "
+                            r"commands -> (holds|does NOT hold) \(load",
+                            r"\| 100 Hz \| 0.01 \| \d+ robots \|"], True),
     "bench_agent_start": ([], [r"start-up to liveliness token median [\d.]+ s .*RSS median "
                                r"\d+ MB"], True),
     "bench_secure": ([], [r"tls +p50 +\d+ us", r"secure +loop +[\d.]+ s"], True),

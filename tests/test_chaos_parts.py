@@ -1,0 +1,322 @@
+"""The chaos soak's parts without a swarm: the schedule, the supervisor's journal,
+a supervisor that joins a realtime run mid-way, the invariants' judgement."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from flexform.bus.codec import ClockMsg, StateMsg, TruthMsg, decode, encode
+from flexform.bus.memory import MemoryBus
+from flexform.bus.node import PUT, Inbound
+from flexform.launcher.chaos_procs import Incarnation
+from flexform.launcher.chaos_schedule import (
+    HOST_KINDS,
+    LINK_KINDS,
+    PROCESS_KINDS,
+    Episodes,
+    Schedule,
+    make_schedule,
+)
+from flexform.launcher.invariants import FAILURE, Bounds, memory_slopes
+from flexform.scenarios import load_scenario, with_duration
+from flexform.supervisor import journal as jr
+from flexform.supervisor.process import Supervisor
+
+ROBOTS = tuple(str(i) for i in range(1, 9))
+
+
+def test_the_same_seed_gives_the_same_schedule_and_it_round_trips() -> None:
+    a = make_schedule(7, 1800.0, ROBOTS)
+    assert a == make_schedule(7, 1800.0, ROBOTS)
+    assert a.faults != make_schedule(8, 1800.0, ROBOTS).faults
+    assert Schedule.from_json(a.to_json()) == a
+    assert len(a.faults) >= 300  # the 30-minute soak's target
+    assert set(a.kinds()) == set(PROCESS_KINDS) | set(LINK_KINDS)
+
+
+def test_faults_overlap_inside_their_windows_and_every_heal_is_quiet() -> None:
+    ep = Episodes()
+    s = make_schedule(3, 600.0, ROBOTS, hosts=("h1", "h2"), episodes=ep)
+    assert {f.kind for f in s.faults} & set(HOST_KINDS)
+    for heal in s.heals:
+        start = heal - ep.faulting
+        window = [f for f in s.faults if start <= f.at < heal]
+        assert len(window) == ep.per_episode
+        assert all(f.end <= heal + 1e-9 for f in window)  # healed by the window's end
+        assert not [f for f in s.faults if heal <= f.at < heal + ep.quiet]
+    assert s.heals[-1] + ep.quiet <= s.seconds
+    overlapping = sum(1 for f in s.faults for g in s.faults
+                      if f is not g and f.at <= g.at < f.end)
+    assert overlapping > 0
+
+
+def _state(rid: str, seq: int, swarm: str = "j") -> Inbound:
+    msg = StateMsg(robot=rid, seq=seq, t=seq * 0.01, stamp=0.0, x=1.0, y=2.0, theta=0.0,
+                   ref_v=0.5, ref_omega=0.0, target_x=1.0, target_y=2.0, target_theta=0.0,
+                   e_l=0.001 * seq, e_theta=0.0, e_r=0.0, upstream="ref")
+    return Inbound("state", f"flexform/{swarm}/robot/{rid}/state", encode(msg), PUT, 0.0)
+
+
+def _truth(tick: int, ids: tuple[str, ...]) -> Inbound:
+    n = len(ids)
+    msg = TruthMsg(tick=tick, t=tick * 0.01, stamp=0.0, robots=ids, x=(float(tick),) * n,
+                   y=(0.0,) * n, theta=(0.0,) * n, v=(0.1,) * n, omega=(0.0,) * n,
+                   commanded=(True,) * n)
+    return Inbound("truth", "flexform/j/world/truth", encode(msg), PUT, 0.0)
+
+
+def _supervisor(ticks: int = 2000) -> Supervisor:
+    sc = with_duration(load_scenario("paper-scenario1-delta"), ticks * 0.01)
+    return Supervisor(sc, MemoryBus("j").node(), time_mode="realtime")
+
+
+def test_a_restarted_supervisor_gets_back_everything_the_journal_holds(tmp_path, monkeypatch):
+    monkeypatch.setattr(jr, "SEGMENT", 300)  # segments and frames files both in play
+    monkeypatch.setattr(jr, "LAG", 20)
+    first = _supervisor()
+    first.journal = jr.Journal(tmp_path)
+    for k in range(1500):
+        for rid in first.ids:
+            first.handle(_state(rid, k))
+        first.handle(_truth(k, first.ids))
+        first.journal.tick(k, first.data)
+    first.handle(_state("2", 1500))  # in the buffer, never flushed: a SIGKILL loses it
+    assert len(list(tmp_path.glob("segment-*.npz"))) == 4
+    assert len(list(tmp_path.glob("frames-*.bin"))) == 2  # older ones went with segments
+    again = _supervisor()
+    ticks, replayed = jr.restore(tmp_path, again.data, again.handle)
+    assert ticks == 1200 and 0 < replayed < 1500 * 5
+    for name in ("x", "e_l", "v"):
+        np.testing.assert_array_equal(again.data[name][0, :1500], first.data[name][0, :1500])
+    assert np.isnan(again.data["e_l"][0, 1500:]).all()
+
+
+def test_a_torn_frame_of_a_crashed_supervisor_is_cut_before_appending(tmp_path) -> None:
+    journal = jr.Journal(tmp_path)
+    journal.add(_state("1", 0))
+    journal.flush()
+    journal.close()
+    path = next(tmp_path.glob("frames-*.bin"))
+    with path.open("ab") as f:
+        f.write(b"s\x10\x00")  # half a header: a write cut short
+    again = jr.Journal(tmp_path)
+    again.add(_state("1", 1))
+    again.close()
+    assert [decode(i.payload, "state").seq for i in jr.frames(tmp_path)] == [0, 1]
+
+
+CRASHER = """
+import sys, time
+from flexform.supervisor.journal import Journal
+from flexform.bus.node import Inbound, PUT
+j = Journal(sys.argv[1])
+k = 0
+while True:
+    j.add(Inbound("state", "k", k.to_bytes(4, "little"), PUT, 0.0))
+    j.flush()
+    print(k, flush=True)
+    k += 1
+"""
+
+
+def test_samples_flushed_before_a_sigkill_are_all_in_the_journal(tmp_path) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", CRASHER, str(tmp_path)],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    last = -1
+    while last < 5000:
+        last = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    got = [int.from_bytes(i.payload, "little") for i in jr.frames(tmp_path)]
+    assert got[: last + 1] == list(range(last + 1))  # every one it said it had written
+
+
+def test_a_supervisor_that_joins_a_realtime_run_publishes_from_the_clock_on() -> None:
+    sup = _supervisor()
+    bus = sup.node.bus
+    clock = ClockMsg(tick=1500, t=15.0, stamp=0.0, running=True)
+    sup.handle(Inbound("clock", "flexform/j/ctl/clock", encode(clock), PUT, 0.0))
+    refs = [decode(p, "state").seq for k, p in bus.published if k.endswith("/ref/state")
+            or k == bus.keys.reference()]
+    assert refs == [1500, 1501]  # not every reference since tick 0 in one burst
+
+
+def test_the_log_check_finds_tracebacks_and_panics() -> None:
+    assert FAILURE.search("Traceback (most recent call last):")
+    assert FAILURE.search("thread 'net-0' panicked at /x/resource.rs:491:9:")
+    assert not FAILURE.search("flexform agent 3: skipped 12 of 9000 ticks")
+
+
+def test_a_growing_process_is_judged_by_its_slope_and_a_short_life_is_not() -> None:
+    lives = {"world": [Incarnation(1, 0.0, [(t, 50.0 + t / 3600 * 5) for t in
+                                             range(0, 1800, 10)])],
+             "3": [Incarnation(2, 0.0, [(t, 50.0 + t) for t in range(0, 300, 10)])]}
+    slopes = memory_slopes(SimpleNamespace(lives=lives), Bounds())
+    assert slopes.keys() == {"world"}
+    assert slopes["world"] == pytest.approx(5.0)
+
+
+def test_an_overloaded_realtime_world_keeps_time_and_counts_the_ticks_it_skips() -> None:
+    from flexform.world.process import World
+    sc = with_duration(load_scenario("paper-scenario1-delta"), 1.0)
+    bus = MemoryBus("w")
+    world = World(sc, bus.node(), "realtime")
+    world.start()
+    publish, stalled = world.publish, []
+
+    def stall_once(k: int, running: bool = True) -> None:
+        if k == 10 and not stalled:
+            stalled.append(k)
+            time.sleep(0.3)  # the machine could not run the world for 30 ticks
+        publish(k, running)
+
+    world.publish = stall_once
+    started = time.monotonic()
+    world.run_realtime()
+    wall = time.monotonic() - started
+    ticks = [decode(p, "clock").tick for k, p in bus.published if k == bus.keys.clock()]
+    assert wall < 1.2, wall  # sim time stayed wall time: not 1 s + the stall
+    assert ticks[-1] == 100  # the end, on time
+    gaps = [b - a for a, b in itertools.pairwise(ticks)]
+    assert 25 <= max(gaps) <= 40, gaps  # the ticks of the stall were not published ...
+    # ... and every tick not published is counted (a loaded machine adds its own)
+    assert world.skipped_ticks == sum(g - 1 for g in gaps) == 100 - len(ticks) + 1
+    assert world.status().counters["skipped_ticks"] == world.skipped_ticks
+
+
+def test_a_local_swarm_stops_its_router_only_after_every_client() -> None:
+    from flexform.launcher.local import LocalProcesses
+    calls: list[tuple[str, str]] = []
+
+    class Child:
+        def __init__(self, name: str) -> None:
+            self.name, self.code = name, None
+
+        def poll(self) -> int | None:
+            return self.code
+
+        def send_signal(self, sig: int) -> None:
+            pass
+
+        def terminate(self) -> None:
+            calls.append(("term", self.name))
+
+        def wait(self, timeout: float | None = None) -> int:
+            calls.append(("gone", self.name))
+            self.code = 0
+            return 0
+
+    procs = LocalProcesses.__new__(LocalProcesses)
+    procs.children = {n: Child(n) for n in ("router", "world", "1", "2")}
+    procs.killed = set()
+    procs.stop_all()
+    router_term = calls.index(("term", "router"))
+    assert all(calls.index(("gone", n)) < router_term for n in ("world", "1", "2")), calls
+
+
+class _Watch:
+    """What the live checks read of the observer, set by hand."""
+
+    def __init__(self) -> None:
+        self.tokens: set[str] = {"agent/1", "agent/2", "world/world", "supervisor/supervisor"}
+        self.status: dict[str, tuple[float, dict[str, int]]] = {}
+        self.clock_tick, self.dt, self.operator_at, self.worst = 1000, 0.01, 0.0, 0.05
+
+    def answered(self, name: str, since: float) -> dict[str, int] | None:
+        entry = self.status.get(name)
+        return entry[1] if entry and entry[0] >= since else None
+
+    def state_fresh(self, robot: str, within: float) -> bool:
+        return f"agent/{robot}" in self.tokens
+
+    def settled_e_l(self, window: float, now: float | None = None) -> float:
+        return self.worst
+
+
+def test_the_live_checks_time_a_return_and_flag_one_that_never_comes() -> None:
+    from flexform.launcher.invariants import LiveChecks
+    kids = SimpleNamespace(unexpected_exits=lambda: [], expected={}, paused=set(),
+                           log_path=lambda name: Path("/nonexistent"))
+    live = LiveChecks(Bounds(back=5.0, reconverge=8.0), ("1", "2"), ("router",))
+    watch = _Watch()
+    now = time.monotonic()
+    watch.tokens -= {"agent/1", "agent/2"}
+    live.fault_ended("1", "agent_kill", now)
+    live.fault_ended("2", "agent_pause", now)
+    watch.tokens.add("agent/1")  # 1 comes back and answers at the clock's tick
+    watch.status["1"] = (now + 0.5, {"tick": 1000})
+    live.check(watch, kids, now + 1.0)
+    assert live.back_times == {"agent_kill": [1.0]} and not live.violations
+    live.check(watch, kids, now + 6.0)  # 2 never did
+    assert len(live.violations) == 1 and "agent_pause 2: not back" in live.violations[0]
+    watch.worst = 0.9  # and a formation that does not reconverge after a heal
+    live.heal(now)
+    live.check(watch, kids, now + 9.0)
+    assert "settled e_l 0.900 m > 0.3 m" in live.violations[-1]
+
+
+def test_flexform_up_warns_in_one_line_when_a_realtime_swarm_exceeds_the_machine(
+        monkeypatch) -> None:
+    from flexform.launcher import capacity as cap
+    monkeypatch.setattr(cap, "MEASURED", {100: 6, 50: 12, 20: 30})
+    monkeypatch.setattr(cap.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(cap.os, "getloadavg", lambda: (1.0, 1.0, 1.0))
+    eight = load_scenario("chaos-8")  # 8 robots at 100 Hz
+    line = cap.capacity_warning(eight, "realtime")
+    assert line is not None and "\n" not in line and "8 robots at 100 Hz" in line
+    assert "about 6 on 2 CPUs" in line
+    assert cap.capacity_warning(eight, "lockstep") is None  # exact at any size
+    assert cap.capacity_warning(eight.replace(dt=0.02), "realtime") is None  # 50 Hz: 12
+    assert cap.capacity(0.01, cpus=4, load=1.0) == 12  # twice the cores
+    assert cap.capacity(0.01, cpus=2, load=4.0) == 3  # half the CPU taken by others
+
+
+def test_a_process_that_is_there_but_silent_outside_any_fault_is_a_violation() -> None:
+    from flexform.launcher.invariants import LiveChecks
+    kids = SimpleNamespace(expected={"world": True, "1": True, "2": True}, paused=set())
+    live = LiveChecks(Bounds(), ("1", "2"), ("router",))
+    watch, now = _Watch(), time.monotonic()
+    watch.status = {"world": (now, {}), "1": (now, {}), "2": (now - 60, {})}
+    live.check_present(watch, kids, now, faulted={"router"})  # a router down: not judged
+    assert not live.violations
+    live.check_present(watch, kids, now, faulted=set())
+    assert len(live.violations) == 1
+    assert "2: status queryable silent" in live.violations[0]
+    live.check_present(watch, kids, now + 5, faulted=set())  # the same absence: once
+    assert len(live.violations) == 1
+    watch.tokens.discard("agent/1")
+    live.check_present(watch, kids, now + 5, faulted={"1"})  # 1 is being faulted: fine
+    assert len(live.violations) == 1
+
+
+def test_the_hosts_soak_splits_robots_over_three_hosts_in_hierarchy_order() -> None:
+    from flexform.launcher.chaos_hosts import split_robots
+    assert split_robots(ROBOTS) == {"h1": ("1", "2", "3"), "h2": ("4", "5", "6"),
+                                    "h3": ("7", "8")}
+    assert split_robots(("1", "2")) == {"h1": ("1",), "h2": ("2",)}
+
+
+def test_a_process_not_heard_yet_at_tick_0_is_silent_only_after_the_stale_bound() -> None:
+    """The first clock tick may come before the first status answer (the watcher asks
+    every 0.5 s): silence is counted from tick 0, not judged at it."""
+    from flexform.launcher.invariants import STATUS_STALE, LiveChecks
+    kids = SimpleNamespace(expected={"world": True, "1": True, "2": True}, paused=set())
+    live = LiveChecks(Bounds(), ("1", "2"), ("router",))
+    watch, now = _Watch(), time.monotonic()
+    live.t0 = now
+    watch.status = {"world": (now, {}), "1": (now, {})}  # 2 not heard yet
+    live.check_present(watch, kids, now, faulted=set())
+    assert not live.violations
+    live.check_present(watch, kids, now + STATUS_STALE + 1, faulted=set())
+    assert [v for v in live.violations if "2: status queryable silent" in v]
