@@ -12,7 +12,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from flexform.control.barrier import PASSED, safe_command
+from flexform.plant.sensing import RangeSensor
 from flexform.schema import FieldError, Record, number
 from flexform.xp import namespace
 
@@ -57,6 +60,16 @@ class Safety(Record, frozen=True, kw_only=True):
         if self.sensor_rate is None:
             return 1
         return max(1, round(1.0 / (self.sensor_rate * dt)))
+
+
+def range_sensor(scenario: Any, dtype: type = np.float64) -> RangeSensor | None:
+    """The range sensor of ``scenario``'s robots (plant/sensing.py), with its noise the
+    scenario's [noise] position; None when [safety] is off."""
+    s = scenario.safety
+    if not s.on(scenario.world):
+        return None
+    return RangeSensor(scenario.world, scenario.robot_ids, reach=s.sensing_range,
+                       projection=s.projection, noise=scenario.noise.position, dtype=dtype)
 
 
 def check_safety(safety: Safety, world: Any) -> None:

@@ -17,8 +17,14 @@ import numpy as np
 from flexform.control.barrier import CHANGED, INFEASIBLE
 from flexform.control.law import Tracking
 from flexform.control.params import MAX_OMEGA, MAX_SPEED
-from flexform.control.safety import SAFETY_COUNTERS, Settings, objects_from_slots, safe_tracking
-from flexform.plant.sensing import RangeSensor, to_world
+from flexform.control.safety import (
+    SAFETY_COUNTERS,
+    Settings,
+    objects_from_slots,
+    range_sensor,
+    safe_tracking,
+)
+from flexform.plant.sensing import to_world
 from flexform.scenarios import Scenario
 
 
@@ -30,8 +36,7 @@ class SafetyStage:
         self.sc, self.seed_col, self.dtype = sc, seed_col, dtype
         self.safety = s
         self.n = len(sc.robots)
-        self.sensor = RangeSensor(sc.world, sc.robot_ids, reach=s.sensing_range,
-                                  projection=s.projection, noise=sc.noise.position, dtype=dtype)
+        self.sensor = range_sensor(sc, dtype)
         lim = sc.limits
         self.settings = Settings(s, sc.world, MAX_SPEED if lim.v_max is None else lim.v_max,
                                  MAX_OMEGA if lim.omega_max is None else lim.omega_max, sc.dt)

@@ -103,6 +103,14 @@ class RangeSensor:
             self._add_noise(forward, left, seen, seed, tick)
         return Scan(forward, left, seen)
 
+    def rows(self, x, y, theta, seed, tick: int) -> list[tuple[tuple[int, float, float], ...]]:
+        """A run's scans as its odometry messages carry them: for each robot, the
+        (slot, forward, left) of every object it sees, in slot order."""
+        scan = self.scan(x, y, theta, seed, tick)
+        return [tuple(zip(np.flatnonzero(seen).tolist(), fwd[seen].tolist(), left[seen].tolist(),
+                          strict=True))
+                for seen, fwd, left in zip(scan.seen, scan.forward, scan.left, strict=True)]
+
     def _add_noise(self, forward, left, seen, seed, tick: int) -> None:
         """The noise of the objects seen (drawn for those only: elementwise, so the
         same draw whatever else the batch holds)."""

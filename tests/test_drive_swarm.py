@@ -43,11 +43,13 @@ def test_lockstep_diff_drive_equals_the_engine(tmp_path):
 def test_lockstep_diff_drive_among_obstacles_equals_the_engine(tmp_path):
     """A diff-drive base that meets a wall: the contact cuts the true step, the wheels'
     odometry goes on, in the sim-world as in the engine, bit for bit."""
+    from flexform.control.safety import Safety
     from flexform.plant.shapes import Wall, World
 
+    # the law alone meets the wall (the safety filter, on with a world, would not)
     world = World(robot_radius=0.8, obstacles={"wall": Wall(((-4.0, -10.0), (-4.0, 10.0)), 0.1)})
     scenario = with_values(load_scenario(ROOT / "scenarios" / "paper-scenario1-delta.toml"),
-                           EVERYTHING).replace(world=world)
+                           EVERYTHING).replace(world=world, safety=Safety(enabled=False))
     swarm = SwarmRun(scenario, tmp_path / "run", swarm="ddw").join()
     engine = simulate(scenario)
     for name in COMPARED:

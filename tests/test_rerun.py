@@ -357,12 +357,15 @@ def test_headless_screenshot_shows_every_robot(sim_rrd, short_result, tmp_path):
 # ---------------------------------------------------------------- the world
 
 def _among_obstacles():
+    from flexform.control.safety import Safety
     from flexform.plant.shapes import Circle, Wall, World
     from flexform.scenarios import with_duration
 
     world = World(robot_radius=0.8, obstacles={"wall": Wall(((4.0, -10.0), (4.0, 10.0)), 0.1),
                                                "post": Circle((0.0, -3.5), 0.5)})
-    return simulate(with_duration(load_scenario(S1), 20.0).replace(world=world))
+    # (the law alone, to have contacts: the safety filter, on with a world, avoids them)
+    return simulate(with_duration(load_scenario(S1), 20.0).replace(
+        world=world, safety=Safety(enabled=False)))
 
 
 def test_a_run_among_obstacles_records_them_and_its_contacts(tmp_path):

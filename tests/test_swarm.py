@@ -24,6 +24,7 @@ from swarm_helpers import SwarmRun, statuses, wait_until
 
 from flexform.analysis.contacts import episodes
 from flexform.analysis.metrics import compute_metrics
+from flexform.control.safety import Safety
 from flexform.engine.simulate import simulate
 from flexform.faults.links import LinkFault
 from flexform.plant.shapes import Circle, Wall, World
@@ -115,7 +116,8 @@ def test_lockstep_among_obstacles_with_contacts_equals_engine(tmp_path):
     bit for bit, and metrics.json has the contacts."""
     world = World(robot_radius=0.8, obstacles={"wall": Wall(((4.0, -10.0), (4.0, 10.0)), 0.1),
                                                "post": Circle((0.0, -3.5), 0.5)})
-    scenario = _short(SCENARIO1, 20.0).replace(world=world)
+    # the contacts of the law alone: the safety filter (on with a world) would avoid them
+    scenario = _short(SCENARIO1, 20.0).replace(world=world, safety=Safety(enabled=False))
     result = SwarmRun(scenario, tmp_path / "run", swarm="walls").join()
     engine = simulate(scenario)
     _assert_same(result, engine)

@@ -49,6 +49,7 @@ from flexform.bus.session import (
     bus_config_from_args,
 )
 from flexform.control.params import MAX_SPEED
+from flexform.control.safety import range_sensor
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.ids import REF_ID
@@ -56,7 +57,6 @@ from flexform.plant.actuation import applied_command
 from flexform.plant.contact import ContactModel
 from flexform.plant.diffdrive import Bodies
 from flexform.plant.kinematics import unicycle_step
-from flexform.plant.sensing import RangeSensor
 from flexform.scenarios import Scenario, check_start_plan, load_scenario
 
 #: lockstep: how long to wait for a live agent's command before giving up on it [s]
@@ -109,11 +109,8 @@ class World:
         self.contact = ContactModel(scenario.world, n) if scenario.world.active else None
         self.contacts = 0  # robot-ticks cut at contact
         # each robot's range sensor, whose scans go out in its odometry ([safety])
-        safety = scenario.safety
-        self.sensor = (RangeSensor(scenario.world, self.ids, reach=safety.sensing_range,
-                                   projection=safety.projection, noise=scenario.noise.position)
-                       if safety.on(scenario.world) else None)
-        self.scan_every = safety.scan_every(scenario.dt)
+        self.sensor = range_sensor(scenario)
+        self.scan_every = scenario.safety.scan_every(scenario.dt)
         self.running = True
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "cmd": self._on_cmd, "agents": self._on_agents, "supervisor": self._on_supervisor,
@@ -215,14 +212,10 @@ class World:
                 theta=float(theta[i]), scan=scans[i]))
 
     def _scans(self, k: int) -> list[tuple[tuple[int, float, float], ...] | None]:
-        """Each robot's range scan of tick k from the true poses (plant/sensing.py),
-        the objects it sees as (slot, forward, left); None: no scan this tick."""
+        """Each robot's range scan of tick k from the true poses; None: none this tick."""
         if self.sensor is None or k % self.scan_every:
             return [None] * len(self.ids)
-        scan = self.sensor.scan(self.x, self.y, self.theta, self.sc.seed, k)
-        return [tuple(zip(np.flatnonzero(seen).tolist(), fwd[seen].tolist(), left[seen].tolist(),
-                          strict=True))
-                for seen, fwd, left in zip(scan.seen, scan.forward, scan.left, strict=True)]
+        return self.sensor.rows(self.x, self.y, self.theta, self.sc.seed, k)
 
     def publish_truth(self, k: int) -> None:
         """For observers: the poses of tick k and the commands heard for it."""
