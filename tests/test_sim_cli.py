@@ -235,7 +235,9 @@ def test_a_run_among_obstacles_writes_its_contacts_and_clearances(tmp_path, caps
 
     path = tmp_path / "posts.toml"
     text = (ROOT / "scenarios" / "posts-beside-s-curve.toml").read_text(encoding="utf-8")
-    path.write_text(text.replace('column = "route"', 'column = "paper"'), encoding="utf-8")
+    # the law alone ([safety] off: the filter, on with a world, keeps them off the posts)
+    path.write_text(text.replace('column = "route"', 'column = "paper"')
+                    + "\n[safety]\nenabled = false\n", encoding="utf-8")
     out = tmp_path / "run"
     assert run_cli(path, "--out", out, "--duration", "30") == 1  # it does not converge
     printed = capsys.readouterr().out
