@@ -192,8 +192,11 @@ def solve(rows: Rows, ux, uy):
         ok1 = xp.logical_not(has1) | (p1 * px + q1 * py - c1 <= tol)
         ok2 = xp.logical_not(has2) | (p2 * px + q2 * py - c2 <= tol)
         on_k = (e > 0.0) & ok1 & ok2
-        v1x, v1y, with1 = _vertex(act1, k, act2, ux, uy, tol, par)
-        v2x, v2y, with2 = _vertex(act2, k, act1, ux, uy, tol, par)
+        # (no robot with an active row: no vertex with it, and nothing to compute)
+        v1x, v1y, with1 = (_vertex(act1, k, act2, ux, uy, tol, par) if xp.any(has1)
+                           else (zero, zero, false))
+        v2x, v2y, with2 = (_vertex(act2, k, act1, ux, uy, tol, par) if xp.any(has2)
+                           else (zero, zero, false))
         with1 = with1 & xp.logical_not(on_k)
         with2 = with2 & xp.logical_not(on_k | with1)
         moved = go & (on_k | with1 | with2)

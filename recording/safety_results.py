@@ -45,6 +45,9 @@ SCENARIOS = (
 )
 PAPER = ("paper-scenario1-delta", "paper-scenario2-delta-to-rectangle")
 FIGURES = ("corridor-corner-lpsi", "corridor-kill-pass", "post-on-route")
+#: scenes much wider than high: the two panels one above the other, and the part of
+#: the x axis where things happen
+WIDE = {"corridor-kill-pass": (-6.0, 16.0)}
 SEEDS = 8
 DPI = 110
 
@@ -91,11 +94,13 @@ def _least(values: list) -> str:
     return f"{min(finite):.3f}" if finite else "–"
 
 
-def scenario_rows(name: str, seeds: int) -> list[str]:
+def scenario_rows(name: str, seeds: int, tally: dict) -> list[str]:
     base = faulty(load_scenario(name))
     rows = []
     for on in (False, True):
         r = measure(filtered(base, on), seeds)
+        tally.setdefault(on, []).append((name, sum(c > 0 for c in r["contacts"]),
+                                         sum(r["deadlocks"]), sum(r["infeasible"])))
         hit = sum(c > 0 for c in r["contacts"])
         rows.append(
             f"| {name} | {'on' if on else 'off'} | {hit} / {seeds} | "
@@ -103,6 +108,22 @@ def scenario_rows(name: str, seeds: int) -> list[str]:
             f"{np.nanmax(r['e_l']):.3f} | {np.mean(r['changed']):.2%} | "
             f"{np.mean(r['correction']):.3f} | {sum(r['infeasible'])} | {sum(r['deadlocks'])} |")
     return rows
+
+
+def findings(tally: dict, seeds: int) -> str:
+    """What the table says, in a sentence built from it."""
+    off = [f"{name} {hit} / {seeds}" for name, hit, _, _ in tally[False]]
+    on_hit = sum(hit for _, hit, _, _ in tally[True])
+    dead = sum(d for _, _, d, _ in tally[True])
+    stop = sum(i for _, _, _, i in tally[True])
+    return (f"Runs with a contact without the filter: {', '.join(off)}; with it: {on_hit} of "
+            f"{seeds * len(tally[True])}. Deadlock events with the filter: {dead}, infeasible "
+            f"ticks: {stop} (the deadlock rule and its right-hand resolution are exercised in "
+            "tests/test_safety.py: a robot driving at a goal straight behind a post). The "
+            "killed robot of corridor-kill-pass stands on the route in a 2 m corridor; the two "
+            "behind it re-attach to the leader and pass it in the 0.7 m left beside it. l-ψ's "
+            "rigid slots run the column into the corridor's walls without the filter, as the "
+            "paper argues of rigid formations.")
 
 
 def paper_rows(seeds: int) -> list[str]:
@@ -124,12 +145,15 @@ def figure(name: str, path: Path) -> Path:
     from matplotlib.figure import Figure
 
     base = faulty(load_scenario(name))
-    fig = Figure(figsize=(10.0, 4.8), dpi=DPI, layout="constrained")
+    wide = WIDE.get(name)
+    fig = Figure(figsize=(10.0, 5.5 if wide else 4.8), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
+    axes = fig.subplots(2, 1) if wide else fig.subplots(1, 2)
     for ax, on in zip(axes, (False, True), strict=True):
         draw_routes(ax, simulate(filtered(base, on)))
-        ax.set_aspect("equal", adjustable="box")
+        if wide:
+            ax.set_xlim(*wide)
+        ax.set_aspect("equal", adjustable="datalim" if wide else "box")
         ax.set_title(f"safety filter {'on' if on else 'off'}", fontsize=10)
     axes[0].legend(fontsize=7, loc="best")
     fig.suptitle(f"{name}: 2 % noise, 30 % upstream loss, seed {base.seed}; red crosses: "
@@ -158,9 +182,11 @@ def section(figures: Path, seeds: int = SEEDS) -> list[str]:
         f"{seeds} seeds from its own, in the engine (which equals the lockstep swarm bit for "
         "bit, tests/test_safety_swarm.py).", "",
         head, "|---|---|---|---|---|---|---|---|---|---|---|"]
+    tally: dict = {}
     for name, _ in SCENARIOS:
-        lines += scenario_rows(name, seeds)
+        lines += scenario_rows(name, seeds, tally)
         print(f"safety results: {name}", file=sys.stderr, flush=True)
+    lines += ["", findings(tally, seeds)]
     lines += ["", "What each tests: " + "; ".join(f"{n}: {what}" for n, what in SCENARIOS) + ".",
               "", "Settled max e_l: the worst robot's over the settled windows (analysis/"
               "metrics.py), worst of the seeds; a robot stuck against what it met never "
