@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-from flexform.launcher.local import die_with_parent
+from flexform.launcher.local import die_with_parent, stop_process
 
 PY = [sys.executable, "-P", "-m", "flexform"]
 
@@ -120,12 +120,7 @@ class Children:
             return None
         if sig != signal.SIGKILL:
             proc.send_signal(signal.SIGCONT)
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc, sig, grace)
         self.paused.discard(name)
         return proc.returncode
 

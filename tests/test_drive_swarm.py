@@ -30,10 +30,7 @@ def test_lockstep_diff_drive_equals_the_engine(tmp_path):
         ProcessFault(action="kill", target="3", at=5.0, duration=2.0),))
     swarm = SwarmRun(scenario, tmp_path / "run", swarm="dd").join()
     engine = simulate(scenario)
-    for name in COMPARED:
-        a, b = swarm.data[name][0], engine.data[name][0]
-        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
-        assert np.nanmax(np.abs(a - b)) == 0.0, f"{name}: swarm and engine differ"
+    _assert_same(swarm, engine)
     # the agents steer by odometry, which drifts: their pose is not the recorded truth
     drift = np.hypot(engine.data["x"] - engine.data["target_x"],
                      engine.data["y"] - engine.data["target_y"]) - np.abs(engine.data["e_l"])
@@ -50,9 +47,14 @@ def test_lockstep_diff_drive_among_obstacles_equals_the_engine(tmp_path):
                            EVERYTHING).replace(world=world)
     swarm = SwarmRun(scenario, tmp_path / "run", swarm="ddw").join()
     engine = simulate(scenario)
+    _assert_same(swarm, engine)
+    assert len(engine.world.log.rows) > 0, "no robot met the wall: the test shows nothing"
+    assert swarm.world.log.rows == engine.world.log.rows
+
+
+def _assert_same(swarm, engine) -> None:
+    """Every compared field of the swarm's run equals the engine's, bit for bit."""
     for name in COMPARED:
         a, b = swarm.data[name][0], engine.data[name][0]
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
         assert np.nanmax(np.abs(a - b)) == 0.0, f"{name}: swarm and engine differ"
-    assert len(engine.world.log.rows) > 0, "no robot met the wall: the test shows nothing"
-    assert swarm.world.log.rows == engine.world.log.rows
