@@ -516,8 +516,9 @@ duration = 32.0
 seeds = 1
 settle = 20.0
 [grid]
-set = {{ "world.obstacles.door.width" = [0.3, 1.0] }}
+set = {{ "world.obstacles.door.width" = [0.3, 1.0], "safety.enabled" = [false] }}
 """
+# (the law alone: the safety filter, on with a world, would stop the leader short of the door)
 
 
 @pytest.mark.slow
