@@ -29,7 +29,8 @@ trial agree. Per-robot statistics after the settling time come from
   fault's after-effect is gone. Unlike ``recovery`` it does not count the
   transients every run has after a change of the reference's motion;
 - among obstacles (a ``[world]``): :data:`WORLD_STATS` and, per robot, its
-  contacts and least clearance to obstacles (analysis/contacts.py);
+  contacts and least clearance to obstacles (analysis/contacts.py), and what
+  the safety filter did, :data:`SAFETY_STATS` (analysis/safety.py);
 - the message counters summed over robots.
 """
 
@@ -43,6 +44,7 @@ import numpy as np
 from flexform.analysis.contacts import batch_world_metrics
 from flexform.analysis.metrics import batch_metrics
 from flexform.analysis.result import EngineResult
+from flexform.analysis.safety import safety_metrics
 from flexform.analysis.shape import hop_depths, string_stability, width_in_turns
 from flexform.control.uplink import COUNTERS
 from flexform.experiment.truth import true_errors
@@ -60,6 +62,11 @@ ROBOT_COLUMNS = ("rms_e_l", "max_e_l", "rms_e_true", "fault_max_e_l")
 WORLD_STATS = ("contacts", "contact_time", "max_closing_speed", "min_clearance_obstacles",
                "min_clearance_robots", "robots_in_contact")
 WORLD_ROBOT_COLUMNS = ("contacts", "min_clearance_obstacles")
+#: among obstacles, the safety filter ([safety], analysis/safety.py): the share of
+#: robot-ticks it changed the command, its mean change [m/s], the ticks it had to stop a
+#: robot, deadlock events (0 with the filter off: it changed nothing)
+SAFETY_STATS = ("safety_changed_share", "safety_mean_correction", "safety_infeasible",
+                "safety_deadlocks")
 #: what a run must record for these metrics
 FIELDS = ("e_l", "e_theta", "x", "y", "theta")
 
@@ -70,7 +77,7 @@ def metric_columns(robot_ids: Sequence[str], world: bool = False) -> list[str]:
     if not world:
         return [*FORMATION_STATS, *robot, *COUNTERS]
     robot += [f"{name}_{rid}" for name in WORLD_ROBOT_COLUMNS for rid in robot_ids]
-    return [*FORMATION_STATS, *WORLD_STATS, *robot, *COUNTERS]
+    return [*FORMATION_STATS, *WORLD_STATS, *SAFETY_STATS, *robot, *COUNTERS]
 
 
 def running_mask(result) -> np.ndarray:
@@ -193,6 +200,7 @@ def trial_rows(result, settle: float, tolerance: float,
             row[f"fault_max_e_l_{rid}"] = float(fault_max[b, i])
         if world is not None:
             row.update(_world_stats(world, b, ids))
+            row.update(_safety_stats(result, b))
         for c in COUNTERS:
             row[c] = int(np.asarray(result.counters[c])[b].sum())
         rows.append(row)
@@ -216,6 +224,16 @@ def _world_stats(world: dict[str, np.ndarray], b: int, ids: Sequence[str]) -> di
         row[f"min_clearance_obstacles_{rid}"] = float(clearance) if np.isfinite(clearance) \
             else math.nan
     return row
+
+
+def _safety_stats(result, b: int) -> dict:
+    """The SAFETY_STATS of trial b (zeros when the filter did not run)."""
+    section = safety_metrics(result, b)
+    if section is None:
+        return dict.fromkeys(SAFETY_STATS, 0)
+    return {"safety_changed_share": section["changed_share"],
+            "safety_mean_correction": section["mean_correction"],
+            "safety_infeasible": section["infeasible"], "safety_deadlocks": section["deadlocks"]}
 
 
 def _shape_stats(result, trial: int, settle: float, max_e_l: np.ndarray) -> dict:
