@@ -139,6 +139,24 @@ def paper_rows(seeds: int) -> list[str]:
     return rows
 
 
+#: door widths [m] of doorway-line-to-column for the deadlock table: too narrow for the
+#: safety radius (0.25 m a side, plus the projection distance), then passable
+DOOR_WIDTHS = (0.45, 0.55, 0.7, 1.0)
+
+
+def deadlock_rows(seeds: int) -> list[str]:
+    """doorway-line-to-column's door narrowed: where the filter must hold the
+    leader in front of a door it cannot pass, a deadlock; no contact either way."""
+    rows = []
+    for width in DOOR_WIDTHS:
+        sc = faulty(with_values(load_scenario("doorway-line-to-column"),
+                                {"world.obstacles.door.width": width}))
+        r = measure(sc, seeds)
+        rows.append(f"| {width:g} | {sum(c > 0 for c in r['contacts'])} / {seeds} | "
+                    f"{sum(r['deadlocks'])} | {sum(r['infeasible'])} | {np.nanmax(r['e_l']):.3f} |")
+    return rows
+
+
 def figure(name: str, path: Path) -> Path:
     """The scenario's routes without and with the filter (its seed)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -199,7 +217,22 @@ def section(figures: Path, seeds: int = SEEDS) -> list[str]:
               "| scenario | settled max e_l, off [m] | on [m] | largest difference over the "
               "seeds [m] | ticks changed | contacts off / on |", "|---|---|---|---|---|---|"]
     lines += paper_rows(seeds)
-    lines += [""]
+    lines += ["", "### Deadlocks", "",
+              "A robot held still by the filter for `[safety] deadlock_time` (2 s) while its "
+              "formation error exceeds `deadlock_error` (0.2 m) is one deadlock event; the "
+              "resolution is a right-hand rule (its command turns right by `deadlock_turn`, "
+              "1 rad/s, before the filter, until it moves again). The scenarios above had "
+              f"{sum(d for _, _, d, _ in tally[True])} in all. Where one must happen, "
+              "doorway-line-to-column with its door narrowed "
+              "below what the safety radius lets through (filter on, 2 % noise, 30 % loss, "
+              f"{seeds} seeds):", "",
+              "| door width [m] | runs with a contact | deadlock events | infeasible ticks | "
+              "settled max e_l [m] |", "|---|---|---|---|---|"]
+    lines += deadlock_rows(seeds)
+    lines += ["", "A door too narrow for the safety radius stays shut: the leader waits in "
+              "front of it (the deadlock events) and no robot touches anything; the right-hand "
+              "rule turns it along the wall, which the filter allows, but cannot make a gap.",
+              ""]
     for name in FIGURES:
         path = figure(name, figures / f"safety-{name}.png")
         lines += [f"![{name} without and with the safety filter](figures/{path.name})", ""]
