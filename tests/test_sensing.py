@@ -67,3 +67,37 @@ def test_a_point_seen_goes_back_to_the_world_frame_on_floats_and_arrays_alike():
             one = to_world(float(x[i]), float(y[i]), float(th[i]), float(scan.forward[i, j]),
                            float(scan.left[i, j]))
             assert one == (qx[i, j], qy[i, j])
+
+
+def test_an_agent_takes_its_scan_from_its_odometry_and_says_it_senses():
+    """An agent among a world (in-memory bus): its data plane is still its one upstream
+    key, its status says it senses, and a robot in its scan closer than the safety
+    distance (0.45 m behind: it has no upstream message yet, so the law holds it
+    still) makes the filter move it; a malformed scan is rejected by the codec."""
+    import pytest
+
+    import flexform
+    from flexform.agent.process import Agent
+    from flexform.bus.codec import InvalidMessage, OdomMsg, encode
+    from flexform.bus.memory import MemoryBus
+    from flexform.bus.node import Inbound
+
+    scenario = flexform.with_values(flexform.load_scenario("paper-scenario1-delta"),
+                                    {"world.robot_radius": 0.2})
+    node = MemoryBus("s").node()
+    agent = Agent(scenario, "2", node, "realtime")
+    agent.start()
+    key = node.keys.odom("2")
+    for k in range(50):
+        scan = ((0, -0.45, 0.0),) if k % 2 == 0 else None  # a scan every other tick
+        odom = encode(OdomMsg(robot="2", tick=k, t=k * 0.01, stamp=0.0, x=-2.0, y=2.0,
+                              theta=0.0, scan=scan))
+        agent.handle(Inbound("odom", key, odom, "put", 0.0))
+    status = agent.status()
+    assert status.data_keys == (node.keys.state("1"),)  # one upstream: sensing is no data key
+    counters = dict(status.counters)
+    assert counters["sensing"] == 1 and counters["scans"] == 25 and counters["sensed"] == 1
+    assert counters["filtered"] + counters["infeasible"] > 0
+    with pytest.raises(InvalidMessage):
+        encode(OdomMsg(robot="2", tick=0, t=0.0, stamp=0.0, x=0.0, y=0.0, theta=0.0,
+                       scan=((0, float("nan"), 0.0),)))
