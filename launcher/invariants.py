@@ -177,7 +177,7 @@ class LiveChecks:
         if target == "supervisor":
             return ("no token" if "supervisor/supervisor" not in watch.tokens
                     else "no operator status")
-        expected = self._expected_tokens(children)
+        expected = self._router_clients(entry, children)
         gone = sorted(expected - watch.tokens)
         silent = sorted(t for t in expected if not t.startswith("supervisor/")
                         and watch.answered(t.split("/")[1], entry.since) is None)
@@ -195,6 +195,13 @@ class LiveChecks:
                 tokens.add(f"{name}/{name}")
         return tokens
 
+    def _router_clients(self, entry: Pending, children: Children) -> set[str]:
+        """The tokens a router's return waits for: every expected process's, but for
+        those awaiting a return of their own (a supervisor killed while the router
+        was down is judged by its own bound, not the router's)."""
+        return {t for t in self._expected_tokens(children)
+                if t.split("/")[1] not in self.pending or t.split("/")[1] == entry.target}
+
     def _is_back(self, entry: Pending, watch: Watch, children: Children) -> bool:
         target = entry.target
         if target in self.robots:
@@ -202,7 +209,7 @@ class LiveChecks:
         if target == "supervisor":
             return "supervisor/supervisor" in watch.tokens and watch.operator_at > entry.since
         if target in self.routers:  # every client reconnected: its token, its status
-            expected = self._expected_tokens(children)
+            expected = self._router_clients(entry, children)
             return expected <= watch.tokens and all(
                 watch.answered(t.split("/")[1], entry.since) is not None
                 for t in expected if not t.startswith("supervisor/"))

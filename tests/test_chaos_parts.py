@@ -320,3 +320,25 @@ def test_a_process_not_heard_yet_at_tick_0_is_silent_only_after_the_stale_bound(
     assert not live.violations
     live.check_present(watch, kids, now + STATUS_STALE + 1, faulted=set())
     assert [v for v in live.violations if "2: status queryable silent" in v]
+
+
+def test_a_router_is_back_without_a_supervisor_that_is_being_killed_meanwhile() -> None:
+    """Overlapping faults (the 30-minute soak's one violation before the fix): the
+    router restarts, the supervisor is killed while its clients reconnect. The
+    router is back when the others are; the supervisor is judged by its own bound."""
+    from flexform.launcher.invariants import LiveChecks
+    kids = SimpleNamespace(unexpected_exits=lambda: [], paused=set(),
+                           expected={"world": True, "1": True, "2": True, "supervisor": True},
+                           log_path=lambda name: Path("/nonexistent"))
+    live = LiveChecks(Bounds(back=5.0), ("1", "2"), ("router",))
+    watch, now = _Watch(), time.monotonic()
+    live.fault_ended("router", "router_restart", now)
+    live.fault_started("supervisor")  # killed 1 s later, back 2 s after that
+    live.fault_ended("supervisor", "supervisor_kill", now + 3.0)
+    watch.tokens.discard("supervisor/supervisor")  # still restarting
+    for name in ("world", "1", "2"):
+        watch.status[name] = (now + 3.5, {"tick": 1000})
+    live.check(watch, kids, now + 4.0)
+    assert live.back_times.get("router_restart") == [4.0], live.violations
+    live.check(watch, kids, now + 9.0)  # the supervisor never came back: its own fault
+    assert len(live.violations) == 1 and "supervisor_kill supervisor" in live.violations[0]
