@@ -100,8 +100,10 @@ def test_json_shape_and_counters():
     assert set(m["robots"]) == {"1", "2", "3", "4"}
     for stats in m["robots"].values():
         # no poses recorded here: no width in turns, but the hop depth
-        assert set(stats) == {*ROBOT_STATS, "settle_times", "hop_depth"}
+        assert set(stats) == {*ROBOT_STATS, "settle_times", "hop_depth", "recorded_states"}
         assert len(stats["settle_times"]) == 3
+    for i, rid in enumerate(sc.robot_ids):  # the samples with an e_l, as the soak counts
+        assert m["robots"][rid]["recorded_states"] == int(np.isfinite(e_l[1, :, i]).sum())
     assert {r: s["hop_depth"] for r, s in m["robots"].items()} == {"1": 0, "2": 0, "3": 1,
                                                                     "4": 1}
     assert m["string_stability"]["depth"] == [0, 1]
