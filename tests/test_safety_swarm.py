@@ -17,7 +17,7 @@ from flexform.control.safety import SAFETY_COUNTERS
 from flexform.engine.simulate import simulate
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
-from flexform.scenarios import Faults, ProcessFault, load_scenario, with_duration
+from flexform.scenarios import Faults, ProcessFault, load_scenario, with_duration, with_values
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,11 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_lockstep_with_the_filter_equals_the_engine_with_faults(tmp_path: Path) -> None:
     """doorway-crossing (robot 3 crosses the leader's path to its column slot), with
-    2 % noise, 30 % loss on every upstream link and robot 3's agent killed for 2 s:
-    the filter changes hundreds of commands, the same ones in both, and nobody
-    touches."""
+    2 % noise, 30 % loss on every upstream link, robot 3's agent killed for 2 s and
+    a sensor at 50 Hz (a scan every other tick, held between): the filter changes
+    hundreds of commands, the same ones in both, and nobody touches."""
     scenario = with_duration(load_scenario(ROOT / "scenarios" / "doorway-crossing.toml"), 16.0)
-    scenario = scenario.replace(
+    scenario = with_values(scenario, {"safety.sensor_rate": 50.0}).replace(
         noise=MeasurementNoise(position=0.02, velocity=0.02),
         faults=Faults(links=(LinkFault(link="*->*", drop=0.3),),
                       process=(ProcessFault(action="kill", target="3", at=12.0, duration=2.0),)))
