@@ -16,7 +16,7 @@ import os
 from flexform.scenarios import Scenario
 
 #: tick rate [Hz] -> the largest realtime swarm held on the reference machine
-MEASURED = {100: 0, 50: 0, 20: 0}
+MEASURED = {100: 16, 50: 24, 20: 48}
 #: the reference machine's CPUs
 REFERENCE_CPUS = 2
 
