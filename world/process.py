@@ -49,6 +49,7 @@ from flexform.bus.session import (
     bus_config_from_args,
 )
 from flexform.control.params import MAX_SPEED
+from flexform.control.safety import range_sensor
 from flexform.errors import RunFailedError
 from flexform.faults.process import PROCESS_WAIT, process_fault_ticks
 from flexform.ids import REF_ID
@@ -107,6 +108,9 @@ class World:
         # robots with a body among obstacles: stop at contact, as the engine does
         self.contact = ContactModel(scenario.world, n) if scenario.world.active else None
         self.contacts = 0  # robot-ticks cut at contact
+        # each robot's range sensor, whose scans go out in its odometry ([safety])
+        self.sensor = range_sensor(scenario)
+        self.scan_every = scenario.safety.scan_every(scenario.dt)
         self.running = True
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "cmd": self._on_cmd, "agents": self._on_agents, "supervisor": self._on_supervisor,
@@ -201,10 +205,17 @@ class World:
         keys = self.node.keys
         x, y, theta = (self.x, self.y, self.theta) if self.bodies is None else \
             self.bodies.measured()
+        scans = self._scans(k)
         for i, rid in enumerate(self.ids):
             self._send(keys.odom(rid), lambda i=i, rid=rid: OdomMsg(
                 robot=rid, tick=k, t=t, stamp=now, x=float(x[i]), y=float(y[i]),
-                theta=float(theta[i])))
+                theta=float(theta[i]), scan=scans[i]))
+
+    def _scans(self, k: int) -> list[tuple[tuple[int, float, float], ...] | None]:
+        """Each robot's range scan of tick k from the true poses; None: none this tick."""
+        if self.sensor is None or k % self.scan_every:
+            return [None] * len(self.ids)
+        return self.sensor.rows(self.x, self.y, self.theta, self.sc.seed, k)
 
     def publish_truth(self, k: int) -> None:
         """For observers: the poses of tick k and the commands heard for it."""
