@@ -25,6 +25,7 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import msgspec
@@ -284,16 +285,23 @@ def section(figures: Path, seeds: int = SEEDS) -> list[str]:
     return lines
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Print the obstacle section of docs/results.md "
-                                            "and write its figures.")
+def section_main(argv: list[str] | None, description: str,
+                 make: Callable[[Path, int], list[str]], seeds: int) -> int:
+    """A results section's command: print ``make(figures, seeds)``'s lines, its
+    figures written into --docs/figures."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--docs", type=Path, default=ROOT / "docs", help="docs directory")
-    p.add_argument("--seeds", type=int, default=SEEDS, help=f"seeds per run (default {SEEDS})")
+    p.add_argument("--seeds", type=int, default=seeds, help=f"seeds per run (default {seeds})")
     args = p.parse_args(argv)
     figures = args.docs / "figures"
     figures.mkdir(parents=True, exist_ok=True)
-    print("\n".join(section(figures, args.seeds)))
+    print("\n".join(make(figures, args.seeds)))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return section_main(argv, "Print the obstacle section of docs/results.md and write its "
+                              "figures.", section, SEEDS)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ same radius, show what the filter costs the formation where nothing is near.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -28,10 +27,10 @@ from flexform.analysis.metrics import compute_metrics
 from flexform.engine.simulate import simulate
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
+from flexform.recording.obstacle_results import section_main
 from flexform.recording.plots import draw_routes
 from flexform.scenarios import Scenario, load_scenario, with_values
 
-ROOT = Path(__file__).resolve().parents[1]
 #: (scenario, what it tests); each ships with 2 % noise and 30 % loss but doorway-crossing,
 #: which gets them here
 SCENARIOS = (
@@ -240,14 +239,8 @@ def section(figures: Path, seeds: int = SEEDS) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="The safety section of docs/results.md.")
-    p.add_argument("--docs", type=Path, default=ROOT / "docs", help="docs directory")
-    p.add_argument("--seeds", type=int, default=SEEDS, help=f"seeds per case (default {SEEDS})")
-    args = p.parse_args(argv)
-    figures = args.docs / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    print("\n".join(section(figures, args.seeds)))
-    return 0
+    return section_main(argv, "Print the safety section of docs/results.md and write its "
+                              "figures.", section, SEEDS)
 
 
 if __name__ == "__main__":
