@@ -340,7 +340,8 @@ class Agent:
         self.node.publish(self.state_key, state_msg(
             self.robot, k, p.t, now, p.x, p.y, p.theta, target.v, target.omega, target.x,
             target.y, target.theta, tr.e_l, tr.e_theta, tr.e_r,
-            self.role.upstream if self.role else ""))
+            self.role.upstream if self.role else "",
+            0.0 if self.safety is None else self.safety.correction))
 
     def loop(self) -> None:
         plant = self.plant

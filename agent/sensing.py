@@ -34,6 +34,8 @@ class AgentSafety:
         self.objects: list[tuple[float, float, float, float]] = []
         self.still = 0
         self.scans = 0
+        #: the last tick's |ξ - ξ̂| [m/s], for the recorder (the state message's correction)
+        self.correction = 0.0
         self.counters = dict.fromkeys(SAFETY_COUNTERS, 0)
 
     def take(self, pose: object) -> None:
@@ -51,7 +53,7 @@ class AgentSafety:
     def __call__(self, x: float, y: float, theta: float, tracking: Tracking) -> Tracking:
         out = safe_tracking(x, y, theta, tracking.v, tracking.omega, tracking.e_l, self.objects,
                             self.still, self.settings, self.safety)
-        self.still = out.still
+        self.still, self.correction = out.still, out.correction
         if self.objects:
             c = self.counters
             c["filtered"] += out.status == CHANGED

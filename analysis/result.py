@@ -16,6 +16,17 @@ from flexform.scenarios import Scenario
 #: what a run records per robot and tick (the keys of EngineResult.data)
 TRAJECTORY_FIELDS = ("x", "y", "theta", "v", "omega", "target_x", "target_y", "target_theta",
                      "e_l", "e_theta", "e_r")
+#: what a run with the safety filter (control/safety.py) also records: ``correction``,
+#: the filter's change |ξ - ξ̂| of the command at the projection point [m/s] (0 where it
+#: passed the command unchanged, NaN while the agent is down)
+SAFETY_FIELDS = ("correction",)
+
+
+def recorded_fields(scenario: Scenario) -> tuple[str, ...]:
+    """The fields a run of ``scenario`` records: TRAJECTORY_FIELDS, and SAFETY_FIELDS
+    when its safety filter runs."""
+    on = scenario.safety.on(scenario.world)
+    return (*TRAJECTORY_FIELDS, *SAFETY_FIELDS) if on else TRAJECTORY_FIELDS
 
 
 @dataclass

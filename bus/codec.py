@@ -247,7 +247,7 @@ def _envelope(obj: Any, expected_kind: str | None) -> tuple[type[Message], dict[
 
 def _fields_present(cls: type[Message], body: dict[Any, Any]) -> None:
     names = cls.__struct_fields__
-    missing = [name for name in names if name not in body]
+    missing = [f.name for f in msgspec.structs.fields(cls) if f.required and f.name not in body]
     if missing:
         raise InvalidMessage("missing_field", f"{cls.KIND} lacks {missing}")
     extra = [repr(key) for key in body if key not in names]

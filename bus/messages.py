@@ -41,6 +41,10 @@ MAX_ANGLE = 1e3
 MAX_TIME = 1e10
 """Largest simulated time or wall-clock stamp, s (times are >= 0)."""
 
+MAX_CORRECTION = 1e4
+"""Largest safety-filter correction, m/s (a change of a command within MAX_SPEED and
+MAX_OMEGA at a projection point up to 10 m ahead)."""
+
 MAX_COUNT = 2**53
 """Largest sequence number, tick, revision or counter (exact in a float)."""
 
@@ -96,6 +100,8 @@ SenderId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ID_PATTERN)]
 RobotId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ROBOT_ID_PATTERN)]
 UpstreamId = Annotated[str, Meta(max_length=MAX_TEXT, pattern=ID_OR_EMPTY_PATTERN)]
 """The id a robot tracks, or "" for none."""
+Correction = Annotated[float, Meta(ge=0.0, le=MAX_CORRECTION, description="m/s")]
+"""The safety filter's change |ξ - ξ̂| of a command at its projection point."""
 Role = Literal[ROLES]
 Command = Literal[tuple(sorted(PLAN_COMMANDS))]
 
@@ -176,13 +182,16 @@ class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         return msgspec.msgpack.decode(msgspec.msgpack.encode(self))
 
 
-class StateMsg(Message, frozen=True):
+class StateMsg(Message, frozen=True, omit_defaults=True):
     """Data plane: a robot's measured pose, the reference it tracks and its errors.
 
     ``seq`` is the sender's tick at send, ``t`` the simulated time of that
     tick, ``stamp`` the sender's ``time.time()`` at send. ``robot`` is
     :data:`~bus.keys.REF_ID` for the formation reference (use
     :meth:`reference`), whose targets and errors are zero and upstream "".
+    ``correction`` is for the recorder: what the robot's safety filter changed
+    of its command this tick (control/safety.py); left off the wire when 0 (the
+    filter passed the command, or is off), so the usual message costs no byte more.
     """
 
     KIND: ClassVar[str] = "state"
@@ -204,6 +213,7 @@ class StateMsg(Message, frozen=True):
     e_theta: Angle
     e_r: Position
     upstream: UpstreamId
+    correction: Correction = 0.0
 
     def __post_init__(self) -> None:
         if self.robot == self.upstream:

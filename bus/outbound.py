@@ -82,13 +82,16 @@ _P_LO, _P_HI = _bounds(StateMsg, "x")
 _H_LO, _H_HI = _bounds(StateMsg, "theta")
 _S_LO, _S_HI = _bounds(StateMsg, "ref_v")
 _O_LO, _O_HI = _bounds(StateMsg, "ref_omega")
+_C_LO, _C_HI = _bounds(StateMsg, "correction")
+_NO_CORRECTION = next(f.default for f in msgspec.structs.fields(StateMsg) if f.name == "correction")
 _A_LO, _A_HI = _bounds(StateMsg, "e_theta")
 _FLOAT_FIELDS = {
     StateMsg: {"t": (_T_LO, _T_HI), "stamp": (_T_LO, _T_HI), "x": (_P_LO, _P_HI),
                "y": (_P_LO, _P_HI), "theta": (_H_LO, _H_HI), "ref_v": (_S_LO, _S_HI),
                "ref_omega": (_O_LO, _O_HI), "target_x": (_P_LO, _P_HI),
                "target_y": (_P_LO, _P_HI), "target_theta": (_H_LO, _H_HI),
-               "e_l": (_P_LO, _P_HI), "e_theta": (_A_LO, _A_HI), "e_r": (_P_LO, _P_HI)},
+               "e_l": (_P_LO, _P_HI), "e_theta": (_A_LO, _A_HI), "e_r": (_P_LO, _P_HI),
+               "correction": (_C_LO, _C_HI)},
     CmdMsg: {"stamp": (_T_LO, _T_HI), "v": (_S_LO, _S_HI), "omega": (_O_LO, _O_HI)},
 }  # fmt: skip
 """The bounds each constructor below clips to, by field: tests/test_bus_outbound.py
@@ -98,7 +101,7 @@ checks them against every float field's own annotation."""
 def state_msg(robot: str, seq: int, t: float, stamp: float, x: float, y: float,
               theta: float, ref_v: float, ref_omega: float, target_x: float,
               target_y: float, target_theta: float, e_l: float, e_theta: float, e_r: float,
-              upstream: str) -> StateMsg:
+              upstream: str, correction: float = 0.0) -> StateMsg:
     """A :class:`StateMsg` with its floats made valid (see the module doc), marked
     checked if its ids and seq pass. One inline test per float: this runs every tick."""
     msg = StateMsg(
@@ -122,6 +125,10 @@ def state_msg(robot: str, seq: int, t: float, stamp: float, x: float, y: float,
          else _fit(e_theta, _A_LO, _A_HI)),
         e_r if type(e_r) is float and _P_LO <= e_r <= _P_HI else _fit(e_r, _P_LO, _P_HI),
         upstream,
+        # (msgspec leaves a field off only when it *is* the default object)
+        _NO_CORRECTION if correction == 0.0 else (
+            correction if type(correction) is float and _C_LO <= correction <= _C_HI
+            else _fit(correction, _C_LO, _C_HI)),
     )  # fmt: skip
     # (inline: a tuple and a set lookup for the usual, already checked ids)
     if type(seq) is int and 0 <= seq <= _COUNT_MAX and (

@@ -159,7 +159,7 @@ def safe_tracking(x, y, theta, v, omega, error, objects: list, still, settings: 
     changed = out.status != PASSED
     if not xp.any(changed):  # the usual tick: nothing changed, nobody still
         zero = 0 * still
-        return SafeCommand(out.v, out.omega, out.status, zero, zero > 0, 0.0 * x)
+        return SafeCommand(out.v, out.omega, out.status, zero, zero > 0, xp.abs(0.0 * x))
     stuck = changed & (xp.abs(out.v) < safety.deadlock_speed) & (error > safety.deadlock_error)
     still = xp.where(stuck, still + 1, 0)
     # the change against what the actuator would have applied (the law's command

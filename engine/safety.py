@@ -47,6 +47,8 @@ class SafetyStage:
         self.seen = np.zeros(shape, dtype=bool)
         self.still = np.zeros(shape[:2], dtype=np.int64)
         self.counters = {c: np.zeros(shape[:2], dtype=np.int64) for c in SAFETY_COUNTERS}
+        #: the last tick's |ξ - ξ̂| of every robot [m/s] (the recorded ``correction``)
+        self.correction = np.zeros(shape[:2], dtype=dtype)
 
     def __call__(self, k: int, truth, pose, tracking: Tracking, running,
                  fresh: np.ndarray | None) -> Tracking:
@@ -61,7 +63,7 @@ class SafetyStage:
         x, y, theta = pose
         out = safe_tracking(x, y, theta, tracking.v, tracking.omega, tracking.e_l, objects,
                             self.still, self.settings, self.safety)
-        self.still = out.still
+        self.still, self.correction = out.still, out.correction
         if objects:
             self._count(out, running)
         return tracking._replace(v=out.v, omega=out.omega)

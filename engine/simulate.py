@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexform.analysis.contacts import ClearanceMinima, ContactLog
-from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
+from flexform.analysis.result import EngineResult, recorded_fields
 from flexform.control.command import command, route_slots
 from flexform.control.formation import HopChain, RefState
 from flexform.control.hierarchy import hop_arrays, max_depth, roles_without
@@ -73,16 +73,18 @@ def _links_for(scenario: Scenario, phase: int, lost: frozenset[str], depth: int,
 
 
 def simulate(scenario: Scenario, seeds: Sequence[int] | np.ndarray | None = None, *,
-             fields: Sequence[str] = TRAJECTORY_FIELDS, dtype: type = np.float64,
+             fields: Sequence[str] | None = None, dtype: type = np.float64,
              link_model: LinkModel | None = None,
              progress: Callable[[int, int], None] | None = None) -> EngineResult:
     """Run ``scenario`` once per seed (default: the scenario's seed), all at once.
 
+    ``fields``: what to record (default: analysis/result.py's :func:`recorded_fields`).
     ``progress(done_ticks, total_ticks)`` is called about every 1% of the run.
     """
     seeds = np.atleast_1d(np.asarray([scenario.seed] if seeds is None else seeds, dtype=np.int64))
     model = link_model if link_model is not None else LinkModel(scenario.link_faults)
-    return _Engine(scenario, seeds, model, tuple(fields), dtype).run(progress)
+    fields = recorded_fields(scenario) if fields is None else tuple(fields)
+    return _Engine(scenario, seeds, model, fields, dtype).run(progress)
 
 
 class _Engine:
@@ -273,7 +275,8 @@ class _Engine:
         values = {"x": self.x, "y": self.y, "theta": self.theta, "v": tracking.v,
                   "omega": tracking.omega, "target_x": target.x, "target_y": target.y,
                   "target_theta": target.theta, "e_l": tracking.e_l,
-                  "e_theta": tracking.e_theta, "e_r": tracking.e_r}
+                  "e_theta": tracking.e_theta, "e_r": tracking.e_r,
+                  "correction": 0.0 if self.safety is None else self.safety.correction}
         down = not np.asarray(running).all()
         row = k % RECORD_BLOCK
         flush = row == RECORD_BLOCK - 1 or k == self.K - 1

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from flexform.analysis.metrics import compute_metrics
-from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
+from flexform.analysis.result import SAFETY_FIELDS, TRAJECTORY_FIELDS, EngineResult
 from flexform.analysis.verdict import Verdict, judge
 from flexform.engine.simulate import simulate as _simulate
 from flexform.scenarios import Scenario, parse_scenario
@@ -46,8 +46,9 @@ class Run:
 
     ``data[field]`` has shape (trials, ticks, robots) for each of
     :data:`~flexform.analysis.result.TRAJECTORY_FIELDS` (x, y, theta, v, omega,
-    target_x, target_y, target_theta, e_l, e_theta, e_r); ``t`` has shape
-    (ticks,); a batch of seeds is one run of several trials.
+    target_x, target_y, target_theta, e_l, e_theta, e_r), and ``correction`` (the
+    safety filter's change of the command [m/s]) when the filter ran; ``t`` has
+    shape (ticks,); a batch of seeds is one run of several trials.
     """
 
     result: EngineResult
@@ -115,7 +116,7 @@ class Run:
             "t": np.tile(np.repeat(self.t, robots), trials),
             "robot": np.tile(np.asarray(self.ids, dtype=object), trials * ticks),
         }
-        for name in TRAJECTORY_FIELDS:
+        for name in (*TRAJECTORY_FIELDS, *SAFETY_FIELDS):
             if name in self.data:
                 columns[name] = self.data[name].reshape(-1)
         return pd.DataFrame(columns)

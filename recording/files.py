@@ -1,8 +1,9 @@
 """What a run leaves on disk: trajectory.csv, metrics.json, routes.png, errors.png.
 
 ``trajectory.csv`` has one row per robot per sample, ordered by sample then
-robot, with the columns :data:`CSV_COLUMNS` (and :data:`WORLD_COLUMNS` for a
-run among obstacles: clearances and contacts). Floats are written with
+robot, with the columns :data:`CSV_COLUMNS` (then ``correction`` for a run with
+the safety filter, and :data:`WORLD_COLUMNS` for a run among obstacles:
+clearances and contacts). Floats are written with
 ``repr`` (the shortest text that reads back to the same float), because
 runs are compared with each other to 1e-6 and better; a value the run did
 not record is ``nan``. ``metrics.json`` holds
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from flexform.analysis.metrics import compute_metrics
-from flexform.analysis.result import TRAJECTORY_FIELDS
+from flexform.analysis.result import SAFETY_FIELDS, TRAJECTORY_FIELDS
 from flexform.recording.plots import plot_errors, plot_routes
 
 CSV_COLUMNS = ("t", "robot", *TRAJECTORY_FIELDS)
@@ -52,16 +53,17 @@ def write_run(result: Any, out_dir: str | Path, trial: int = 0) -> dict[str, Pat
 def write_trajectory(result: Any, path: str | Path, trial: int = 0) -> Path:
     t = np.asarray(result.t, dtype=float).tolist()
     K, ids = len(t), result.ids
+    safety = tuple(name for name in SAFETY_FIELDS if name in result.data)
     columns = []
-    for name in TRAJECTORY_FIELDS:
+    for name in (*TRAJECTORY_FIELDS, *safety):
         if name in result.data:
             values = np.asarray(result.data[name][trial], dtype=float)
         else:
             values = np.full((K, len(ids)), np.nan)
         columns.append([[repr(v) for v in row] for row in values.tolist()])
-    header = CSV_COLUMNS
+    header = (*CSV_COLUMNS, *safety)
     if getattr(result, "world", None) is not None:
-        header = (*CSV_COLUMNS, *WORLD_COLUMNS)
+        header = (*header, *WORLD_COLUMNS)
         columns += _world_columns(result, trial)
     path = Path(path)
     with path.open("w", newline="", encoding="utf-8") as f:
@@ -140,10 +142,12 @@ def read_trajectory(path: str | Path) -> Trajectory:
     with Path(path).open(newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         header = tuple(next(reader))
-        world = header == (*CSV_COLUMNS, *WORLD_COLUMNS)
-        if header != CSV_COLUMNS and not world:
-            raise ValueError(f"{path}: expected columns {', '.join(CSV_COLUMNS)} (and, among "
-                             f"obstacles, {', '.join(WORLD_COLUMNS)}), got {', '.join(header)}")
+        names = _field_names(header)
+        if names is None:
+            raise ValueError(f"{path}: expected columns {', '.join(CSV_COLUMNS)} (then, with "
+                             f"the safety filter, {', '.join(SAFETY_FIELDS)}, and among "
+                             f"obstacles {', '.join(WORLD_COLUMNS)}), got {', '.join(header)}")
+        world = header[-len(WORLD_COLUMNS):] == WORLD_COLUMNS
         rows = list(reader)
     contact = None
     if world:  # the last column is text, the clearances are numbers like the rest
@@ -163,6 +167,17 @@ def read_trajectory(path: str | Path) -> Trajectory:
         raise ValueError(f"{path}: rows are not ordered by sample, then robot")
     values = np.array([[float(v) for v in row[2:]] for row in rows]).reshape(K, N, -1)
     t = np.array([float(rows[k * N][0]) for k in range(K)])
-    names = (*TRAJECTORY_FIELDS, *WORLD_COLUMNS[:2]) if world else TRAJECTORY_FIELDS
     data = {name: values[None, :, :, j] for j, name in enumerate(names)}
     return Trajectory(tuple(ids), t, data, None if contact is None else contact.reshape(K, N))
+
+
+def _field_names(header: tuple[str, ...]) -> tuple[str, ...] | None:
+    """The numeric columns' names of a trajectory.csv header after t and robot (the
+    world's clearances, not its text contact column), or None for a header it is not."""
+    for safety in (SAFETY_FIELDS, ()):
+        numbers = (*TRAJECTORY_FIELDS, *safety)
+        if header == (*CSV_COLUMNS, *safety):
+            return numbers
+        if header == (*CSV_COLUMNS, *safety, *WORLD_COLUMNS):
+            return (*numbers, *WORLD_COLUMNS[:2])
+    return None

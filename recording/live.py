@@ -26,7 +26,7 @@ def live_recorder(scenario: Scenario, out_dir: Path | None, viewer: str,
         rrd.parent.mkdir(parents=True, exist_ok=True)
     recorder = Recorder(rrd_path=rrd, viewer=viewer, robot_ids=scenario.robot_ids)
     recorder.log_world(scenario)
-    recorder.log_blueprint()
+    recorder.log_blueprint(safety=scenario.safety.on(scenario.world))
     if recorder.web_url:
         print(f"flexform: Rerun web viewer at {recorder.web_url}", file=sys.stderr, flush=True)
     return recorder

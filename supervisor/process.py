@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from flexform.analysis.contacts import ContactLog, record_from_poses
-from flexform.analysis.result import TRAJECTORY_FIELDS, EngineResult
+from flexform.analysis.result import SAFETY_FIELDS, EngineResult, recorded_fields
 from flexform.bus.codec import (
     ClockMsg,
     Counters,
@@ -76,7 +76,10 @@ class Supervisor(OperatorDesk):
         self._status_at = 0.0
         self._answered: dict[int, tuple[bool, str, int]] = {}  # request id -> answer
         K, N = scenario.ticks, len(self.ids)
-        self.data = {f: np.full((1, K, N), np.nan) for f in TRAJECTORY_FIELDS}
+        self.data = {f: np.full((1, K, N), np.nan) for f in recorded_fields(scenario)}
+        #: the fields of a state message recorded (with the safety filter: its correction)
+        self.from_state = tuple(f for f in (*RECORDED_FROM_STATE, *SAFETY_FIELDS)
+                                if f in self.data)
         self.counters = Counters()
         self.alive: set[str] = set()
         self.tick = -1
@@ -176,12 +179,14 @@ class Supervisor(OperatorDesk):
     def record_state(self, msg: StateMsg) -> None:
         """What the recorder takes from a robot's state message of a tick."""
         i = self.index[msg.robot]
-        for name in RECORDED_FROM_STATE:
+        for name in self.from_state:
             self.data[name][0, msg.seq, i] = getattr(msg, name)
         self.worst_e_l[i] = msg.e_l
         if self.recorder is not None:
             self.recorder.log_target(msg.t, msg.robot, msg.target_x, msg.target_y,
                                      msg.target_theta, msg.e_l, msg.e_theta, msg.e_r)
+            if "correction" in self.data:
+                self.recorder.log_safety(msg.t, msg.robot, msg.correction)
 
     def _on_truth(self, msg: TruthMsg) -> None:
         """Ground truth from the world, also of robots whose agent is silent (a

@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                               r"[\d.]+ +\[model\] law \(2\)-\(15\)",
                               r"so, in the tick: model -?[\d.]+, bus -?[\d.]+, the agent's own"],
                          False),
-    "engine_fingerprint": (["{tmp}/fp.npz"], [r"690 arrays written"], False),
+    "engine_fingerprint": (["{tmp}/fp.npz"], [r"706 arrays written"], False),
     "bench_safety": (["--no-p4"], [r"FILTER, 10 objects \+ box, nothing binds .*: median [\d.]+ us",
                                    r"TICK, .* without the filter [\d.]+ us; .* one binding .*"
                                    r"[\d.]+ us: \+-?[\d.]+ us; none binding",

@@ -117,7 +117,9 @@ def test_every_kind_sampled() -> None:
 def test_bytes_are_the_plain_msgpack_envelope(msg: Message) -> None:
     """The wire is what it always was: msgpack.packb of {"v", "kind", "data"} with the
     fields in declaration order (floats as float64), and a plain reader gets it back."""
-    fields = {name: getattr(msg, name) for name in msg.__struct_fields__}
+    omit = type(msg).__struct_config__.omit_defaults  # (a field at its default is left off)
+    fields = {f.name: getattr(msg, f.name) for f in msgspec.structs.fields(msg)
+              if not (omit and not f.required and getattr(msg, f.name) is f.default)}
     reference = msgpack.packb({"v": 1, "kind": msg.KIND, "data": fields}, use_bin_type=True)
     assert encode(msg) == reference
     assert msgpack.unpackb(encode(msg)) == {"v": 1, "kind": msg.KIND, "data": msg.to_dict()}
@@ -493,3 +495,23 @@ def test_headings_are_not_wrapped_so_long_turns_stay_valid() -> None:
     assert decode(encode(state), "state", "2") == state
     truth = msgspec.structs.replace(TRUTH, theta=(3600.0, -3600.0))
     assert decode(encode(truth), "truth") == truth
+
+
+def test_the_safety_correction_is_left_off_the_wire_when_zero() -> None:
+    """A state message's correction (the safety filter's, for the recorder) costs no
+    byte when the filter passed the command: the message of a run without the filter
+    is what it was; a nonzero one goes through, and an old sender's decodes as 0."""
+    from flexform.bus.outbound import state_msg
+
+    plain = encode(STATE)
+    assert "correction" not in msgpack.unpackb(plain)["data"]
+    args = ("2", 17, 1.7, 1.75e9, 1.5, -2.25, 0.5, 0.3, -0.1, 1.6, -2.2, 0.45, 0.11, 0.05,
+            -0.02, "1")
+    # a computed zero (not the default object itself), -0.0 and NaN are left off too
+    for zero in (float("0"), -0.0, math.sqrt(0.0)):
+        assert encode(state_msg(*args, zero)) == plain
+    assert decode(plain).correction == 0.0
+    busy = encode(state_msg(*args, 0.375))
+    assert len(busy) > len(plain) and decode(busy).correction == 0.375
+    assert reason(wire(STATE, correction=-0.1)) == "range"
+    assert reason(wire(STATE, correction=float("nan"))) in ("nonfinite", "range")

@@ -122,20 +122,20 @@ _ANY_FLOAT = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(_ANY_FLOAT, min_size=15, max_size=15))
+@given(st.lists(_ANY_FLOAT, min_size=16, max_size=16))
 def test_any_floats_give_a_message_every_receiver_accepts(values: list[Any]) -> None:
     """NaN and ±inf become 0, the rest is clipped to the field's bounds; what is in
     range is kept as it is; and the packed message passes the receivers' decoder."""
     bounds = outbound._FLOAT_FIELDS[StateMsg]
-    floats = values[:13]
-    msg = state_msg("2", 17, *floats, "1")
+    floats = values[:14]
+    msg = state_msg("2", 17, *floats[:13], "1", floats[13])
     got = decode(encode(msg), "state", "2")
     for (name, (low, high)), value in zip(bounds.items(), floats, strict=True):
         field, v = getattr(got, name), float(value)
         assert type(getattr(msg, name)) is float
         want = 0.0 if not math.isfinite(v) else min(max(v, low), high)
         assert field == want, (name, value, field)
-    cmd = cmd_msg("2", 17, *values[13:], 0.5)
+    cmd = cmd_msg("2", 17, *values[14:], 0.5)
     decode(encode(cmd), "cmd", "2")
 
 

@@ -138,6 +138,7 @@ RULES: dict[str, dict[str, Rule]] = {
         "y": POSITION, "theta": HEADING, "ref_v": SPEED, "ref_omega": OMEGA,
         "target_x": POSITION, "target_y": POSITION, "target_theta": HEADING,
         "e_l": POSITION, "e_theta": ANGLE, "e_r": POSITION, "upstream": ident(empty=True),
+        "correction": real(1e4, low=0.0),
     },
     "odom": {
         "robot": ident(robot=True), "tick": count, "t": TIME, "stamp": TIME,
@@ -163,7 +164,7 @@ VALID: dict[str, dict[str, Any]] = {
     "state": {"robot": "2", "seq": 17, "t": 1.7, "stamp": 1.75e9, "x": 1.5, "y": -2.25,
               "theta": 0.5, "ref_v": 0.3, "ref_omega": -0.1, "target_x": 1.6, "target_y": -2.2,
               "target_theta": 0.45, "e_l": 0.11, "e_theta": 0.05, "e_r": -0.02,
-              "upstream": "1"},
+              "upstream": "1", "correction": 0.375},
     "odom": {"robot": "r2", "tick": 3, "t": 0.3, "stamp": 1.75e9, "x": 1.0, "y": 2.0,
              "theta": -3.0, "scan": [[4, 0.5, -0.25]]},
     "cmd": {"robot": "1", "tick": 3, "stamp": 1.75e9, "v": 0.4, "omega": -1.2},
@@ -282,7 +283,10 @@ def test_encode_refuses_exactly_what_the_rules_reject(kind: str, data: st.DataOb
         assert exc.reason in expected, (exc.reason, expected, fields)
         return
     assert not expected, f"encoded what the rules reject ({expected}): {fields}"
-    assert msgpack.unpackb(payload)["data"] == fields
+    got = msgpack.unpackb(payload)["data"]
+    # (a state's correction at its default, 0, may be left off the wire)
+    assert got == fields or (kind == "state" and fields["correction"] == 0
+                             and got == {k: v for k, v in fields.items() if k != "correction"})
 
 
 @pytest.mark.parametrize("kind", sorted(MESSAGE_TYPES))

@@ -397,3 +397,37 @@ def test_the_live_recorder_logs_the_world_and_a_truth_message_s_contacts(tmp_pat
     rows = rl.recording_entities(path)
     assert rows["world/contacts"] == 1 and "world/obstacles/post" in rows
     assert rec.robot_radius == 0.8
+
+
+def test_the_safety_filter_s_activity_is_in_the_recording_and_its_layout(tmp_path):
+    """A run with the filter: every robot's correction is a time series under
+    /safety (one row per tick, the recorded values), the layout has its view; the
+    live recorder logs the same entity from the supervisor's state messages."""
+    import flexform
+
+    run = flexform.simulate(flexform.with_duration(flexform.load_scenario("doorway-crossing"),
+                                                   8.0))
+    path = tmp_path / "run.rrd"
+    rl.log_result(run.result, sink=path)
+    rows = rl.recording_entities(path)
+    ids = run.result.ids
+    assert rl.expected_entities(ids, safety=True) <= set(rows)
+    assert all(rows[rl.safety_path(rid)] >= len(run.result.t) for rid in ids)
+    assert not any(p.startswith("safety") for p in rl.expected_entities(ids))
+    with_view = _view_names(rl.default_blueprint(ids, safety=True).root_container)
+    assert "safety filter |u − û| [m/s]" in with_view
+    assert _view_names(rl.default_blueprint(ids).root_container) == [
+        n for n in with_view if not n.startswith("safety")]
+    live = tmp_path / "live.rrd"
+    with rl.Recorder(rrd_path=live, robot_ids=ids, background=False) as rec:
+        for k in range(50):
+            rec.log_safety(k * 0.01, "2", 0.1 * (k % 3))
+    assert rl.recording_entities(live)[rl.safety_path("2")] == 50 + 1  # (+ its style)
+
+
+def _view_names(container) -> list[str]:
+    """The names of a blueprint's views, depth first."""
+    names = [container.name] if getattr(container, "name", None) else []
+    for item in getattr(container, "contents", None) or []:
+        names += _view_names(item)
+    return names

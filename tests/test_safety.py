@@ -155,6 +155,9 @@ def test_the_engine_with_the_filter_on_and_nothing_in_range_is_bit_identical_to_
         for name, value in a.data.items():
             assert value.tobytes() == b.data[name].tobytes(), name
         assert b.counters["filtered"].sum() == 0
+        # what it records besides: its correction, 0 (+0.0) at every tick
+        assert "correction" not in a.data
+        assert b.data["correction"].tobytes() == np.zeros_like(b.data["correction"]).tobytes()
     # and a sensor that reaches them does change the run (the check can fail)
     near = flexform.with_values(on, {"safety.radius": 1.0, "safety.sensing_range": 5.0})
     c = flexform.simulate(near, [1, 2])
@@ -180,7 +183,15 @@ def test_metrics_say_what_the_filter_did() -> None:
             changed, 1)
     assert 0.0 < section["changed_share"] < 0.2 and section["mean_correction"] > 0.0
     assert compute_metrics(run.result)["world"]["contacts"] == 0
+    # tick by tick (what Rerun and trajectory.csv show): the ticks it changed the
+    # command, and by how much, are the counters' to the µm/s
+    correction = run.data["correction"][0]
+    changed = run.counters["filtered"][0] + run.counters["infeasible"][0]
+    np.testing.assert_array_equal((correction > 0).sum(axis=0), changed)
+    np.testing.assert_allclose(correction.sum(axis=0), run.counters["correction_um"][0] * 1e-6,
+                               atol=ticks * 1e-6)
     off = flexform.simulate(flexform.with_values(scenario, {"safety.enabled": False}))
+    assert "correction" not in off.data
     assert "safety" not in compute_metrics(off.result)
     assert compute_metrics(off.result)["world"]["contacts"] > 0
 

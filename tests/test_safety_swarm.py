@@ -17,6 +17,8 @@ from flexform.control.safety import SAFETY_COUNTERS
 from flexform.engine.simulate import simulate
 from flexform.faults.links import LinkFault
 from flexform.faults.noise import MeasurementNoise
+from flexform.recording.files import read_trajectory
+from flexform.recording.rerun_log import expected_entities, recording_entities, safety_path
 from flexform.scenarios import Faults, ProcessFault, load_scenario, with_duration, with_values
 
 pytestmark = pytest.mark.slow
@@ -45,3 +47,13 @@ def test_lockstep_with_the_filter_equals_the_engine_with_faults(tmp_path: Path) 
     assert engine.counters["filtered"][0, 1] > 100 and engine.counters["filtered"][0, 2] > 100
     assert episodes(engine) == []
     assert result.world.log.rows == engine.world.log.rows
+    # the filter's activity tick by tick, from each agent's state messages: the same
+    # as the engine's, in the trajectory and in the recording's safety view
+    _assert_same(result, engine, names=("correction",))
+    assert (engine.data["correction"][0] > 0).sum() > 200
+    run = tmp_path / "run"
+    trajectory = read_trajectory(run / "trajectory.csv")
+    np.testing.assert_array_equal(trajectory.data["correction"], result.data["correction"])
+    entities = recording_entities(run / "run.rrd")
+    assert expected_entities(scenario.robot_ids, safety=True) <= set(entities)
+    assert entities[safety_path("3")] > 1000

@@ -255,3 +255,24 @@ def test_a_run_among_obstacles_writes_its_contacts_and_clearances(tmp_path, caps
     for i, rid in enumerate(back.ids):
         least = float(np.min(back.data["clearance_obstacles"][0, :, i]))
         assert least == pytest.approx(world["robots"][rid]["min_clearance_obstacles"], abs=0)
+
+
+def test_a_run_with_the_safety_filter_writes_its_correction_per_tick(tmp_path, capsys):
+    """doorway-crossing with the filter (on by default with a world): trajectory.csv
+    has the correction column (after the law's fields, before the world's) and reads
+    back; the same run with the filter off writes today's columns."""
+    from flexform.recording.files import WORLD_COLUMNS
+
+    out = tmp_path / "on"
+    assert run_cli("doorway-crossing", "--out", out, "--duration", "12", "--quiet") in (0, 1)
+    with (out / "trajectory.csv").open() as f:
+        assert tuple(next(csv.reader(f))) == (*CSV_COLUMNS, "correction", *WORLD_COLUMNS)
+    back = read_trajectory(out / "trajectory.csv")
+    assert (back.data["correction"] > 0).sum() > 100
+    assert np.all(back.data["correction"] >= 0)
+    path = tmp_path / "off.toml"
+    text = (ROOT / "scenarios" / "doorway-crossing.toml").read_text(encoding="utf-8")
+    path.write_text(text + "\n[safety]\nenabled = false\n", encoding="utf-8")
+    assert run_cli(path, "--out", tmp_path / "off", "--duration", "2", "--quiet") in (0, 1)
+    with (tmp_path / "off" / "trajectory.csv").open() as f:
+        assert tuple(next(csv.reader(f))) == (*CSV_COLUMNS, *WORLD_COLUMNS)

@@ -44,10 +44,10 @@ def _short(path: Path, duration: float):
     return with_duration(load_scenario(path), duration)
 
 
-def _assert_same(swarm, engine, atol=0.0):
+def _assert_same(swarm, engine, atol=0.0, names=COMPARED):
     """Sample by sample, bit for bit unless ``atol`` says otherwise; a sample
     missing (NaN: the robot's agent was down) must be missing in both."""
-    for name in COMPARED:
+    for name in names:
         a, b = swarm.data[name][0], engine.data[name][0]
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{name}: NaN pattern")
         worst = np.nanmax(np.abs(a - b))

@@ -89,5 +89,6 @@ from flexform.recording.rerun_log.tree import (  # noqa: F401
     robot_color,
     robot_path,
     route_path,
+    safety_path,
     target_path,
 )

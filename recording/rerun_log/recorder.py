@@ -42,7 +42,9 @@ from flexform.recording.rerun_log.tree import (
     new_recording_id,
     robot_path,
     route_path,
+    safety_path,
     style_reference,
+    style_safety,
     style_target,
     style_truth,
     style_world,
@@ -63,9 +65,10 @@ class _Batch:
     truth: dict[str, list[tuple[float, ...]]] = field(default_factory=dict)
     target: dict[str, list[tuple[float, ...]]] = field(default_factory=dict)
     reference: list[tuple[float, ...]] = field(default_factory=list)
+    safety: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
 
     def __bool__(self) -> bool:
-        return bool(self.truth or self.target or self.reference)
+        return bool(self.truth or self.target or self.reference or self.safety)
 
 
 class Recorder:
@@ -205,6 +208,19 @@ class Recorder:
         if batch is not None:
             self._dispatch(batch)
 
+    def log_safety(self, t: float, robot_id: str, correction: float) -> None:
+        """A robot's safety-filter correction [m/s], as its state message reports it
+        (supervisor)."""
+        with self._lock:
+            rows = self._buffer.safety.get(robot_id)
+            if rows is None:
+                rows = self._buffer.safety[robot_id] = []
+                self._style_once(f"safety:{robot_id}", style_safety, robot_id)
+            rows.append((t, correction))
+            batch = self._take_if_due(t)
+        if batch is not None:
+            self._dispatch(batch)
+
     def log_reference(self, t: float, x: float, y: float, theta: float) -> None:
         """The formation reference's pose at simulated time t (supervisor)."""
         with self._lock:
@@ -235,10 +251,13 @@ class Recorder:
         send_contacts(self.stream, events, [msg.x[c[0]] for c in msg.contacts],
                       [msg.y[c[0]] for c in msg.contacts])
 
-    def log_blueprint(self, robot_ids: Sequence[str] | None = None) -> None:
-        """Send the default layout (one process per run should: the supervisor)."""
+    def log_blueprint(self, robot_ids: Sequence[str] | None = None, *,
+                      safety: bool = False) -> None:
+        """Send the default layout (one process per run should: the supervisor);
+        ``safety``: with the safety filter's view."""
         ids = list(self.robot_ids if robot_ids is None else robot_ids)
-        self.stream.send_blueprint(default_blueprint(ids), make_active=True, make_default=True)
+        self.stream.send_blueprint(default_blueprint(ids, safety=safety), make_active=True,
+                                   make_default=True)
 
     # -- sending
 
@@ -288,6 +307,9 @@ class Recorder:
                 send_points(rec, target_path(rid), a[:, 0], a[:, 1], a[:, 2])
                 for j, f in enumerate(ERROR_FIELDS):
                     send_scalars(rec, error_path(rid, f), a[:, 0], a[:, 4 + j])
+            for rid, pairs in batch.safety.items():
+                a = np.array(pairs)
+                send_scalars(rec, safety_path(rid), a[:, 0], a[:, 1])
             if batch.reference:
                 a = np.array(batch.reference)
                 send_poses(rec, REFERENCE_PATH, a[:, 0], a[:, 1], a[:, 2], a[:, 3])

@@ -25,7 +25,9 @@ from flexform.recording.rerun_log.tree import (
     error_path,
     robot_path,
     route_path,
+    safety_path,
     style_reference,
+    style_safety,
     style_target,
     style_truth,
     target_path,
@@ -65,6 +67,7 @@ def log_result(result: EngineResult, trial: int = 0, *, recording_id: str | None
         log_obstacles(rec, result.scenario)
         t = np.asarray(result.t, dtype=np.float64)
         d = {k: np.asarray(v[trial]) for k, v in result.data.items()}
+        safety = "correction" in d
         for i, rid in enumerate(ids):
             send_poses(rec, robot_path(rid), t, d["x"][:, i], d["y"][:, i], d["theta"][:, i])
             send_strips(rec, route_path(rid), *route_updates(t, d["x"][:, i], d["y"][:, i]))
@@ -73,11 +76,14 @@ def log_result(result: EngineResult, trial: int = 0, *, recording_id: str | None
             for f in ERROR_FIELDS:
                 if f in d:
                     send_scalars(rec, error_path(rid, f), t, d[f][:, i])
+            if safety:
+                style_safety(rec, i, rid)
+                send_scalars(rec, safety_path(rid), t, d["correction"][:, i])
         _log_reference(rec, result)
         send_events(rec, result_events(result))
         _log_contacts(rec, result, trial)
         if blueprint:
-            recorder.log_blueprint(ids)
+            recorder.log_blueprint(ids, safety=safety)
     finally:
         if own:
             recorder.close()

@@ -72,16 +72,24 @@ def error_path(rid: str, name: str) -> str:
     return f"errors/{rid}/{name}"
 
 
+def safety_path(rid: str) -> str:
+    """The safety filter's correction |ξ - ξ̂| of the robot's command [m/s] (0: passed)."""
+    return f"safety/{rid}/correction"
+
+
 REFERENCE_PATH = "world/reference"
 EVENTS_PATH = "events"
 
 
-def expected_entities(robot_ids: Iterable[str]) -> set[str]:
-    """Every entity path a complete recording has (without the leading '/')."""
+def expected_entities(robot_ids: Iterable[str], safety: bool = False) -> set[str]:
+    """Every entity path a complete recording has (without the leading '/');
+    ``safety``: of a run with the safety filter."""
     paths = {REFERENCE_PATH, EVENTS_PATH}
     for rid in robot_ids:
         paths |= {robot_path(rid), route_path(rid), target_path(rid)}
         paths |= {error_path(rid, f) for f in ERROR_FIELDS}
+        if safety:
+            paths.add(safety_path(rid))
     return paths
 
 
@@ -96,8 +104,10 @@ def new_recording_id() -> str:
 def default_blueprint(robot_ids: Sequence[str], *, collapse_panels: bool = False,
                       field_bounds: tuple[float, float, float, float] | None = None,
                       e_l_range: tuple[float, float] | None = None,
-                      e_theta_range: tuple[float, float] | None = None) -> rrb.Blueprint:
-    """The field on the left; e_l and e_θ of every robot on the right (Figs. 9-10).
+                      e_theta_range: tuple[float, float] | None = None,
+                      safety: bool = False) -> rrb.Blueprint:
+    """The field on the left; e_l and e_θ of every robot on the right (Figs. 9-10),
+    and with ``safety`` the filter's correction of every robot below them.
 
     Without bounds the views fit the data themselves. Screenshots pass them
     (``field_bounds`` = x_min, x_max, y_min, y_max in world metres): the
@@ -105,11 +115,22 @@ def default_blueprint(robot_ids: Sequence[str], *, collapse_panels: bool = False
     """
     import rerun.blueprint as rrb
 
-    def series(name: str, error: str, rng: tuple[float, float] | None) -> rrb.TimeSeriesView:
+    def view(name: str, origin: str, paths: list[str],
+             rng: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(
-            name=name, origin="/errors", contents=[f"+ /{error_path(r, error)}" for r in robot_ids],
+            name=name, origin=origin, contents=[f"+ /{p}" for p in paths],
             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
             axis_y=None if rng is None else rrb.ScalarAxis(range=rng, zoom_lock=False))
+
+    def series(name: str, error: str, rng: tuple[float, float] | None) -> rrb.TimeSeriesView:
+        return view(name, "/errors", [error_path(r, error) for r in robot_ids], rng)
+
+    right = [series("distance error e_l [m]", "e_l", e_l_range),
+             series("orientation error e_θ [rad]", "e_theta", e_theta_range)]
+    if safety:
+        right.append(view("safety filter |u − û| [m/s]", "/safety",
+                          [safety_path(r) for r in robot_ids]))
+    right.append(rrb.TextLogView(name="events", origin="/events"))
 
     bounds = None
     if field_bounds is not None:
@@ -120,10 +141,7 @@ def default_blueprint(robot_ids: Sequence[str], *, collapse_panels: bool = False
         rrb.Horizontal(
             rrb.Spatial2DView(name="formation (x right, y up) [m]", origin="/",
                               contents=["+ /world/**"], visual_bounds=bounds),
-            rrb.Vertical(series("distance error e_l [m]", "e_l", e_l_range),
-                         series("orientation error e_θ [rad]", "e_theta", e_theta_range),
-                         rrb.TextLogView(name="events", origin="/events"),
-                         row_shares=[2, 2, 1]),
+            rrb.Vertical(*right, row_shares=[2] * (len(right) - 1) + [1]),
             column_shares=[3, 2]),
         rrb.TimePanel(timeline=TIMELINE, play_state="following",
                       state="collapsed" if collapse_panels else None),
@@ -160,6 +178,13 @@ def style_target(rec: rr.RecordingStream, index: int, rid: str) -> None:
     for f in ERROR_FIELDS:
         rec.log(error_path(rid, f), rr.SeriesLines(colors=[robot_color(index)],
                                                    names=[f"robot {rid}"]), static=True)
+
+
+def style_safety(rec: rr.RecordingStream, index: int, rid: str) -> None:
+    import rerun as rr
+
+    rec.log(safety_path(rid), rr.SeriesLines(colors=[robot_color(index)],
+                                             names=[f"robot {rid}"]), static=True)
 
 
 def style_reference(rec: rr.RecordingStream) -> None:
