@@ -168,7 +168,7 @@ class Summary:
     field_bounds: tuple[float, float, float, float] | None
     e_l_range: tuple[float, float] | None
     e_theta_range: tuple[float, float] | None
-    safety: bool = False  #: it has the safety filter's corrections
+    safety_range: tuple[float, float] | None = None  #: of the safety filter's corrections
 
 
 def summarize(rrd: Path) -> Summary:
@@ -178,7 +178,7 @@ def summarize(rrd: Path) -> Summary:
     positions: list[np.ndarray] = []
     errors: dict[str, list[np.ndarray]] = {"e_l": [], "e_theta": []}
     ids: list[str] = []
-    safety = False
+    safety: list[np.ndarray] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a part without footer is read by a full scan
         reader = RrdReader(str(rrd))
@@ -194,7 +194,8 @@ def summarize(rrd: Path) -> Summary:
                 ids.append(path[2])
             if path[0] == "world" and "Points2D:positions" in batch.schema.names:
                 positions.append(_flat(batch.column("Points2D:positions")).reshape(-1, 2))
-            safety = safety or path[0] == "safety"
+            if path[0] == "safety" and "Scalars:scalars" in batch.schema.names:
+                safety.append(_flat(batch.column("Scalars:scalars")))
             if path[0] == "errors" and len(path) == 3 and path[2] in errors:
                 errors[path[2]].append(_flat(batch.column("Scalars:scalars")))
     bounds = None
@@ -206,7 +207,7 @@ def summarize(rrd: Path) -> Summary:
             bounds = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
     return Summary(stores[0].recording_id, tuple(sorted(ids, key=_id_order)), bounds,
                    _range(errors["e_l"], symmetric=False),
-                   _range(errors["e_theta"], symmetric=True), safety)
+                   _range(errors["e_theta"], symmetric=True), _range(safety, symmetric=False))
 
 
 def _flat(column) -> np.ndarray:
@@ -240,7 +241,9 @@ def screenshot_copy(rrd: Path, out: Path, summary: Summary | None = None) -> Sum
     summary = summarize(rrd) if summary is None else summary
     bp = default_blueprint(summary.robot_ids, collapse_panels=True,
                            field_bounds=summary.field_bounds, e_l_range=summary.e_l_range,
-                           e_theta_range=summary.e_theta_range, safety=summary.safety)
+                           e_theta_range=summary.e_theta_range,
+                           safety=summary.safety_range is not None,
+                           safety_range=summary.safety_range)
     rec = rr.RecordingStream(APP_ID, recording_id=summary.recording_id, send_properties=False)
     rec.set_sinks(rr.FileSink(str(out)))
     rec.send_blueprint(bp, make_active=True, make_default=True)

@@ -418,6 +418,10 @@ def test_the_safety_filter_s_activity_is_in_the_recording_and_its_layout(tmp_pat
     assert "safety filter |u − û| [m/s]" in with_view
     assert _view_names(rl.default_blueprint(ids).root_container) == [
         n for n in with_view if not n.startswith("safety")]
+    # a screenshot's layout has the view, its range the corrections' (0 to the largest)
+    from flexform.cli.view import summarize
+    low, high = summarize(path).safety_range
+    assert low == 0.0 and high >= float(np.nanmax(run.data["correction"]))
     live = tmp_path / "live.rrd"
     with rl.Recorder(rrd_path=live, robot_ids=ids, background=False) as rec:
         for k in range(50):

@@ -105,7 +105,8 @@ def default_blueprint(robot_ids: Sequence[str], *, collapse_panels: bool = False
                       field_bounds: tuple[float, float, float, float] | None = None,
                       e_l_range: tuple[float, float] | None = None,
                       e_theta_range: tuple[float, float] | None = None,
-                      safety: bool = False) -> rrb.Blueprint:
+                      safety: bool = False,
+                      safety_range: tuple[float, float] | None = None) -> rrb.Blueprint:
     """The field on the left; e_l and e_θ of every robot on the right (Figs. 9-10),
     and with ``safety`` the filter's correction of every robot below them.
 
@@ -129,7 +130,7 @@ def default_blueprint(robot_ids: Sequence[str], *, collapse_panels: bool = False
              series("orientation error e_θ [rad]", "e_theta", e_theta_range)]
     if safety:
         right.append(view("safety filter |u − û| [m/s]", "/safety",
-                          [safety_path(r) for r in robot_ids]))
+                          [safety_path(r) for r in robot_ids], safety_range))
     right.append(rrb.TextLogView(name="events", origin="/events"))
 
     bounds = None
