@@ -13,7 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from flexform import __version__
+from flexform import __version__, heap
 from flexform.errors import RunFailedError, UsageError
 
 #: command -> the module that provides it (``add_parser``), in the order --help lists them
@@ -34,6 +34,11 @@ COMMANDS = {
     "view": "flexform.cli.view",
     "chaos": "flexform.cli.chaos",
 }
+
+#: the commands that run for as long as a swarm does: they keep their resident memory
+#: flat (flexform/heap.py)
+LONG_RUNNING = frozenset({"up", "supervisor", "world", "clock", "agent", "router", "turtlebot",
+                          "chaos"})
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -61,6 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(_command(argv))
     args = parser.parse_args(argv)
+    if args.command in LONG_RUNNING:
+        heap.keep_resident_memory_flat()
     try:
         return int(args.func(args) or 0)
     except (UsageError, RunFailedError) as err:

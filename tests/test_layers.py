@@ -28,6 +28,7 @@ LAYERS = {
     "flexform.ids": 0,     # what an id is,
     "flexform.explain": 0,  # msgspec's errors in words,
     "flexform.schema": 0,  # how a declared format (a file, a value) is checked
+    "flexform.heap": 0,    # a long-running process's resident memory
     "plant": 1,            # the robot's body: kinematics (1), actuation
     "faults": 1,           # the fault model: links, noise, process faults, their RNG
     "control": 2,          # the law (2)-(15), formation (22)-(24), hierarchy, the command
