@@ -81,6 +81,11 @@ class Incarnation:
     rss: list[tuple[float, float]] = field(default_factory=list)  #: (monotonic, MB)
 
 
+#: how long a supervisor stopped with the soak may take to write the run's files [s]
+#: (a 30-minute soak's trajectory.csv of 8 robots is 250 MB: tens of seconds at load)
+WRITE_GRACE = 300.0
+
+
 class Children:
     """The soak's processes by name: start, SIGKILL, SIGTERM, SIGSTOP/SIGCONT, reap.
 
@@ -154,10 +159,12 @@ class Children:
                 if mb is not None:
                     self.lives[name][-1].rss.append((now, mb))
 
-    def stop_all(self, grace: float = 10.0) -> dict[str, int | None]:
+    def stop_all(self, grace: float = 10.0,
+                 write_grace: float = WRITE_GRACE) -> dict[str, int | None]:
         """SIGCONT + SIGTERM everyone, the routers last (launcher/local.py's
-        teardown_order), SIGKILL what is left after ``grace``; exit statuses
-        (None: it needed the SIGKILL)."""
+        teardown_order), SIGKILL what is left after ``grace`` (the supervisor:
+        ``write_grace``, the time to write the run's files of a long soak cut
+        short); exit statuses (None: it needed the SIGKILL)."""
         for name in self.procs:
             self.expected[name] = False
         codes: dict[str, int | None] = {}
@@ -167,8 +174,9 @@ class Children:
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGCONT)
                     proc.terminate()
-            deadline = time.monotonic() + grace
+            start = time.monotonic()
             for name, proc in group.items():
+                deadline = start + (write_grace if name == "supervisor" else grace)
                 try:
                     codes[name] = proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
                 except subprocess.TimeoutExpired:

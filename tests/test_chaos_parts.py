@@ -195,6 +195,37 @@ def test_an_overloaded_realtime_world_keeps_time_and_counts_the_ticks_it_skips()
     assert world.status().counters["skipped_ticks"] == world.skipped_ticks
 
 
+def test_a_soak_cut_short_lets_the_supervisor_write_its_files() -> None:
+    """Ctrl-C on a long soak: the supervisor, still writing trajectory.csv and
+    metrics.json, gets write_grace before a SIGKILL; the others get grace."""
+    from flexform.launcher.chaos_procs import Children
+    waited: dict[str, float] = {}
+
+    class Child:
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def poll(self) -> None:
+            return None
+
+        def send_signal(self, sig: int) -> None:
+            pass
+
+        def terminate(self) -> None:
+            pass
+
+        def wait(self, timeout: float | None = None) -> int:
+            waited[self.name] = timeout or 0.0
+            return 0
+
+    children = Children.__new__(Children)
+    children.procs = {n: Child(n) for n in ("supervisor", "world", "1", "router")}
+    children.expected = {}
+    assert children.stop_all(grace=5.0, write_grace=120.0) == dict.fromkeys(children.procs, 0)
+    assert 119.0 < waited["supervisor"] <= 120.0
+    assert all(waited[n] <= 5.0 for n in ("world", "1", "router"))
+
+
 def test_a_local_swarm_stops_its_router_only_after_every_client() -> None:
     from flexform.launcher.local import LocalProcesses
     calls: list[tuple[str, str]] = []
