@@ -16,13 +16,15 @@ rather than stranded per thread, and ``malloc_trim(0)`` every
 :data:`TRIM_EVERY` seconds on a daemon thread, which hands every wholly
 free page of every arena back to the system (about 1 ms for a 50 MB
 process; the thread holds no Python lock while it runs). Where the C
-library is not glibc (musl, macOS) both are no-ops.
+library is not glibc (musl, macOS) both are no-ops; ``FLEXFORM_HEAP_TRIM=0``
+in the environment turns both off (to compare, or to rule them out).
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import threading
 
 #: glibc's mallopt parameter for the number of arenas (malloc.h)
@@ -31,6 +33,8 @@ M_ARENA_MAX = -8
 ARENAS = 2
 #: seconds between two trims
 TRIM_EVERY = 30.0
+#: the environment variable that turns both off ("0")
+ENV_TRIM = "FLEXFORM_HEAP_TRIM"
 
 _started: threading.Event | None = None
 
@@ -53,9 +57,9 @@ def trim() -> bool:
 
 def keep_resident_memory_flat(every: float = TRIM_EVERY, arenas: int = ARENAS) -> bool:
     """Limit the arenas and start the trimming thread (once per process; later
-    calls do nothing). False where there is no glibc."""
+    calls do nothing). False where there is no glibc or ``FLEXFORM_HEAP_TRIM=0``."""
     global _started
-    libc = _glibc()
+    libc = None if os.environ.get(ENV_TRIM) == "0" else _glibc()
     if libc is None or _started is not None:
         return libc is not None
     libc.mallopt(M_ARENA_MAX, arenas)

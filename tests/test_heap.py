@@ -53,7 +53,13 @@ time.sleep(1.0)
 print(round(rss(), 1))
 """)
     assert held - trimmed > 20.0, (held, trimmed)
-    kept, still = _run(FRAGMENT + "time.sleep(1.0)\nprint(round(rss(), 1))\n")
+    # without it (FLEXFORM_HEAP_TRIM=0 turns it off), the memory stays held
+    kept, still = _run("""
+import os
+os.environ["FLEXFORM_HEAP_TRIM"] = "0"
+from flexform import heap
+assert not heap.keep_resident_memory_flat(every=0.2)
+""" + FRAGMENT + "time.sleep(1.0)\nprint(round(rss(), 1))\n")
     assert kept - still < 5.0, (kept, still)
 
 
