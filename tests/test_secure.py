@@ -156,10 +156,12 @@ def _seqs(heard: list[bytes], robot: str) -> list[int]:
 def _refused_between_controls(control, heard: list[bytes], refused) -> None:
     """A positive control on each side of ``refused()``: ``control(seq)`` publishes a
     message the listener must hear, and does. The first proves the subscription
-    reached the router; the second, sent after the refused puts went out, is
+    reached the router, so it is sent again until it is heard (a put before the
+    subscription is declared there is routed nowhere: on a loaded machine the
+    first one can be); the second, sent after the refused puts went out, is
     awaited before the caller asserts that nothing refused came through."""
-    control(1)
-    assert wait_until(lambda: 1 in _seqs(heard, "2"), timeout=5), "control 1 never arrived"
+    assert wait_until(lambda: control(1) or 1 in _seqs(heard, "2"), timeout=10), \
+        "control 1 never arrived"
     refused()
     time.sleep(0.3)  # the refused puts reach the router before the second control
     control(2)
@@ -180,7 +182,7 @@ def test_forged_state_and_observer_puts_are_refused_at_the_router(router):
 
     _refused_between_controls(lambda seq: robot2.put(K.state("2"), encode(_forged("2", seq))),
                               heard_by_4, refused)
-    assert _seqs(heard_by_4, "2") == [1, 2]  # the forged seq 99 never came
+    assert sorted(set(_seqs(heard_by_4, "2"))) == [1, 2]  # the forged seq 99 never came
     assert wait_until(lambda: "3" in {decode(p, "state").robot for p in heard_by_sup}, timeout=5)
     assert sorted({decode(p, "state").robot for p in heard_by_sup}) == ["2", "3"]
     assert 99 not in _seqs(heard_by_sup, "2")
