@@ -247,9 +247,14 @@ def _children_of_swarm(tag: str) -> list[int]:
 @pytest.mark.parametrize("interrupt", [False, True])
 def test_up_leaves_no_child_behind(tmp_path, interrupt):
     tag = f"orphans{os.getpid()}{int(interrupt)}"
+    # The interrupted run is paced by the wall clock and long: a lockstep run of 4 s can
+    # end in under one progress period (0.5 s wall) on a quiet machine, and then there
+    # is no line past 1 s to interrupt at.
+    flags = ["--time-mode", "realtime", "--duration", "60"] if interrupt else \
+        ["--duration", "4", "--quiet"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "flexform", "up", str(SCENARIO1), "--duration", "4",
-         "--out", str(tmp_path / "run"), "--swarm", tag, *([] if interrupt else ["--quiet"])],
+        [sys.executable, "-m", "flexform", "up", str(SCENARIO1), *flags,
+         "--out", str(tmp_path / "run"), "--swarm", tag],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     early = b""
     if interrupt:
