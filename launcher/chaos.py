@@ -280,7 +280,8 @@ class Soak:
                   "load": {"min": min(self.loads, default=None),
                            "max": max(self.loads, default=None),
                            "mean": round(sum(self.loads) / max(len(self.loads), 1), 2)},
-                  "memory": {n: [{"pid": life.pid, "rss": life.rss} for life in lives]
+                  "memory": {n: [{"pid": life.pid, "rss": life.rss, "anon": life.anon}
+                                 for life in lives]
                              for n, lives in children.lives.items()}}
         (self.run_dir / "chaos.json").write_text(json.dumps(report, indent=1) + "\n")
         print(verdict, end="", flush=True)

@@ -78,7 +78,9 @@ class Incarnation:
 
     pid: int
     started: float  #: time.monotonic()
-    rss: list[tuple[float, float]] = field(default_factory=list)  #: (monotonic, MB)
+    rss: list[tuple[float, float]] = field(default_factory=list)  #: (monotonic, MB) VmRSS
+    #: (monotonic, MB) RssAnon: the private part of rss, without the file pages of code
+    anon: list[tuple[float, float]] = field(default_factory=list)
 
 
 #: how long a supervisor stopped with the soak may take to write the run's files [s]
@@ -155,9 +157,10 @@ class Children:
         now = time.monotonic()
         for name, proc in self.procs.items():
             if proc.poll() is None and name not in self.paused:
-                mb = rss_mb(proc.pid)
+                mb = memory_mb(proc.pid)
                 if mb is not None:
-                    self.lives[name][-1].rss.append((now, mb))
+                    self.lives[name][-1].rss.append((now, mb[0]))
+                    self.lives[name][-1].anon.append((now, mb[1]))
 
     def stop_all(self, grace: float = 10.0,
                  write_grace: float = WRITE_GRACE) -> dict[str, int | None]:
@@ -186,13 +189,19 @@ class Children:
         return codes
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident memory of ``pid`` [MB], from /proc (None if it is gone)."""
+def memory_mb(pid: int) -> tuple[float, float] | None:
+    """Resident memory of ``pid`` [MB] from /proc, and its anonymous part (None if it is
+    gone). RssAnon is what the process allocated (heap, stacks, anonymous maps); the rest
+    of VmRSS is pages of mapped files, its code first run among them, which are shared,
+    clean and never more than the files."""
+    fields: dict[str, float] = {}
     try:
         with open(f"/proc/{pid}/status", encoding="ascii") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
+                if line.startswith(("VmRSS:", "RssAnon:")):
+                    fields[line.split(":")[0]] = int(line.split()[1]) / 1024.0
     except (OSError, ValueError):
         return None
-    return None
+    if "VmRSS" not in fields or "RssAnon" not in fields:
+        return None
+    return fields["VmRSS"], fields["RssAnon"]

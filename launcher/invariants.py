@@ -233,12 +233,14 @@ def check_logs(run: Path, ctx: dict[str, Any]) -> Line:
                 else f"{len(found)} found: " + "; ".join(found[:5]))
 
 
-def memory_slopes(children: Children, bounds: Bounds) -> dict[str, float]:
-    """MB per hour of every life long enough to judge, by process name (the worst life)."""
+def memory_slopes(children: Children, bounds: Bounds, part: str = "anon") -> dict[str, float]:
+    """MB per hour of every life long enough to judge, by process name (the worst life);
+    ``part`` is the samples judged: "anon" (RssAnon) or "rss" (VmRSS)."""
     slopes: dict[str, float] = {}
     for name, lives in children.lives.items():
         for life in lives:
-            samples = [(t, mb) for t, mb in life.rss if t - life.started >= bounds.memory_warmup]
+            samples = [(t, mb) for t, mb in getattr(life, part)
+                       if t - life.started >= bounds.memory_warmup]
             if len(samples) < 5 or samples[-1][0] - life.started < bounds.memory_span:
                 continue
             t = np.array([s[0] for s in samples]) / 3600.0
@@ -248,14 +250,22 @@ def memory_slopes(children: Children, bounds: Bounds) -> dict[str, float]:
 
 
 def check_memory(run: Path, ctx: dict[str, Any]) -> Line:
+    """Judged on the memory a process allocated (RssAnon). VmRSS also counts the pages of
+    its code as they are first run: the first reconnection after a router dies pages in
+    0.8-0.9 MB of zenoh's library, once (docs/reliability.md), which is no leak. The
+    VmRSS slopes are in the line too, for the record."""
     bounds: Bounds = ctx["bounds"]
     slopes = memory_slopes(ctx["children"], bounds)
     if not slopes:
         return Line(None, "memory", f"no life lasted {bounds.memory_span:g} s to judge")
     worst = max(slopes, key=lambda n: slopes[n])
+    rss = memory_slopes(ctx["children"], bounds, "rss")
     text = ", ".join(f"{n} {s:+.2f}" for n, s in sorted(slopes.items()))
+    rss_text = ", ".join(f"{n} {s:+.2f}" for n, s in sorted(rss.items())
+                         if s > bounds.memory_mb_per_hour) or "none"
     return Line(slopes[worst] <= bounds.memory_mb_per_hour, "memory",
-                f"resident memory slope [MB/h] (limit {bounds.memory_mb_per_hour:g}): {text}")
+                f"private memory (RssAnon) slope [MB/h] (limit {bounds.memory_mb_per_hour:g}): "
+                f"{text}; VmRSS, with the code pages, over the limit: {rss_text}")
 
 
 def check_records(run: Path, ctx: dict[str, Any]) -> Line:

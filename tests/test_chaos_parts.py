@@ -18,7 +18,7 @@ import pytest
 from flexform.bus.codec import ClockMsg, StateMsg, TruthMsg, decode, encode
 from flexform.bus.memory import MemoryBus
 from flexform.bus.node import PUT, Inbound
-from flexform.launcher.chaos_procs import Incarnation
+from flexform.launcher.chaos_procs import Incarnation, memory_mb
 from flexform.launcher.chaos_schedule import (
     HOST_KINDS,
     LINK_KINDS,
@@ -27,7 +27,7 @@ from flexform.launcher.chaos_schedule import (
     Schedule,
     make_schedule,
 )
-from flexform.launcher.invariants import FAILURE, Bounds, memory_slopes
+from flexform.launcher.invariants import FAILURE, Bounds, Line, check_memory, memory_slopes
 from flexform.scenarios import load_scenario, with_duration
 from flexform.supervisor import journal as jr
 from flexform.supervisor.process import Supervisor
@@ -159,12 +159,38 @@ def test_the_log_check_finds_tracebacks_and_panics() -> None:
 
 
 def test_a_growing_process_is_judged_by_its_slope_and_a_short_life_is_not() -> None:
-    lives = {"world": [Incarnation(1, 0.0, [(t, 50.0 + t / 3600 * 5) for t in
-                                             range(0, 1800, 10)])],
-             "3": [Incarnation(2, 0.0, [(t, 50.0 + t) for t in range(0, 300, 10)])]}
+    growing = [(t, 50.0 + t / 3600 * 5) for t in range(0, 1800, 10)]
+    lives = {"world": [Incarnation(1, 0.0, growing, growing)],
+             "3": [Incarnation(2, 0.0, *[[(t, 50.0 + t) for t in range(0, 300, 10)]] * 2)]}
     slopes = memory_slopes(SimpleNamespace(lives=lives), Bounds())
     assert slopes.keys() == {"world"}
     assert slopes["world"] == pytest.approx(5.0)
+
+
+def _memory_line(anon_growth: float, code_step: float) -> Line:
+    """check_memory on one 15-minute life: its private memory grows at ``anon_growth``
+    MB/h and its VmRSS also steps by ``code_step`` MB at 6 min (code paged in)."""
+    times = range(0, 900, 5)
+    anon = [(t, 20.0 + t / 3600 * anon_growth) for t in times]
+    rss = [(t, mb + 30.0 + (code_step if t >= 360 else 0.0)) for t, mb in anon]
+    children = SimpleNamespace(lives={"world": [Incarnation(1, 0.0, rss, anon)]})
+    return check_memory(Path("."), {"children": children, "bounds": Bounds()})
+
+
+def test_memory_is_judged_on_what_a_process_allocated_not_on_its_code_paged_in() -> None:
+    # the world of the 15-minute soak across hosts: flat but for 1.2 MB of zenoh's code
+    # paged in at its first reconnection (a VmRSS slope of about 7 MB/h)
+    stepped = _memory_line(anon_growth=0.0, code_step=1.2)
+    assert stepped.ok is True, stepped.text()
+    assert "VmRSS, with the code pages, over the limit: world +" in stepped.text()
+    leaking = _memory_line(anon_growth=3.0, code_step=0.0)
+    assert leaking.ok is False and "world +3.00" in leaking.text(), leaking.text()
+
+
+def test_memory_is_read_from_proc_with_its_anonymous_part() -> None:
+    total, anon = memory_mb(os.getpid())
+    assert 0 < anon < total
+    assert memory_mb(2**22 + 7) is None  # no such process
 
 
 def test_an_overloaded_realtime_world_keeps_time_and_counts_the_ticks_it_skips() -> None:
