@@ -23,13 +23,12 @@ run's files hold every sample the supervisor recorded; zero contacts.
 from __future__ import annotations
 
 import json
-import math
 import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -54,6 +53,11 @@ class Bounds:
     tolerance: float = CONVERGENCE_TOLERANCE["realtime"][0]  #: e_l [m]
     follow_lag: float = 1.0
     memory_mb_per_hour: float = 2.0
+    #: the rise [MB] below which a life's memory is never over, whatever its slope: the
+    #: bounded warm-up of a zenoh process (a client +0.8 MB over its first 35 router
+    #: restarts, then flat; docs/reliability.md), which a short life cannot tell from
+    #: a slope. From 30 minutes on, the slope limit is the stricter.
+    memory_warmup_mb: float = 1.0
     memory_span: float = 600.0  #: the shortest life whose memory slope is judged
     memory_warmup: float = 120.0  #: the start of a life left out of its slope
 
@@ -233,10 +237,21 @@ def check_logs(run: Path, ctx: dict[str, Any]) -> Line:
                 else f"{len(found)} found: " + "; ".join(found[:5]))
 
 
-def memory_slopes(children: Children, bounds: Bounds, part: str = "anon") -> dict[str, float]:
-    """MB per hour of every life long enough to judge, by process name (the worst life);
-    ``part`` is the samples judged: "anon" (RssAnon) or "rss" (VmRSS)."""
-    slopes: dict[str, float] = {}
+class Growth(NamedTuple):
+    """A life's memory after its warm-up, by a least-squares line."""
+
+    slope: float  #: [MB/h]
+    rise: float  #: [MB] the line's rise over the judged samples
+
+    def over(self, bounds: Bounds) -> bool:
+        return self.slope > bounds.memory_mb_per_hour and self.rise > bounds.memory_warmup_mb
+
+
+def memory_growth(children: Children, bounds: Bounds, part: str = "anon") -> dict[str, Growth]:
+    """The growth of every life long enough to judge, by process name (its worst life:
+    over the bounds first, then the steepest); ``part`` is the samples judged: "anon"
+    (RssAnon) or "rss" (VmRSS)."""
+    out: dict[str, Growth] = {}
     for name, lives in children.lives.items():
         for life in lives:
             samples = [(t, mb) for t, mb in getattr(life, part)
@@ -245,27 +260,31 @@ def memory_slopes(children: Children, bounds: Bounds, part: str = "anon") -> dic
                 continue
             t = np.array([s[0] for s in samples]) / 3600.0
             slope = float(np.polyfit(t - t[0], [s[1] for s in samples], 1)[0])
-            slopes[name] = max(slopes.get(name, -math.inf), slope)
-    return slopes
+            growth = Growth(slope, slope * float(t[-1] - t[0]))
+            if name not in out or (growth.over(bounds), slope) > (out[name].over(bounds),
+                                                                  out[name].slope):
+                out[name] = growth
+    return out
 
 
 def check_memory(run: Path, ctx: dict[str, Any]) -> Line:
     """Judged on the memory a process allocated (RssAnon). VmRSS also counts the pages of
     its code as they are first run: the first reconnection after a router dies pages in
     0.8-0.9 MB of zenoh's library, once (docs/reliability.md), which is no leak. The
-    VmRSS slopes are in the line too, for the record."""
+    VmRSS growth is in the line too, for the record."""
     bounds: Bounds = ctx["bounds"]
-    slopes = memory_slopes(ctx["children"], bounds)
-    if not slopes:
+    growth = memory_growth(ctx["children"], bounds)
+    if not growth:
         return Line(None, "memory", f"no life lasted {bounds.memory_span:g} s to judge")
-    worst = max(slopes, key=lambda n: slopes[n])
-    rss = memory_slopes(ctx["children"], bounds, "rss")
-    text = ", ".join(f"{n} {s:+.2f}" for n, s in sorted(slopes.items()))
-    rss_text = ", ".join(f"{n} {s:+.2f}" for n, s in sorted(rss.items())
-                         if s > bounds.memory_mb_per_hour) or "none"
-    return Line(slopes[worst] <= bounds.memory_mb_per_hour, "memory",
-                f"private memory (RssAnon) slope [MB/h] (limit {bounds.memory_mb_per_hour:g}): "
-                f"{text}; VmRSS, with the code pages, over the limit: {rss_text}")
+    rss = memory_growth(ctx["children"], bounds, "rss")
+    text = ", ".join(f"{n} {g.slope:+.2f}/{g.rise:+.2f}" for n, g in sorted(growth.items()))
+    rss_text = ", ".join(f"{n} {g.slope:+.2f}/{g.rise:+.2f}" for n, g in sorted(rss.items())
+                         if g.over(bounds)) or "none"
+    return Line(not any(g.over(bounds) for g in growth.values()), "memory",
+                f"private memory (RssAnon) from minute {bounds.memory_warmup / 60:g}, slope "
+                f"[MB/h]/rise [MB] (over: > {bounds.memory_mb_per_hour:g} MB/h and > "
+                f"{bounds.memory_warmup_mb:g} MB, zenoh's warm-up): {text}; VmRSS, with the "
+                f"code pages, over: {rss_text}")
 
 
 def check_records(run: Path, ctx: dict[str, Any]) -> Line:

@@ -27,7 +27,7 @@ from flexform.launcher.chaos_schedule import (
     Schedule,
     make_schedule,
 )
-from flexform.launcher.invariants import FAILURE, Bounds, Line, check_memory, memory_slopes
+from flexform.launcher.invariants import FAILURE, Bounds, Line, check_memory, memory_growth
 from flexform.scenarios import load_scenario, with_duration
 from flexform.supervisor import journal as jr
 from flexform.supervisor.process import Supervisor
@@ -162,15 +162,16 @@ def test_a_growing_process_is_judged_by_its_slope_and_a_short_life_is_not() -> N
     growing = [(t, 50.0 + t / 3600 * 5) for t in range(0, 1800, 10)]
     lives = {"world": [Incarnation(1, 0.0, growing, growing)],
              "3": [Incarnation(2, 0.0, *[[(t, 50.0 + t) for t in range(0, 300, 10)]] * 2)]}
-    slopes = memory_slopes(SimpleNamespace(lives=lives), Bounds())
-    assert slopes.keys() == {"world"}
-    assert slopes["world"] == pytest.approx(5.0)
+    growth = memory_growth(SimpleNamespace(lives=lives), Bounds())
+    assert growth.keys() == {"world"}
+    assert growth["world"].slope == pytest.approx(5.0)
+    assert growth["world"].rise == pytest.approx(5.0 * (1790 - 120) / 3600)
 
 
-def _memory_line(anon_growth: float, code_step: float) -> Line:
-    """check_memory on one 15-minute life: its private memory grows at ``anon_growth``
-    MB/h and its VmRSS also steps by ``code_step`` MB at 6 min (code paged in)."""
-    times = range(0, 900, 5)
+def _memory_line(anon_growth: float, code_step: float, minutes: float = 15.0) -> Line:
+    """check_memory on one life: its private memory grows at ``anon_growth`` MB/h and
+    its VmRSS also steps by ``code_step`` MB at 6 min (code paged in)."""
+    times = range(0, int(minutes * 60), 5)
     anon = [(t, 20.0 + t / 3600 * anon_growth) for t in times]
     rss = [(t, mb + 30.0 + (code_step if t >= 360 else 0.0)) for t, mb in anon]
     children = SimpleNamespace(lives={"world": [Incarnation(1, 0.0, rss, anon)]})
@@ -182,9 +183,17 @@ def test_memory_is_judged_on_what_a_process_allocated_not_on_its_code_paged_in()
     # paged in at its first reconnection (a VmRSS slope of about 7 MB/h)
     stepped = _memory_line(anon_growth=0.0, code_step=1.2)
     assert stepped.ok is True, stepped.text()
-    assert "VmRSS, with the code pages, over the limit: world +" in stepped.text()
-    leaking = _memory_line(anon_growth=3.0, code_step=0.0)
-    assert leaking.ok is False and "world +3.00" in leaking.text(), leaking.text()
+    assert "VmRSS, with the code pages, over: world +" in stepped.text()
+    leaking = _memory_line(anon_growth=6.0, code_step=0.0)
+    assert leaking.ok is False and "world +6.00/+1.29" in leaking.text(), leaking.text()
+
+
+def test_a_short_life_may_warm_up_by_1_mb_and_a_long_one_is_held_to_the_slope() -> None:
+    # zenoh's warm-up, 0.6 MB in 13 judged minutes (2.8 MB/h), is no leak; the same
+    # slope over an hour is
+    assert _memory_line(anon_growth=2.8, code_step=0.0).ok is True
+    assert _memory_line(anon_growth=2.8, code_step=0.0, minutes=60).ok is False
+    assert _memory_line(anon_growth=1.9, code_step=0.0, minutes=60).ok is True
 
 
 def test_memory_is_read_from_proc_with_its_anonymous_part() -> None:
