@@ -36,7 +36,7 @@ from flexform.launcher.local import error_line
 #: how often the active runtime link faults are published again (a restarted agent
 #: hears them within this) [s]
 REPUBLISH_EVERY = 2.0
-#: how often resident memory is sampled [s]
+#: how often memory (VmRSS and RssAnon) is sampled [s]
 MEMORY_EVERY = 5.0
 #: how long the supervisor may take to write the run's files after the clock ends [s]
 WRITE_WAIT = 300.0

@@ -16,8 +16,9 @@ Live (every loop of the nemesis, launcher/chaos.py):
 
 At the end (:data:`FINAL_CHECKS`, pluggable: a check that does not apply to
 a run, such as contacts without a world, says so and is not counted): no
-traceback or panic in any log; every process's resident memory flat; the
-run's files hold every sample the supervisor recorded; zero contacts.
+traceback or panic in any log; every process's private memory flat past its
+warm-up; the run's files hold every sample the supervisor recorded; zero
+contacts.
 """
 
 from __future__ import annotations
