@@ -74,6 +74,8 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                             r"\| 100 Hz \| 0.01 \| \d+ robots \|"], True),
     "bench_agent_start": ([], [r"start-up to liveliness token median [\d.]+ s .*RSS median "
                                r"\d+ MB"], True),
+    "bench_reconnect_memory": ([], [r"after +4 restarts +RssAnon +[\d.]+ MB",
+                                    r"rise: first half [+-][\d.]+ MB, second half"], True),
     "bench_secure": ([], [r"tls +p50 +\d+ us", r"secure +loop +[\d.]+ s"], True),
     "bench_wakeup": (["--qos"], [r"bare +Python, +2 processes: +[\d.]+ us per wake-up",
                                  r"after 10 ms asleep +first put CPU +[\d.]+ us",
