@@ -55,9 +55,10 @@ class Bounds:
     follow_lag: float = 1.0
     memory_mb_per_hour: float = 2.0
     #: the rise [MB] below which a life's memory is never over, whatever its slope: the
-    #: bounded warm-up of a zenoh process (a client +0.8 MB over its first 35 router
-    #: restarts, then flat; docs/reliability.md), which a short life cannot tell from
-    #: a slope. From 30 minutes on, the slope limit is the stricter.
+    #: warm-up of a zenoh process (a client +0.6-0.8 MB over its first 35-40 router
+    #: restarts, then slowing to a few kB each: benchmarks/bench_reconnect_memory,
+    #: docs/reliability.md), which a short life cannot tell from a slope. From 30
+    #: minutes on, the slope limit is the stricter.
     memory_warmup_mb: float = 1.0
     memory_span: float = 600.0  #: the shortest life whose memory slope is judged
     memory_warmup: float = 120.0  #: the start of a life left out of its slope
