@@ -202,6 +202,7 @@ def memory_mb(pid: int) -> tuple[float, float] | None:
                     fields[line.split(":")[0]] = int(line.split()[1]) / 1024.0
     except (OSError, ValueError):
         return None
-    if "VmRSS" not in fields or "RssAnon" not in fields:
+    if "VmRSS" not in fields:
         return None
-    return fields["VmRSS"], fields["RssAnon"]
+    # (a kernel before 4.5 has no RssAnon: then all of VmRSS is judged)
+    return fields["VmRSS"], fields.get("RssAnon", fields["VmRSS"])
