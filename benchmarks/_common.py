@@ -162,16 +162,29 @@ def router(swarm: str = SWARM, proto: str = "tcp", config: str | None = None,
 
     port = port or free_tcp_port()
     endpoint = f"{proto}/127.0.0.1:{port}"
+    proc = start_router(endpoint, port, swarm, config)
+    try:
+        yield endpoint, proc
+    finally:
+        proc.terminate()
+        proc.wait()
+
+
+def start_router(endpoint: str, port: int, swarm: str = SWARM,
+                 config: str | None = None) -> subprocess.Popen:
+    """A ``flexform router`` listening on ``endpoint`` (127.0.0.1:``port``), once it
+    listens; started through benchmarks/programs.py, so it ends with this process."""
     own = ["--config", config] if config else []
     proc = subprocess.Popen([sys.executable, "-m", "benchmarks.programs", "flexform", "router",
                              "--listen", endpoint, "--swarm", swarm, *own], cwd=CHECKOUT,
                             stdout=subprocess.DEVNULL)
     try:
         wait_for_port(port)
-        yield endpoint, proc
-    finally:
-        proc.terminate()
+    except BaseException:
+        proc.kill()
         proc.wait()
+        raise
+    return proc
 
 
 def node(endpoint: str, mode: str = "client", swarm: str = SWARM, config: str | None = None):

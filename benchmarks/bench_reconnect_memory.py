@@ -7,41 +7,30 @@ it (flexform/heap.py), publishes 200 bytes at 100 Hz while its router
 (``flexform router``) is killed and started again on the same port every
 ``--every`` seconds, ``--restarts`` times. It prints the process's RssAnon
 (private memory, what the chaos soak judges) as the restarts go. The curve
-rises and levels off: that warm-up is what the soak's 1 MB allowance is
+rises and slows: that warm-up is what the soak's 1 MB allowance is
 (launcher/invariants.py, ``Bounds.memory_warmup_mb``; docs/reliability.md,
 "The step of the soak across hosts"). Measure it again after a zenoh upgrade.
 """
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import os
 import threading
 import time
 
 from benchmarks import _common as common
 from flexform import heap
+from flexform.launcher.chaos_procs import memory_mb
 
 #: what the publisher sends at 100 Hz (a state message is about 250 bytes)
 PAYLOAD = b"x" * 200
 
 
 def rss_anon_mb() -> float:
-    """This process's RssAnon [MB]."""
-    with open("/proc/self/status", encoding="ascii") as f:
-        for line in f:
-            if line.startswith("RssAnon:"):
-                return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no RssAnon in /proc/self/status")
-
-
-def start_router(endpoint: str, port: int) -> subprocess.Popen:
-    """``flexform router`` listening on ``endpoint``, once it listens."""
-    proc = subprocess.Popen([sys.executable, "-m", "benchmarks.programs", "flexform", "router",
-                             "--listen", endpoint, "--swarm", common.SWARM],
-                            cwd=common.CHECKOUT, stdout=subprocess.DEVNULL)
-    common.wait_for_port(port)
-    return proc
+    """This process's RssAnon [MB], as the chaos soak samples it."""
+    sample = memory_mb(os.getpid())
+    assert sample is not None  # this process is alive
+    return sample[1]
 
 
 def publish_until(session, stop: threading.Event) -> None:
@@ -62,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     from flexform.bus.session import free_tcp_port
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = start_router(endpoint, port)
+    router = common.start_router(endpoint, port)
     own = common.node(endpoint)
     stop = threading.Event()
     thread = threading.Thread(target=publish_until, args=(own.session, stop), daemon=True)
@@ -75,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in range(1, args.restarts + 1):
             router.kill()
             router.wait()
-            router = start_router(endpoint, port)
+            router = common.start_router(endpoint, port)
             time.sleep(args.every)  # reconnected (retries at most 1 s apart) and settled
             heap.trim()
             curve.append(rss_anon_mb())
