@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-from flexform.launcher.local import die_with_parent, stop_process
+from flexform.launcher.local import die_with_parent, stop_process, stop_rank
 
 PY = [sys.executable, "-P", "-m", "flexform"]
 
@@ -164,15 +164,15 @@ class Children:
 
     def stop_all(self, grace: float = 10.0,
                  write_grace: float = WRITE_GRACE) -> dict[str, int | None]:
-        """SIGCONT + SIGTERM everyone, the routers last (launcher/local.py's
-        teardown_order), SIGKILL what is left after ``grace`` (the supervisor:
+        """SIGCONT + SIGTERM everyone, the routers last, the base's after the hosts'
+        (launcher/local.py's stop_rank), SIGKILL what is left after ``grace`` (the supervisor:
         ``write_grace``, the time to write the run's files of a long soak cut
         short); exit statuses (None: it needed the SIGKILL)."""
         for name in self.procs:
             self.expected[name] = False
         codes: dict[str, int | None] = {}
-        for routers in (False, True):
-            group = {n: p for n, p in self.procs.items() if n.startswith("router") == routers}
+        for rank in range(3):
+            group = {n: p for n, p in self.procs.items() if stop_rank(n) == rank}
             for proc in group.values():
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGCONT)

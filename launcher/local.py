@@ -171,12 +171,18 @@ class LocalProcesses:
             terminate_all(group, grace)
 
 
+def stop_rank(name: str) -> int:
+    """When a child stops in a teardown: the clients (0), then the robot hosts'
+    routers (1: "router-<host>", each a client of the base's), then the base's
+    router (2). A zenoh router that closes while its clients close their sessions
+    races their undeclarations against its own (docs/reliability.md: the
+    router-teardown panic)."""
+    return 2 if name == "router" else 1 if name.startswith("router") else 0
+
+
 def teardown_order(children: dict[str, subprocess.Popen]) -> list[list[subprocess.Popen]]:
-    """The clients first, then the router(s): a zenoh router that closes while its
-    clients close their sessions races their undeclarations against its own
-    (docs/reliability.md: the router-teardown panic)."""
-    routers = [c for name, c in children.items() if name.startswith("router")]
-    return [[c for name, c in children.items() if not name.startswith("router")], routers]
+    """The children in the groups they stop in, one after the other (:func:`stop_rank`)."""
+    return [[c for name, c in children.items() if stop_rank(name) == rank] for rank in range(3)]
 
 
 def terminate_all(children: list[subprocess.Popen], grace: float) -> None:

@@ -291,6 +291,40 @@ def test_a_local_swarm_stops_its_router_only_after_every_client() -> None:
     assert all(calls.index(("gone", n)) < router_term for n in ("world", "1", "2")), calls
 
 
+def test_a_soak_across_hosts_stops_the_hosts_routers_before_the_bases() -> None:
+    """A robot host's router is a client of the base's: closing both at once is the
+    router-teardown panic's race again (seen once in nine replays across hosts)."""
+    from flexform.launcher.chaos_procs import Children
+    calls: list[tuple[str, str]] = []
+
+    class Child:
+        def __init__(self, name: str) -> None:
+            self.name, self.code = name, None
+
+        def poll(self) -> int | None:
+            return self.code
+
+        def send_signal(self, sig: int) -> None:
+            pass
+
+        def terminate(self) -> None:
+            calls.append(("term", self.name))
+
+        def wait(self, timeout: float | None = None) -> int:
+            calls.append(("gone", self.name))
+            self.code = 0
+            return 0
+
+    children = Children.__new__(Children)
+    children.procs = {n: Child(n) for n in ("router", "router-h1", "router-h2", "world", "1")}
+    children.expected = {}
+    children.stop_all()
+    base = calls.index(("term", "router"))
+    hosts = [calls.index(("term", n)) for n in ("router-h1", "router-h2")]
+    assert all(calls.index(("gone", n)) < base for n in ("router-h1", "router-h2")), calls
+    assert all(calls.index(("gone", n)) < min(hosts) for n in ("world", "1")), calls
+
+
 class _Watch:
     """What the live checks read of the observer, set by hand."""
 
