@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 
 from flexform.agent.inflight import InFlight, newest_due
-from flexform.agent.plant import Plant, PlantFactory, TickPose, WorldPlant
+from flexform.agent.plant import Plant, PlantFactory, TickPose, world_plant
 from flexform.agent.sensing import AgentSafety
 from flexform.bus.codec import (
     Counters,
@@ -66,14 +66,14 @@ class Agent:
     (its liveliness token gone) makes it re-attach further up (control/hierarchy.py)."""
 
     def __init__(self, scenario: Scenario, robot: str, node: BusNode, mode: str,
-                 seed: int | None = None, plant: PlantFactory = WorldPlant) -> None:
+                 seed: int | None = None, plant: PlantFactory | None = None) -> None:
         if robot not in scenario.robot_ids:
             raise ValueError(f"robot {robot!r} is not in scenario {scenario.name}")
         self.sc, self.robot, self.node, self.mode = scenario, robot, node, mode
         self.keys = node.keys
         self.state_key = self.keys.state(robot)
         self.bus_counters = Counters()
-        self.plant: Plant = plant(node, robot, self.bus_counters)
+        self.plant: Plant = (plant or world_plant(scenario.dt))(node, robot, self.bus_counters)
         self.seed = scenario.seed if seed is None else seed
         self.flown = scenario  # with the live phase switches of the plan (issue 15)
         self.live_changes = 0
@@ -102,7 +102,8 @@ class Agent:
         self._handlers: dict[str, Callable[[Inbound], None]] = {
             "data": self._on_data, self.plant.tick_tag: self._on_tick_item,
             "alive": self._on_alive,
-            "plan": self._on_plan_item, "faults": self._on_faults_item}
+            "plan": self._on_plan_item, "faults": self._on_faults_item,
+            **self.plant.handlers()}
 
     # ------------------------------------------------------------ set-up
     def start(self) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from typing import NamedTuple
 
 from flexform.agent.plant import TickPose
@@ -99,6 +100,9 @@ class RosPlant:
                       "safe_stop_ticks": 0}
 
     # ------------------------------------------------------------ set-up
+    def handlers(self) -> dict[str, Callable[[Inbound], None]]:
+        return {}  # (its ROS topics come on zenoh's threads, not through the inbox)
+
     def start(self) -> None:
         self.node.listen("clock", self.node.keys.clock())  # first: the ticks
         link = self.link

@@ -10,7 +10,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from flexform.agent.plant import PLANTS, PlantFactory, WorldPlant
+from flexform.agent.plant import PLANTS, PlantFactory, world_plant
 from flexform.agent.process import Agent
 from flexform.bus.lifecycle import run_until_signal
 from flexform.bus.node import Node
@@ -50,7 +50,7 @@ class AgentConfig:
 def plant_factory(config: AgentConfig, scenario: Scenario) -> PlantFactory:
     """The agent's plant: the sim-world's keys, or its ROS 2 robot."""
     if config.plant == "world":
-        return WorldPlant
+        return world_plant(scenario.dt)
     from flexform.agent.ros_plant import ODOM_TIMEOUT, RosPlant
     robot = next(r for r in scenario.robots if r.id == config.robot)
     namespace, cmd_type, pose_topic = config.names

@@ -119,9 +119,9 @@ def _every(keys: Keys) -> str:
 
 def robot_grant(keys: Keys, robot_id: str, upstreams: Iterable[str]) -> Grant:
     """Robot ``robot_id``: writes its own state and command, holds its own token,
-    answers its own status; hears its odometry, the plan, the faults, the agents'
-    tokens and every robot it may listen to (``upstreams``; :data:`REF_ID` stands
-    for the formation reference)."""
+    answers its own status, may ask a router to relink; hears its odometry, the plan,
+    the faults, the agents' tokens and the world's, and every robot it may listen to
+    (``upstreams``; :data:`REF_ID` stands for the formation reference)."""
     ups = sorted(set(upstreams))
     reads = [keys.odom(robot_id), keys.plan(), keys.faults()]
     reads += [keys.reference() if u == REF_ID else keys.state(u) for u in ups]
@@ -130,8 +130,9 @@ def robot_grant(keys: Keys, robot_id: str, upstreams: Iterable[str]) -> Grant:
         writes=(keys.state(robot_id), keys.cmd(robot_id)),
         reads=tuple(reads),
         tokens=(keys.alive("agent", robot_id),),
-        watches=(keys.all_alive("agent"),),
+        watches=(keys.all_alive("agent"), keys.alive("world", "world")),
         serves=(keys.status(robot_id),),
+        asks=(keys.relink("*"),),  # its router's, when its commands reach nobody
         discovers=(_every(keys),),
     )
 

@@ -99,6 +99,11 @@ class Keys:
         """Operator plane: the supervisor's replies and periodic status."""
         return f"{self.root}/ctl/operator"
 
+    def relink(self, router_zid: str) -> str:
+        """Queryable key on which a router, asked, closes and opens its session again
+        (cli/router.py): ``ctl/relink/<the router's zenoh id>``."""
+        return f"{self.root}/ctl/relink/{router_zid}"
+
     def clock(self) -> str:
         """Control plane: the world's tick clock."""
         return f"{self.root}/ctl/clock"

@@ -116,6 +116,10 @@ class MemoryNode(Inbox):
         """The payloads every matching queryable answers (``timeout`` unused: at once)."""
         return self.bus.query(key)
 
+    def routers(self) -> list[str]:
+        """None: an in-memory bus has no router."""
+        return []
+
     def close(self) -> None:
         for key in list(self._tokens):
             self.undeclare_token(key)

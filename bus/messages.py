@@ -250,6 +250,9 @@ class OdomMsg(Message, frozen=True):
     #: the robot's range scan of this tick (sensing, not communication: only the world
     #: sends it); None: no scan at this tick ([safety] off, or between scans)
     scan: ScanRows | None = None
+    #: the newest tick of this robot's commands the world has heard (-1: none yet).
+    #: The agent's check that its own commands still reach the world (agent/plant.py)
+    heard: Annotated[int, Meta(ge=-1, le=MAX_COUNT)] = -1
 
 
 class CmdMsg(Message, frozen=True):

@@ -89,6 +89,7 @@ class BusNode(Protocol):
     def undeclare_token(self, key: str) -> None: ...
     def serve(self, key: str, reply: Callable[[], Message]) -> None: ...
     def query(self, key: str, timeout: float = 2.0) -> list[bytes]: ...
+    def routers(self) -> list[str]: ...
     def close(self) -> None: ...
 
 
@@ -306,6 +307,10 @@ class Node(Inbox):
         """The payloads of every good reply to a query on ``key`` (errors skipped)."""
         return [reply.ok.payload.to_bytes()
                 for reply in self.session.get(key, timeout=timeout) if reply.ok is not None]
+
+    def routers(self) -> list[str]:
+        """The zenoh ids of the routers this session is connected to."""
+        return [str(zid) for zid in self.session.info.routers_zid()]
 
     def close(self) -> None:
         self._alarm.close()

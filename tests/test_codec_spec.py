@@ -46,6 +46,11 @@ def count(value: Any) -> str | None:
     return None if 0 <= value <= 2**53 else "range"
 
 
+def tick_or_none(value: Any) -> str | None:
+    """A tick, or -1 for none yet."""
+    return count(value + 1) if type(value) is int else "type"
+
+
 def flag(value: Any) -> str | None:
     return None if type(value) is bool else "type"
 
@@ -143,6 +148,7 @@ RULES: dict[str, dict[str, Rule]] = {
     "odom": {
         "robot": ident(robot=True), "tick": count, "t": TIME, "stamp": TIME,
         "x": POSITION, "y": POSITION, "theta": HEADING, "scan": optional(items(SCAN, 1024)),
+        "heard": tick_or_none,
     },
     "cmd": {"robot": ident(robot=True), "tick": count, "stamp": TIME, "v": SPEED,
             "omega": OMEGA},
@@ -166,7 +172,7 @@ VALID: dict[str, dict[str, Any]] = {
               "target_theta": 0.45, "e_l": 0.11, "e_theta": 0.05, "e_r": -0.02,
               "upstream": "1", "correction": 0.375},
     "odom": {"robot": "r2", "tick": 3, "t": 0.3, "stamp": 1.75e9, "x": 1.0, "y": 2.0,
-             "theta": -3.0, "scan": [[4, 0.5, -0.25]]},
+             "theta": -3.0, "scan": [[4, 0.5, -0.25]], "heard": 2},
     "cmd": {"robot": "1", "tick": 3, "stamp": 1.75e9, "v": 0.4, "omega": -1.2},
     "clock": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "running": True},
     "truth": {"tick": 5, "t": 0.5, "stamp": 1.75e9, "robots": ["1", "2"], "x": [0.0, 1.5],

@@ -205,11 +205,11 @@ class World:
         keys = self.node.keys
         x, y, theta = (self.x, self.y, self.theta) if self.bodies is None else \
             self.bodies.measured()
-        scans = self._scans(k)
+        scans, heard = self._scans(k), self.cmd_tick.tolist()
         for i, rid in enumerate(self.ids):
             self._send(keys.odom(rid), lambda i=i, rid=rid: OdomMsg(
                 robot=rid, tick=k, t=t, stamp=now, x=float(x[i]), y=float(y[i]),
-                theta=float(theta[i]), scan=scans[i]))
+                theta=float(theta[i]), scan=scans[i], heard=heard[i]))
 
     def _scans(self, k: int) -> list[tuple[tuple[int, float, float], ...] | None]:
         """Each robot's range scan of tick k from the true poses; None: none this tick."""
