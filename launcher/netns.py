@@ -22,7 +22,6 @@ import os
 import re
 import signal
 import subprocess
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -204,14 +203,10 @@ class Testbed:
         for proc in self.procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGCONT)
-                proc.terminate()
-        deadline = time.monotonic() + 5.0
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        # the last started first, one by one: the clients, the robot hosts' routers,
+        # the base's router last (launcher/local.py stop_rank says why)
+        for proc in reversed(self.procs):
+            stop_process(proc, signal.SIGTERM, 5.0)
         self.procs.clear()
         for ns in reversed(self.made):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)

@@ -261,30 +261,34 @@ def test_a_soak_cut_short_lets_the_supervisor_write_its_files() -> None:
     assert all(waited[n] <= 5.0 for n in ("world", "1", "router"))
 
 
+class _Child:
+    """A child process that stops at once, writing down when it was told and when it went."""
+
+    def __init__(self, name: str, calls: list[tuple[str, str]]) -> None:
+        self.name, self.code, self.calls = name, None, calls
+
+    def poll(self) -> int | None:
+        return self.code
+
+    def send_signal(self, sig: int) -> None:
+        if sig == signal.SIGTERM:
+            self.terminate()
+
+    def terminate(self) -> None:
+        self.calls.append(("term", self.name))
+
+    def wait(self, timeout: float | None = None) -> int:
+        self.calls.append(("gone", self.name))
+        self.code = 0
+        return 0
+
+
 def test_a_local_swarm_stops_its_router_only_after_every_client() -> None:
     from flexform.launcher.local import LocalProcesses
     calls: list[tuple[str, str]] = []
 
-    class Child:
-        def __init__(self, name: str) -> None:
-            self.name, self.code = name, None
-
-        def poll(self) -> int | None:
-            return self.code
-
-        def send_signal(self, sig: int) -> None:
-            pass
-
-        def terminate(self) -> None:
-            calls.append(("term", self.name))
-
-        def wait(self, timeout: float | None = None) -> int:
-            calls.append(("gone", self.name))
-            self.code = 0
-            return 0
-
     procs = LocalProcesses.__new__(LocalProcesses)
-    procs.children = {n: Child(n) for n in ("router", "world", "1", "2")}
+    procs.children = {n: _Child(n, calls) for n in ("router", "world", "1", "2")}
     procs.killed = set()
     procs.stop_all()
     router_term = calls.index(("term", "router"))
@@ -297,32 +301,28 @@ def test_a_soak_across_hosts_stops_the_hosts_routers_before_the_bases() -> None:
     from flexform.launcher.chaos_procs import Children
     calls: list[tuple[str, str]] = []
 
-    class Child:
-        def __init__(self, name: str) -> None:
-            self.name, self.code = name, None
-
-        def poll(self) -> int | None:
-            return self.code
-
-        def send_signal(self, sig: int) -> None:
-            pass
-
-        def terminate(self) -> None:
-            calls.append(("term", self.name))
-
-        def wait(self, timeout: float | None = None) -> int:
-            calls.append(("gone", self.name))
-            self.code = 0
-            return 0
-
     children = Children.__new__(Children)
-    children.procs = {n: Child(n) for n in ("router", "router-h1", "router-h2", "world", "1")}
+    children.procs = {n: _Child(n, calls)
+                      for n in ("router", "router-h1", "router-h2", "world", "1")}
     children.expected = {}
     children.stop_all()
     base = calls.index(("term", "router"))
     hosts = [calls.index(("term", n)) for n in ("router-h1", "router-h2")]
     assert all(calls.index(("gone", n)) < base for n in ("router-h1", "router-h2")), calls
     assert all(calls.index(("gone", n)) < min(hosts) for n in ("world", "1")), calls
+
+
+def test_a_testbed_stops_its_processes_last_started_first() -> None:
+    """The multihost testbed starts the base's router first, the hosts' next, their
+    clients after: it stops them the other way round, each gone before the next."""
+    from flexform.launcher.netns import Testbed
+    calls: list[tuple[str, str]] = []
+    tb = Testbed.__new__(Testbed)
+    tb.procs = [_Child(n, calls) for n in ("router", "router-h1", "agent-1", "world")]
+    tb.made = []
+    tb.close()
+    assert calls == [(what, n) for n in ("world", "agent-1", "router-h1", "router")
+                     for what in ("term", "gone")]
 
 
 class _Watch:
