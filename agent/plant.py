@@ -128,13 +128,18 @@ class WorldPlant:
     router it is connected to to relink (cli/router.py): after its uplink flapped, a
     zenoh router can be left routing its clients' puts, or the base's, to nobody, and
     only a new link between the routers mends it (docs/reliability.md, "The host
-    uplink that flapped")."""
+    uplink that flapped"). Realtime only (``relink``): a lockstep world holds its
+    ticks while it waits for a command or a fault, and the checks would take that
+    for a broken route."""
 
     tick_tag = "odom"
-    watch_every = 1.0  # (a silent odometry is looked at once a second)
 
-    def __init__(self, node: BusNode, robot: str, counters: Counters, *, dt: float) -> None:
+    def __init__(self, node: BusNode, robot: str, counters: Counters, *, dt: float,
+                 relink: bool = True) -> None:
         self.node, self.robot, self.bus_counters = node, robot, counters
+        self.relink = relink
+        # (a silent odometry is looked at once a second)
+        self.watch_every: float | None = 1.0 if relink else None
         self.cmd_key = node.keys.cmd(robot)
         self.echo = EchoWatch(max(round(ECHO_AFTER / dt), 1), max(round(ECHO_GAP / dt), 1),
                               max(round(ECHO_MOST / dt), 1))
@@ -146,7 +151,8 @@ class WorldPlant:
 
     def start(self) -> None:
         self.node.listen("odom", self.node.keys.odom(self.robot))
-        self.node.watch_liveliness("world", self.node.keys.alive("world", "world"))
+        if self.relink:
+            self.node.watch_liveliness("world", self.node.keys.alive("world", "world"))
 
     def handlers(self) -> dict[str, Callable[[Inbound], None]]:
         return {"world": self._on_world}
@@ -161,7 +167,7 @@ class WorldPlant:
         if not isinstance(msg, OdomMsg):
             return None
         self.heard_at, self.silent_after = item.arrived, ODOM_SILENT
-        if self.echo.odometry(msg.tick, msg.heard):
+        if self.relink and self.echo.odometry(msg.tick, msg.heard):
             self._ask_relink(f"the world's odometry of tick {msg.tick} has heard no command "
                              f"of this robot since tick {msg.heard}")
         return msg  # (it has tick, t, x, y, theta)
@@ -209,6 +215,7 @@ def decode_status(payload: bytes, counters: Counters) -> str:
     return f"{done}, {msg.counters.get('relinks', 0)} relinks so far"
 
 
-def world_plant(dt: float) -> PlantFactory:
-    """The sim-world plant of a scenario whose tick is ``dt`` s."""
-    return functools.partial(WorldPlant, dt=dt)
+def world_plant(dt: float, realtime: bool) -> PlantFactory:
+    """The sim-world plant of a scenario whose tick is ``dt`` s (realtime: it asks for a
+    relink when its commands stop reaching the world)."""
+    return functools.partial(WorldPlant, dt=dt, relink=realtime)

@@ -73,7 +73,8 @@ class Agent:
         self.keys = node.keys
         self.state_key = self.keys.state(robot)
         self.bus_counters = Counters()
-        self.plant: Plant = (plant or world_plant(scenario.dt))(node, robot, self.bus_counters)
+        self.plant: Plant = (plant or world_plant(scenario.dt, mode == "realtime"))(
+            node, robot, self.bus_counters)
         self.seed = scenario.seed if seed is None else seed
         self.flown = scenario  # with the live phase switches of the plan (issue 15)
         self.live_changes = 0

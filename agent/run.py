@@ -50,7 +50,7 @@ class AgentConfig:
 def plant_factory(config: AgentConfig, scenario: Scenario) -> PlantFactory:
     """The agent's plant: the sim-world's keys, or its ROS 2 robot."""
     if config.plant == "world":
-        return world_plant(scenario.dt)
+        return world_plant(scenario.dt, config.time_mode == "realtime")
     from flexform.agent.ros_plant import ODOM_TIMEOUT, RosPlant
     robot = next(r for r in scenario.robots if r.id == config.robot)
     namespace, cmd_type, pose_topic = config.names

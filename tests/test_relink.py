@@ -21,7 +21,7 @@ from flexform.bus.memory import MemoryBus
 from flexform.bus.node import Node
 from flexform.bus.session import BusConfig, free_tcp_port
 from flexform.cli import router
-from flexform.cli.router import RelinkDesk
+from flexform.cli.router import PING_FAILS, RELINK_EVERY, RelinkDesk, ping_uplink
 from flexform.scenarios import load_scenario
 from flexform.world.process import World
 
@@ -219,3 +219,61 @@ def test_odometry_silent_is_no_ask_without_the_world_or_after_this_process_was_a
     plant.handlers()["world"](item)
     plant.idle()
     assert asked == [] and plant.world_up
+
+
+def test_a_router_relinks_itself_when_its_linked_router_stops_answering() -> None:
+    """The form that cuts both directions: the link is up, the router at its other
+    end answered before, and now PING_FAILS asks in a row go unanswered."""
+    desk = RelinkDesk(uplink=True)
+    assert not any(desk.pinged(linked=True, answered=False) for _ in range(10))  # never: a
+    # bare router there (rmw_zenohd's stand-in) answers nobody
+    assert not desk.pinged(linked=True, answered=True)
+    assert [desk.pinged(True, False) for _ in range(PING_FAILS)] == \
+        [False] * (PING_FAILS - 1) + [True]
+    desk.relinked()
+    assert not any(desk.pinged(True, False) for _ in range(5))  # within RELINK_EVERY
+    desk.last -= RELINK_EVERY
+    desk.unanswered = 0
+    assert not desk.pinged(False, False) and desk.unanswered == 0  # link down: a partition
+    assert [desk.pinged(True, False) for _ in range(PING_FAILS)][-1]
+
+
+def test_ping_uplink_asks_every_linked_router() -> None:
+    class Uplinked:
+        keys = MemoryBus("p").keys
+
+        def __init__(self, answers: bool) -> None:
+            self.answers, self.asked = answers, []
+
+        def routers(self) -> list[str]:
+            return ["base1"]
+
+        def query(self, key: str, timeout: float = 2.0) -> list[bytes]:
+            self.asked.append(key)
+            return [b"x"] if self.answers else []
+
+    desk = RelinkDesk(uplink=True)
+    node = Uplinked(answers=True)
+    assert not ping_uplink(node, desk) and desk.answered_once  # type: ignore[arg-type]
+    assert node.asked == [node.keys.ping("base1")]
+    node.answers = False
+    assert [ping_uplink(node, desk) for _ in range(PING_FAILS)][-1]  # type: ignore[arg-type]
+
+
+def test_a_lockstep_agent_never_asks() -> None:
+    """A lockstep world holds its ticks for a command or a fault: no check runs there."""
+    scenario = load_scenario(SCENARIO1)
+    bus = MemoryBus("m")
+    node = bus.node()
+    node.routers = lambda: ["ab12"]  # type: ignore[method-assign]
+    agent = Agent(scenario, "1", node, "lockstep")
+    agent.start()
+    assert agent.plant.watch_every is None and "world" not in node.subscriptions()
+    driver = bus.node()
+    x, y, theta = scenario.robots[0].start
+    for k in range(round(10.0 / scenario.dt)):
+        driver.publish(bus.keys.odom("1"), OdomMsg(robot="1", tick=k, t=k * scenario.dt,
+                                                   stamp=0.0, x=x, y=y, theta=theta, heard=-1))
+        agent.plant.tick(agent.node.next(timeout=0))  # (no upstream: the tick alone)
+        agent.plant.actuate(k, 0.0, 0.0, 0.0)
+    assert agent.status().counters.get("relinks_asked", 0) == 0
