@@ -104,6 +104,11 @@ class Keys:
         (cli/router.py): ``ctl/relink/<the router's zenoh id>``."""
         return f"{self.root}/ctl/relink/{router_zid}"
 
+    def ping(self, router_zid: str) -> str:
+        """Queryable key on which a router answers, to tell a router linked to it that
+        the link routes (cli/router.py): ``ctl/ping/<the router's zenoh id>``."""
+        return f"{self.root}/ctl/ping/{router_zid}"
+
     def clock(self) -> str:
         """Control plane: the world's tick clock."""
         return f"{self.root}/ctl/clock"

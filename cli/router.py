@@ -7,6 +7,12 @@ when the world's odometry still reaches it but says its commands do not (agent/p
 after an uplink flapped, zenoh 1.10 can leave a router routing its clients' puts to
 nobody, and a new link is what mends it (docs/reliability.md, "The host uplink that
 flapped"). Its clients lose their link for the moment it takes and connect again.
+
+Every flexform router answers on ``ctl/ping/<its zenoh id>``, and a router with an
+uplink asks the router at its other end every PING_EVERY seconds. When its link is
+up but PING_FAILS asks in a row go unanswered (a flexform router there has
+answered before), it relinks of its own accord: the form of the failure that cuts
+both directions, where its agents can hear nothing to judge by.
 """
 
 from __future__ import annotations
@@ -27,6 +33,10 @@ from flexform.bus.session import BusConfig, add_bus_arguments, bus_config_from_a
 
 #: the shortest time between two relinks of one router [s]
 RELINK_EVERY = 15.0
+#: how often a router with an uplink asks the router at the other end [s]
+PING_EVERY = 2.0
+#: unanswered asks in a row, the link up, that make a router relink
+PING_FAILS = 3
 
 
 class RelinkDesk:
@@ -38,6 +48,8 @@ class RelinkDesk:
         self.asked = threading.Event()
         self.relinks = 0
         self.last = -math.inf
+        self.answered_once = False  # a flexform router at the other end has answered
+        self.unanswered = 0  # asks in a row
 
     def answer(self) -> StatusMsg:
         willing = self.uplink and time.monotonic() - self.last >= RELINK_EVERY
@@ -50,6 +62,22 @@ class RelinkDesk:
         self.relinks += 1
         self.last = time.monotonic()
         self.asked.clear()
+        self.unanswered = 0
+
+    def pinged(self, linked: bool, answered: bool) -> bool:
+        """One ask of the uplink's router; True: relink now (the link up, and
+        PING_FAILS asks in a row unanswered by a router that answered before)."""
+        if answered or not linked:
+            self.answered_once |= answered
+            self.unanswered = 0
+            return False
+        self.unanswered += 1
+        due = time.monotonic() - self.last >= RELINK_EVERY
+        return self.answered_once and self.unanswered >= PING_FAILS and due
+
+    def ping(self) -> StatusMsg:
+        return StatusMsg(robot="router", role="router", data_keys=(), phase=0, upstream="",
+                         counters={"relinks": self.relinks})
 
 
 def main(cfg: BusConfig, stop: threading.Event | None = None, bare: bool = False) -> int:
@@ -60,9 +88,8 @@ def main(cfg: BusConfig, stop: threading.Event | None = None, bare: bool = False
     print(f"flexform router: listening on {', '.join(cfg.listen or ())}", flush=True)
     while not serve(cfg, desk, stop, bare):
         desk.relinked()
-        print(f"flexform router: relinked (session closed and opened again, asked by a "
-              f"client whose puts reached nobody; {desk.relinks} so far)",
-              file=sys.stderr, flush=True)
+        print(f"flexform router: relinked (session closed and opened again; {desk.relinks} "
+              "so far)", file=sys.stderr, flush=True)
     return 0
 
 
@@ -71,11 +98,27 @@ def serve(cfg: BusConfig, desk: RelinkDesk, stop: threading.Event, bare: bool) -
     with Node(cfg) as node:
         if not bare:  # a bare router stands in for rmw_zenohd: no flexform keys on it
             node.declare_token(node.keys.alive("router", "router"))
-            node.serve(node.keys.relink(str(node.session.zid())), desk.answer)
+            zid = str(node.session.zid())
+            node.serve(node.keys.relink(zid), desk.answer)
+            node.serve(node.keys.ping(zid), desk.ping)
+        pinged = time.monotonic()
         while not stop.wait(0.5):
             if desk.asked.is_set():
                 return False  # (the answer went out at least 0.5 s ago)
+            if desk.uplink and time.monotonic() - pinged >= PING_EVERY:
+                pinged = time.monotonic()
+                if ping_uplink(node, desk):
+                    print("flexform router: its uplink is up but the router there has not "
+                          f"answered {PING_FAILS} asks in a row", file=sys.stderr, flush=True)
+                    return False
     return True
+
+
+def ping_uplink(node: Node, desk: RelinkDesk) -> bool:
+    """Ask the routers at the other end of this router's links; True: relink."""
+    linked = node.routers()
+    answered = any(node.query(node.keys.ping(zid), timeout=1.0) for zid in linked)
+    return desk.pinged(bool(linked), answered)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
