@@ -173,6 +173,8 @@ class WorldPlant:
         return msg  # (it has tick, t, x, y, theta)
 
     def idle(self) -> None:
+        if not self.relink:
+            return
         now = time.monotonic()
         away, self.idled_at = now - self.idled_at > 2 * self.watch_every, now
         if self.heard_at is None or not self.world_up:

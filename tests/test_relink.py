@@ -276,4 +276,5 @@ def test_a_lockstep_agent_never_asks() -> None:
                                                    stamp=0.0, x=x, y=y, theta=theta, heard=-1))
         agent.plant.tick(agent.node.next(timeout=0))  # (no upstream: the tick alone)
         agent.plant.actuate(k, 0.0, 0.0, 0.0)
+        agent.plant.idle()  # (as the agent's loop calls it after every item)
     assert agent.status().counters.get("relinks_asked", 0) == 0
