@@ -73,7 +73,7 @@ class EchoWatch:
     world that stopped: more than ``gap`` ticks) starts the count again, so a fault
     that cuts both directions is not mistaken for one that cuts only the agent's.
     Each stall in a row doubles ``after`` (up to ``most``); a heard command resets it.
-    Pure: ticks in, a verdict out (tests/test_echo_watch.py).
+    Pure: ticks in, a verdict out (tests/test_relink.py).
     """
 
     def __init__(self, after: int, gap: int, most: int) -> None:
