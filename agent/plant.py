@@ -166,10 +166,11 @@ class WorldPlant:
         msg = try_decode(item.payload, self.bus_counters, "odom", self.robot)
         if not isinstance(msg, OdomMsg):
             return None
-        self.heard_at, self.silent_after = item.arrived, ODOM_SILENT
-        if self.relink and self.echo.odometry(msg.tick, msg.heard):
-            self._ask_relink(f"the world's odometry of tick {msg.tick} has heard no command "
-                             f"of this robot since tick {msg.heard}")
+        if self.relink:  # (a lockstep agent's tick skips the checks)
+            self.heard_at, self.silent_after = item.arrived, ODOM_SILENT
+            if self.echo.odometry(msg.tick, msg.heard):
+                self._ask_relink(f"the world's odometry of tick {msg.tick} has heard no "
+                                 f"command of this robot since tick {msg.heard}")
         return msg  # (it has tick, t, x, y, theta)
 
     def idle(self) -> None:
@@ -199,7 +200,8 @@ class WorldPlant:
     def actuate(self, tick: int, v: float, omega: float, stamp: float) -> None:
         # the checked constructor makes NaN/inf 0 and clips to the codec's bounds
         self.node.publish(self.cmd_key, cmd_msg(self.robot, tick, stamp, v, omega))
-        self.echo.sent(tick)
+        if self.relink:
+            self.echo.sent(tick)
 
     def counters(self) -> dict[str, int]:
         return {"relinks_asked": self.relinks_asked} if self.relinks_asked else {}

@@ -51,12 +51,18 @@ class RelinkDesk:
         self.answered_once = False  # a flexform router at the other end has answered
         self.unanswered = 0  # asks in a row
 
+    def _due(self) -> bool:
+        return time.monotonic() - self.last >= RELINK_EVERY
+
+    def _status(self, **counters: int) -> StatusMsg:
+        return StatusMsg(robot="router", role="router", data_keys=(), phase=0, upstream="",
+                         counters={"relinks": self.relinks, **counters})
+
     def answer(self) -> StatusMsg:
-        willing = self.uplink and time.monotonic() - self.last >= RELINK_EVERY
+        willing = self.uplink and self._due()
         if willing:
             self.asked.set()
-        return StatusMsg(robot="router", role="router", data_keys=(), phase=0, upstream="",
-                         counters={"relinks": self.relinks, "relinking": int(willing)})
+        return self._status(relinking=int(willing))
 
     def relinked(self) -> None:
         self.relinks += 1
@@ -72,12 +78,10 @@ class RelinkDesk:
             self.unanswered = 0
             return False
         self.unanswered += 1
-        due = time.monotonic() - self.last >= RELINK_EVERY
-        return self.answered_once and self.unanswered >= PING_FAILS and due
+        return self.answered_once and self.unanswered >= PING_FAILS and self._due()
 
     def ping(self) -> StatusMsg:
-        return StatusMsg(robot="router", role="router", data_keys=(), phase=0, upstream="",
-                         counters={"relinks": self.relinks})
+        return self._status()
 
 
 def main(cfg: BusConfig, stop: threading.Event | None = None, bare: bool = False) -> int:
