@@ -14,6 +14,7 @@ program needs, so a bare ``sleeper`` stays a bare Python process.
 - p2-echo ROBOT MODE, p4-echo ROBOT UPSTREAM MODE: the zero-work floors' robots (bench_floor);
 - secure-echo CONFIG SWARM: robot 1 answering the reference with its state (bench_secure);
 - sleeper bare|zenoh: wakes at 100 Hz to do nothing; sink: takes bench/wake/* (bench_wakeup);
+- listener KEYS [CONFIG]: takes KEYS on Node channels, as an agent (bench_pause_memory);
 - flexform ARG ...: the flexform command (``flexform router`` for the benchmarks' routers).
 """
 
@@ -187,6 +188,22 @@ def sink(endpoint: str) -> None:
         sub.recv()
 
 
+def listener(endpoint: str, keys: str, config: str = "") -> None:
+    """As an agent takes its per-tick keys: ``keys`` (comma separated) on Node
+    channels, everything waiting taken at once (bench_pause_memory); ``config``: a
+    zenoh config file (none if empty). Its heap is kept as a flexform process's."""
+    from flexform import heap
+
+    heap.keep_resident_memory_flat()
+    node = _node(endpoint, config=config or None)
+    for i, key in enumerate(keys.split(",")):
+        node.listen(f"k{i}", key)
+    _ready()
+    while True:
+        if node.next(1.0) is not None:
+            node.drain()
+
+
 def flexform_command(*argv: str) -> None:
     """``flexform ARGV`` (a router, for one) in this process: so it ends with its
     parent too."""
@@ -198,7 +215,7 @@ PROGRAMS: dict[str, Callable[..., None]] = {
     "flexform": flexform_command,
     "raw-echo": raw_echo, "inbox-echo": inbox_echo, "bus-echo": bus_echo,
     "receiver": receiver, "p2-echo": p2_echo, "p4-echo": p4_echo,
-    "secure-echo": secure_echo, "sleeper": sleeper, "sink": sink,
+    "secure-echo": secure_echo, "sleeper": sleeper, "sink": sink, "listener": listener,
 }
 
 

@@ -296,7 +296,30 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     _insert(conf, "scouting/multicast/enabled", False)
     if cfg.mode == "client":
         _insert(conf, "scouting/gossip/enabled", False)
+    _small_batches(conf)
     return conf
+
+
+#: the largest batch [bytes] a flexform link sends and receives (zenoh's default: 65535)
+BATCH_SIZE = 4096
+_BATCH_PATHS = ("transport/link/tx/batch_size", "transport/link/rx/buffer_size")
+
+
+def _small_batches(conf: zenoh.Config) -> None:
+    """Batches of :data:`BATCH_SIZE`, unless a config file chose another size.
+
+    zenoh reads each batch into a buffer of the link's batch size and hands
+    out its messages without copying them, so a sample not yet taken from a
+    subscriber's channel keeps its whole buffer alive. A process frozen for
+    3 s (a SIGSTOP, a pause at load) then meets hundreds of small batches, a
+    few messages each: with 64 kB buffers it held 2.3-10.5 MB more for
+    seconds, with 4 kB ones 0.5-1.8 MB (benchmarks/bench_pause_memory). Our
+    messages are a few hundred bytes; a larger one is fragmented by zenoh.
+    The two ends of a link agree on the smaller size."""
+    default = zenoh.Config()
+    for path in _BATCH_PATHS:
+        if conf.get_json(path) == default.get_json(path):
+            _insert(conf, path, BATCH_SIZE)
 
 
 def open_session(

@@ -76,6 +76,8 @@ BENCHMARKS: dict[str, tuple[list[str], list[str], bool]] = {
                                r"\d+ MB"], True),
     "bench_reconnect_memory": ([], [r"after +4 restarts +RssAnon +[\d.]+ MB",
                                     r"rise: first half [+-][\d.]+ MB, second half"], True),
+    "bench_pause_memory": ([], [r"pause 1: RssAnon +[\d.]+ MB before, peak +[+-][\d.]+ MB",
+                                r"peak median, zenoh's / flexform's: [\d.]+x"], True),
     "bench_secure": ([], [r"tls +p50 +\d+ us", r"secure +loop +[\d.]+ s"], True),
     "bench_wakeup": (["--qos"], [r"bare +Python, +2 processes: +[\d.]+ us per wake-up",
                                  r"after 10 ms asleep +first put CPU +[\d.]+ us",

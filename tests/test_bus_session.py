@@ -20,6 +20,7 @@ from flexform.bus.codec import StateMsg, decode, encode
 from flexform.bus.keys import Keys
 from flexform.bus.node import Node
 from flexform.bus.session import (
+    BATCH_SIZE,
     DEFAULT_ENDPOINT,
     PEER_LISTEN,
     BusConfig,
@@ -132,6 +133,18 @@ def test_config_file_is_base_but_multicast_stays_off(tmp_path: Path) -> None:
     assert conf["queries_default_timeout"] == 1234
     with pytest.raises(ValueError, match="config file"):
         zenoh_config(BusConfig(config_file=str(tmp_path / "missing.json5")))
+
+
+def test_links_batch_small_unless_a_config_file_says_otherwise(tmp_path: Path) -> None:
+    """A received sample keeps its link's whole batch buffer alive while it waits
+    (bus/session.py, _small_batches): flexform's links batch 4 kB, not 64 kB."""
+    for cfg in (BusConfig(), BusConfig(mode="router"), BusConfig(mode="peer")):
+        link = as_json(cfg)["transport"]["link"]
+        assert link["tx"]["batch_size"] == BATCH_SIZE == link["rx"]["buffer_size"] == 4096
+    path = tmp_path / "z.json5"
+    path.write_text("{ transport: { link: { tx: { batch_size: 16384 } } } }")
+    link = as_json(BusConfig(config_file=str(path)))["transport"]["link"]
+    assert link["tx"]["batch_size"] == 16384 and link["rx"]["buffer_size"] == BATCH_SIZE
 
 
 def test_config_file_endpoints_are_the_defaults_and_flags_win(tmp_path: Path) -> None:
