@@ -194,6 +194,23 @@ def node(endpoint: str, mode: str = "client", swarm: str = SWARM, config: str | 
     return Node(BusConfig(mode=mode, connect=(endpoint,), swarm=swarm, config_file=config))
 
 
+@contextlib.contextmanager
+def publishing(endpoint: str, publish: Callable[[Any, threading.Event], None],
+               config: str | None = None) -> Iterator[Any]:
+    """A bus Node of this process on which a thread runs ``publish(session, stop)``
+    while the block runs; the thread stopped and the Node closed at its end."""
+    own = node(endpoint, config=config)
+    stop = threading.Event()
+    thread = threading.Thread(target=publish, args=(own.session, stop), daemon=True)
+    thread.start()
+    try:
+        yield own
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        own.close()
+
+
 def start_program(*argv: str) -> subprocess.Popen:
     """``python -m benchmarks.programs ARGV`` (a child program), once it is ready."""
     proc = subprocess.Popen([sys.executable, "-m", "benchmarks.programs", *argv], cwd=CHECKOUT,

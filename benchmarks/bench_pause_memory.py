@@ -76,17 +76,11 @@ def one_arm(config: str | None, args) -> list[int]:
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = common.start_router(endpoint, port, config=config)
-    own = common.node(endpoint, config=config)
-    stop = threading.Event()
-    thread = threading.Thread(target=publish_until, args=(own.session, stop), daemon=True)
-    thread.start()
     try:
-        with common.children([("listener", endpoint, ",".join(KEYS), config or "")]) as (ear,):
+        with common.publishing(endpoint, publish_until, config), \
+                common.children([("listener", endpoint, ",".join(KEYS), config or "")]) as (ear,):
             return peaks(ear.pid, args.pauses, args.freeze, args.gap)
     finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        own.close()
         router.kill()
         router.wait()
 
