@@ -135,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="also time the float32 batch at "
                         f"{', '.join(map(str, SWEEP))} trials")
     p.add_argument("--profile", type=Path, help="write a cProfile of the batch run here")
-    args = common.tiny(p.parse_args(argv), trials=8, duration=1.0, repeat=1)
+    p.add_argument("--reference-minutes", type=float, default=30.0,
+                   help="the long run whose reference is timed (30)")
+    args = common.tiny(p.parse_args(argv), trials=8, duration=1.0, repeat=1,
+                       reference_minutes=1.0)
     print(common.machine())
 
     scenario = flexform.with_duration(flexform.load_scenario(common.SCENARIO1), args.duration)
@@ -191,6 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     size, rate = max(tried.items(), key=lambda item: item[1])
     print(f"best float32 batch size tried: {size} trials, {rate:,.0f} robot-steps/s "
           f"({rate / TARGET:.2f}x the target)")
+    long_run = flexform.with_duration(scenario, args.reference_minutes * 60.0)
+    _, w_ref, _ = _best(lambda: build_reference(long_run), args.repeat)
+    print(f"reference of a {args.reference_minutes:g}-minute run ({long_run.ticks:,} ticks): "
+          f"{w_ref * 1000:.0f} ms (what a supervisor computes before it joins)")
 
     if args.profile:
         prof = cProfile.Profile()
