@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from flexform.bus.node import PUT, Inbound
+from flexform.errors import UsageError
 
 JOURNAL_DIR = "journal"
 #: ticks per segment (30 s at dt = 0.01 s)
@@ -151,6 +152,7 @@ def restore(folder: Path, data: dict[str, np.ndarray],
     Returns (ticks from segments, frames replayed)."""
     ticks = 0
     for first, end, path in segment_spans(folder):
+        _check_fits(folder, end, data)
         with np.load(path) as seg:
             for name, values in data.items():
                 if name in seg:
@@ -161,3 +163,12 @@ def restore(folder: Path, data: dict[str, np.ndarray],
         handle(item)
         count += 1
     return ticks, count
+
+
+def _check_fits(folder: Path, end: int, data: dict[str, np.ndarray]) -> None:
+    """A segment past the recording's last tick is another, longer run's journal."""
+    samples = next(iter(data.values())).shape[1] if data else 0
+    if end > samples:
+        raise UsageError(f"the journal {folder} holds ticks up to {end}, past this "
+                         f"scenario's {samples}: resume with the scenario that run "
+                         f"flew (a soak's is {folder.parent / 'scenario.toml'})")

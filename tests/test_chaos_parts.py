@@ -18,6 +18,7 @@ import pytest
 from flexform.bus.codec import ClockMsg, StateMsg, TruthMsg, decode, encode
 from flexform.bus.memory import MemoryBus
 from flexform.bus.node import PUT, Inbound
+from flexform.errors import UsageError
 from flexform.launcher.chaos_procs import Incarnation, memory_mb
 from flexform.launcher.chaos_schedule import (
     HOST_KINDS,
@@ -99,6 +100,18 @@ def test_a_restarted_supervisor_gets_back_everything_the_journal_holds(tmp_path,
     for name in ("x", "e_l", "v"):
         np.testing.assert_array_equal(again.data[name][0, :1500], first.data[name][0, :1500])
     assert np.isnan(again.data["e_l"][0, 1500:]).all()
+
+
+def test_a_journal_of_a_longer_run_is_one_clear_error(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(jr, "SEGMENT", 300)
+    monkeypatch.setattr(jr, "LAG", 20)
+    first = _supervisor()
+    first.journal = jr.Journal(tmp_path)
+    for k in range(700):
+        first.journal.tick(k, first.data)
+    first.journal.close()
+    with pytest.raises(UsageError, match="holds ticks up to 600, past this scenario's 500: resume with"):
+        jr.restore(tmp_path, _supervisor(500).data, _supervisor(500).handle)
 
 
 def test_a_torn_frame_of_a_crashed_supervisor_is_cut_before_appending(tmp_path) -> None:
