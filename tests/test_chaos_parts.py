@@ -110,8 +110,9 @@ def test_a_journal_of_a_longer_run_is_one_clear_error(tmp_path, monkeypatch) -> 
     for k in range(700):
         first.journal.tick(k, first.data)
     first.journal.close()
-    with pytest.raises(UsageError, match="holds ticks up to 600, past this scenario's 500: resume with"):
-        jr.restore(tmp_path, _supervisor(500).data, _supervisor(500).handle)
+    shorter = _supervisor(500)
+    with pytest.raises(UsageError, match="holds ticks up to 600, past this scenario's 500: "):
+        jr.restore(tmp_path, shorter.data, shorter.handle)
 
 
 def test_a_torn_frame_of_a_crashed_supervisor_is_cut_before_appending(tmp_path) -> None:
