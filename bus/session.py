@@ -311,7 +311,7 @@ def _small_batches(conf: zenoh.Config) -> None:
     zenoh reads each batch into a buffer of the link's batch size and hands
     out its messages without copying them, so a sample not yet taken from a
     subscriber's channel keeps its whole buffer alive. A process frozen for
-    3 s (a SIGSTOP, a pause at load) then meets hundreds of small batches, a
+    3 s (a SIGSTOP, a pause at load) then meets many small batches, a
     few messages each: with 64 kB buffers it held 2.3-10.5 MB more for
     seconds, with 4 kB ones 0.5-1.8 MB (benchmarks/bench_pause_memory). Our
     messages are a few hundred bytes; a larger one is fragmented by zenoh.
