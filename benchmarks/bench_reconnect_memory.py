@@ -51,37 +51,31 @@ def main(argv: list[str] | None = None) -> int:
     from flexform.bus.session import free_tcp_port
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    routers = [common.start_router(endpoint, port)]  # the one running: restarts replace it
+    router = common.start_router(endpoint, port)
     try:
         with common.publishing(endpoint, publish_until):
-            restart_and_report(routers, endpoint, port, args)
+            time.sleep(args.every)
+            heap.trim()  # every reading after a trim, as the 30 s trims leave a process
+            curve = [rss_anon_mb()]
+            print(f"after {0:3d} restarts  RssAnon {curve[0]:7.2f} MB", flush=True)
+            for n in range(1, args.restarts + 1):
+                router.kill()
+                router.wait()
+                router = common.start_router(endpoint, port)
+                time.sleep(args.every)  # reconnected (retries at most 1 s apart) and settled
+                heap.trim()
+                curve.append(rss_anon_mb())
+                if n % args.report == 0 or n == args.restarts:
+                    print(f"after {n:3d} restarts  RssAnon {curve[-1]:7.2f} MB "
+                          f"({curve[-1] - curve[0]:+.2f})", flush=True)
+        half = len(curve) // 2
+        print(f"rise: first half {curve[half] - curve[0]:+.2f} MB, second half "
+              f"{curve[-1] - curve[half]:+.2f} MB ({args.restarts} restarts, one every "
+              f"{args.every:g} s)")
     finally:
-        routers[0].kill()
-        routers[0].wait()
+        router.kill()
+        router.wait()
     return 0
-
-
-def restart_and_report(routers: list, endpoint: str, port: int, args) -> None:
-    """Kill and start ``routers[0]`` again ``args.restarts`` times, RssAnon printed as
-    the restarts go."""
-    time.sleep(args.every)
-    heap.trim()  # every reading after a trim, as the 30 s trims leave a process
-    curve = [rss_anon_mb()]
-    print(f"after {0:3d} restarts  RssAnon {curve[0]:7.2f} MB", flush=True)
-    for n in range(1, args.restarts + 1):
-        routers[0].kill()
-        routers[0].wait()
-        routers[0] = common.start_router(endpoint, port)
-        time.sleep(args.every)  # reconnected (retries at most 1 s apart) and settled
-        heap.trim()
-        curve.append(rss_anon_mb())
-        if n % args.report == 0 or n == args.restarts:
-            print(f"after {n:3d} restarts  RssAnon {curve[-1]:7.2f} MB "
-                  f"({curve[-1] - curve[0]:+.2f})", flush=True)
-    half = len(curve) // 2
-    print(f"rise: first half {curve[half] - curve[0]:+.2f} MB, second half "
-          f"{curve[-1] - curve[half]:+.2f} MB ({args.restarts} restarts, one every "
-          f"{args.every:g} s)")
 
 
 if __name__ == "__main__":
